@@ -1,0 +1,1 @@
+"""Data: KITTI raw / odometry datasets, splits, calibration and the synthetic KITTI-format generator."""
