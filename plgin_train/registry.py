@@ -20,7 +20,15 @@ class ConfigError(ValueError):
 
 def closest(name: str, candidates: Iterable[str]) -> str | None:
     """Return the candidate most similar to ``name`` or None when nothing is close."""
-    matches = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.5)
+    candidates = list(candidates)
+    matches = difflib.get_close_matches(name, candidates, n=1, cutoff=0.6)
+    if matches:
+        return matches[0]
+    # "lr_rate" -> "lr": a shared prefix is a strong hint even when the edit ratio is low
+    prefixed = [c for c in candidates if name.startswith(c) or c.startswith(name)]
+    if prefixed:
+        return max(prefixed, key=len)
+    matches = difflib.get_close_matches(name, candidates, n=1, cutoff=0.4)
     return matches[0] if matches else None
 
 
@@ -105,7 +113,8 @@ class Registry:
             injected: keywords the framework supplies (frame ids, scales...), passed only if accepted.
         """
         params = dict(params or {})
+        entry = self.get(name, where)
         self.validate(name, params, where, injected=injected)
         accepted = self.parameters(name)
         extra = {k: v for k, v in injected.items() if k in accepted}
-        return self.get(name, where)(**params, **extra)
+        return entry(**params, **extra)

@@ -7,6 +7,107 @@ as keyword arguments (see ``KittiRawDataset``).
 
 from __future__ import annotations
 
-from plgin_train.registry import Registry
+from pathlib import Path
+from typing import TYPE_CHECKING, Sequence
+
+import yaml
+from torch.utils.data import Dataset
+
+from plgin_train.data.splits import read_split, resolve_split, split_file
+from plgin_train.registry import ConfigError, Registry
+
+if TYPE_CHECKING:
+    from plgin_train.config import DataConfig
 
 DATASETS = Registry("dataset")
+
+
+def resolve_split_folder(split: str, data_path: str) -> Path:
+    """Locate ``data.split``: a folder (relative to the working directory or to ``data.path``) or a name
+    under the project's ``splits/`` (see ``plgin_train.data.splits``)."""
+    candidate = Path(split).expanduser()
+    if candidate.is_dir():
+        return candidate
+    under_data = Path(data_path).expanduser() / split
+    if split and under_data.is_dir():
+        return under_data
+    return resolve_split(split)
+
+
+def ensure_synthetic(cfg: "DataConfig", progress: bool = True) -> None:
+    """Generate the synthetic dataset into ``data.path`` when ``data.synthetic.kind`` is set and it is absent.
+
+    The generator settings are recorded in ``<data.path>/synthetic.yaml``; an existing folder generated
+    with other settings is an error (delete it or choose another ``data.path``) rather than silently stale.
+    """
+    syn = cfg.synthetic
+    if not syn.kind:
+        return
+    root = Path(cfg.path).expanduser()
+    wanted = {"kind": syn.kind, "height": syn.height, "width": syn.width, "drives": syn.drives,
+              "frames": syn.frames, "seed": syn.seed}
+    record = root / "synthetic.yaml"
+    if root.exists() and any(root.iterdir()):
+        if not record.is_file():
+            return  # a user-provided dataset at that path: use it as it is
+        found = yaml.safe_load(record.read_text())
+        if found != wanted:
+            raise ConfigError(
+                f"data.path {root} holds synthetic data generated with {found}, but the config asks for {wanted}; "
+                "delete the folder or set another data.path"
+            )
+        return
+    from plgin_train.data import synthetic
+
+    print(f"generating synthetic KITTI-format {syn.kind} data into {root} ...", flush=True)
+    generate = synthetic.generate_raw if syn.kind == "raw" else synthetic.generate_odom
+    count_key = "n_drives" if syn.kind == "raw" else "n_sequences"
+    generate(root, height=syn.height, width=syn.width, n_frames=syn.frames, seed=syn.seed, progress=progress,
+             **{count_key: syn.drives})
+    record.write_text(yaml.safe_dump(wanted))
+
+
+def build_dataset(
+    cfg: "DataConfig",
+    mode: str,
+    is_train: bool,
+    load_depth: bool = False,
+    frame_ids: Sequence[int] | None = None,
+    split: str | None = None,
+    scales: Sequence[int] = (0, 1, 2, 3),
+) -> Dataset:
+    """Build the configured dataset for one split file.
+
+    Args:
+        cfg: the ``data`` section.
+        mode: split file stem: ``train``, ``val``, ``test`` or e.g. ``test_files_09``.
+        is_train: enables augmentation.
+        load_depth: add Velodyne ``depth_gt`` (raw datasets).
+        frame_ids: override ``cfg.frame_ids`` (evaluation only needs the target, ``[0]``).
+        split: override ``cfg.split``.
+        scales: pyramid scales to produce.
+    """
+    folder = resolve_split_folder(split or cfg.split, cfg.path)
+    filenames = read_split(folder, mode)
+    if not filenames:
+        raise ValueError(f"split file {split_file(folder, mode)} is empty")
+    return DATASETS.build(
+        cfg.dataset,
+        dict(
+            root=str(Path(cfg.path).expanduser()),
+            filenames=filenames,
+            height=cfg.height,
+            width=cfg.width,
+            frame_ids=list(frame_ids if frame_ids is not None else cfg.frame_ids),
+            scales=list(scales),
+            png=cfg.png,
+            is_train=is_train,
+            color_jitter=cfg.color_jitter,
+            flip=cfg.flip,
+            scale_crop=cfg.scale_crop,
+            load_depth=load_depth,
+            depth_source=cfg.gt_depth_source,
+            depth_rounding=cfg.gt_rounding,
+        ),
+        where="data.dataset",
+    )

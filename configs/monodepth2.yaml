@@ -1,0 +1,32 @@
+# monodepth2 (Godard et al., ICCV 2019), monocular, 640x192, ResNet18, as in REFERENCE.md section 1.
+# ImageNet initialisation: set model.depth.pretrained / model.pose.pretrained to a local torchvision file
+# (e.g. ~/.cache/torch/hub/checkpoints/resnet18-f37072fd.pth); without it the encoders start from scratch.
+data:
+  dataset: kitti_raw
+  path: data/kitti_raw
+  split: eigen_zhou
+  height: 192
+  width: 640
+  frame_ids: [0, -1, 1]
+  png: false
+  color_jitter: true
+  flip: true
+  gt_depth_source: lidar_x
+  gt_rounding: monodepth2
+model:
+  depth: {name: resnet_depth, num_layers: 18, pretrained: null, min_depth: 0.1, max_depth: 100.0}
+  pose: {name: resnet_pose, num_layers: 18, pretrained: null}
+  scales: [0, 1, 2, 3]
+train:
+  batch_size: 12
+  epochs: 20
+  lr: 1.0e-4
+  scheduler_step: 15
+  scheduler_gamma: 0.1
+losses:
+  - {name: monodepth2_photometric, weight: 1.0, ssim_weight: 0.85, automask: true, avg_reprojection: false}
+  - {name: edge_aware_smoothness, weight: 1.0e-3}
+output:
+  dir: runs/monodepth2
+eval:
+  split: eigen

@@ -1,0 +1,68 @@
+"""Command line: ``python -m plgin_train --config FILE.yaml [dotted.key=value ...]``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from plgin_train.registry import ConfigError
+
+EPILOG = """\
+overrides:
+  Any config key can be set after the options as dotted.key=value; the value is parsed as YAML:
+    train.lr=2e-4  train.batch_size=4  data.frame_ids=[0,-2,-1,1,2]  data.png=true
+    model.depth.num_layers=50  losses.0.weight=0.5  output.dir=runs/try1
+  List items are addressed by index (losses.0.weight). Unknown keys and wrong types are errors that
+  name the key and the closest valid one. See plgin_train/config.py for every key and its default.
+
+examples:
+  python -m plgin_train --config configs/quickstart.yaml
+  python -m plgin_train --config configs/monodepth2_wcl.yaml data.path=/data/kitti_raw
+  python -m plgin_train --config configs/monodepth2.yaml --print-config train.batch_size=4
+  torchrun --nproc_per_node=2 -m plgin_train --config configs/monodepth2.yaml train.device=cpu
+"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m plgin_train",
+        description="Train self-supervised monocular depth and ego-motion (monodepth2, Zhou et al., "
+        "vid2depth, Gordon et al.) with pluggable geometric consistency losses (WCL, ICP, depth consistency).",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--config", required=True, help="YAML config file (see configs/)")
+    parser.add_argument("--print-config", action="store_true", help="print the resolved config as YAML and exit")
+    parser.add_argument("--no-progress", action="store_true", help="disable progress bars")
+    parser.add_argument("--debug", action="store_true", help="show full tracebacks instead of one-line errors")
+    parser.add_argument("overrides", nargs="*", metavar="key=value", help="dotted config overrides")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from plgin_train.config import dump_config, load_config
+
+    try:
+        cfg = load_config(args.config, args.overrides)
+    except ConfigError as error:
+        print(f"config error: {error}", file=sys.stderr)
+        return 2
+    if args.print_config:
+        print(dump_config(cfg), end="")
+        return 0
+    from plgin_train.trainer import NonFiniteLossError, train
+
+    try:
+        results = train(cfg, progress=not args.no_progress)
+    except (ConfigError, FileNotFoundError, NonFiniteLossError, OSError, ValueError) as error:
+        if args.debug:
+            raise
+        print(f"error: {error}", file=sys.stderr)
+        return 1
+    if "test" in results:
+        from plgin_train.eval.depth import format_depth_row
+
+        print(f"\ntest split depth metrics (step {results['step']}):")
+        print(format_depth_row(results["test"]))
+    return 0

@@ -1,0 +1,269 @@
+"""Augmentation of multi-frame samples and the matching updates of the camera intrinsics.
+
+Every random draw uses torch's RNG (the global one unless a ``torch.Generator`` is passed), so the trainer's
+seed makes a run reproducible and each DataLoader worker, which torch seeds differently, draws its own.
+The draws are separated from their application (``sample_*`` returns plain parameters, ``apply_*`` /
+the intrinsics functions are deterministic) so that one draw is applied identically to every frame and
+pyramid scale of a sample, and so that tests can apply explicit parameters.
+
+Pixel-coordinate conventions of the intrinsics (``IntrinsicsConvention``)
+-----------------------------------------------------------------------
+An image of width ``W`` resized to ``W' = r W`` with an area-consistent filter (bilinear with
+``align_corners=False``, antialiased) maps the continuous coordinate ``x`` of the *corner* convention (pixel
+``i`` covers ``[i, i + 1)``) to ``r x``. In the *centre* convention (pixel ``i`` centred at ``x = i``, which is
+how the geometry code back-projects pixel grids) the same map reads ``x' = (x + 0.5) r - 0.5``.
+
+* ``"monodepth2"``: K is scaled by plain multiplication (``fx' = r fx``, ``cx' = r cx``) and a horizontal
+  flip mirrors ``cx -> W - cx``. This is exact in the corner convention; read in the centre convention it
+  puts the principal point ``0.5 (1 - r)`` pixels off (about 0.25 px for 1242 -> 640, 0.47 px at scale 3).
+  Default, because it is what the published monodepth2 numbers were trained with.
+* ``"pixel_centre"``: ``cx' = (cx + 0.5) r - 0.5`` (same for ``cy``; focal lengths ``r f``) and a flip
+  mirrors ``cx -> W - 1 - cx``: exact for integer pixel centres.
+
+Cropping shifts the principal point by the crop offset in both conventions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+import torch.nn.functional as F
+import torchvision.transforms.v2.functional as TF
+
+IntrinsicsConvention = Literal["monodepth2", "pixel_centre"]
+CONVENTIONS: tuple[str, ...] = ("monodepth2", "pixel_centre")
+
+#: monodepth2's colour-jitter ranges.
+BRIGHTNESS = (0.8, 1.2)
+CONTRAST = (0.8, 1.2)
+SATURATION = (0.8, 1.2)
+HUE = (-0.1, 0.1)
+
+
+def check_convention(convention: str) -> None:
+    """Raise ValueError unless ``convention`` is one of ``CONVENTIONS``."""
+    if convention not in CONVENTIONS:
+        raise ValueError(f"unknown intrinsics_convention '{convention}' (expected one of {', '.join(CONVENTIONS)})")
+
+
+# --------------------------------------------------------------------------------------------------- intrinsics
+
+
+def scale_intrinsics(
+    K: torch.Tensor, scale_x: float, scale_y: float, convention: IntrinsicsConvention
+) -> torch.Tensor:
+    """Intrinsics of an image resized by ``scale_x`` horizontally and ``scale_y`` vertically.
+
+    Args:
+        K: (..., 3, 3) or (..., 4, 4) pixel intrinsics of the original image.
+        scale_x: new width / old width.
+        scale_y: new height / old height.
+        convention: see the module docstring.
+
+    Returns:
+        A new tensor of K's shape: rows 0 and 1 scaled, the principal point moved per ``convention``.
+    """
+    check_convention(convention)
+    out = K.clone()
+    out[..., 0, :3] = K[..., 0, :3] * scale_x
+    out[..., 1, :3] = K[..., 1, :3] * scale_y
+    if convention == "pixel_centre":
+        out[..., 0, 2] += 0.5 * scale_x - 0.5
+        out[..., 1, 2] += 0.5 * scale_y - 0.5
+    return out
+
+
+def crop_intrinsics(K: torch.Tensor, top: int, left: int) -> torch.Tensor:
+    """Intrinsics of the crop whose pixel (0, 0) is pixel (``top``, ``left``) of the image of ``K``.
+
+    Args:
+        K: (..., 3, 3) or (..., 4, 4).
+    """
+    out = K.clone()
+    out[..., 0, 2] = K[..., 0, 2] - left
+    out[..., 1, 2] = K[..., 1, 2] - top
+    return out
+
+
+def flip_intrinsics(K: torch.Tensor, width: int, convention: IntrinsicsConvention) -> torch.Tensor:
+    """Intrinsics of the horizontally mirrored image of width ``width``.
+
+    Mirroring ``u -> W - u`` (``W - 1 - u`` for pixel centres) of ``u = fx X/Z + s Y/Z + cx`` is the same as
+    imaging the mirrored scene ``X -> -X`` with ``cx -> W - cx`` and the skew ``s`` negated; the focal length
+    stays positive.
+
+    Args:
+        K: (..., 3, 3) or (..., 4, 4).
+        width: image width in pixels.
+        convention: see the module docstring.
+    """
+    check_convention(convention)
+    out = K.clone()
+    edge = width if convention == "monodepth2" else width - 1
+    out[..., 0, 2] = edge - K[..., 0, 2]
+    out[..., 0, 1] = -K[..., 0, 1]
+    return out
+
+
+def mirror_pose(pose: torch.Tensor) -> torch.Tensor:
+    """A camera pose expressed in the mirrored world of a horizontally flipped sequence.
+
+    With ``S = diag(-1, 1, 1, 1)`` mirroring camera coordinates, a pose ``P`` (camera f -> reference
+    coordinates) becomes ``S P S``.
+
+    Args:
+        pose: (..., 4, 4).
+    """
+    sign = torch.tensor([-1.0, 1.0, 1.0, 1.0], dtype=pose.dtype, device=pose.device)
+    return pose * sign[:, None] * sign[None, :]
+
+
+# ------------------------------------------------------------------------------------------------------- images
+
+
+def resize_image(image: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    """Antialiased bilinear resize (``align_corners=False``; a triangle filter widened by the scale factor
+    when downsampling, like PIL's BILINEAR), returning the input unchanged when the size already matches.
+
+    Args:
+        image: (C, H, W) or (N, C, H, W) float.
+
+    Returns:
+        (C, height, width) or (N, C, height, width).
+    """
+    if image.shape[-2:] == (height, width):
+        return image
+    batched = image if image.dim() == 4 else image[None]
+    out = F.interpolate(batched, size=(height, width), mode="bilinear", align_corners=False, antialias=True)
+    return out if image.dim() == 4 else out[0]
+
+
+@dataclass(frozen=True)
+class ColorJitterParams:
+    """One draw of colour-jitter factors, applied in ``order`` (indices into brightness, contrast,
+    saturation, hue), like torchvision's ``ColorJitter`` (monodepth2's augmentation)."""
+
+    brightness: float
+    contrast: float
+    saturation: float
+    hue: float
+    order: tuple[int, ...] = (0, 1, 2, 3)
+
+
+def _uniform(low: float, high: float, generator: torch.Generator | None) -> float:
+    return float(torch.empty(()).uniform_(low, high, generator=generator))
+
+
+def sample_color_jitter(
+    brightness: tuple[float, float] = BRIGHTNESS,
+    contrast: tuple[float, float] = CONTRAST,
+    saturation: tuple[float, float] = SATURATION,
+    hue: tuple[float, float] = HUE,
+    generator: torch.Generator | None = None,
+) -> ColorJitterParams:
+    """Draw jitter factors uniformly from the ranges and a random order of the four operations."""
+    order = tuple(int(i) for i in torch.randperm(4, generator=generator))
+    return ColorJitterParams(
+        brightness=_uniform(*brightness, generator),
+        contrast=_uniform(*contrast, generator),
+        saturation=_uniform(*saturation, generator),
+        hue=_uniform(*hue, generator),
+        order=order,
+    )
+
+
+def apply_color_jitter(image: torch.Tensor, params: ColorJitterParams) -> torch.Tensor:
+    """Jitter RGB images in [0, 1].
+
+    Brightness multiplies; contrast blends with the image's mean grey level (one mean per image); saturation
+    blends with the per-pixel grey level (ITU-R 601 luma, ``0.2989 R + 0.587 G + 0.114 B``); hue rotates the
+    HSV hue by ``hue`` turns. Each step clamps to [0, 1].
+
+    Args:
+        image: (3, H, W) or (N, 3, H, W) float in [0, 1]; with N images each gets the same factors.
+
+    Returns:
+        Same shape and dtype.
+    """
+    operations = (
+        lambda x: TF.adjust_brightness(x, params.brightness),
+        lambda x: TF.adjust_contrast(x, params.contrast),
+        lambda x: TF.adjust_saturation(x, params.saturation),
+        lambda x: TF.adjust_hue(x, params.hue),
+    )
+    for index in params.order:
+        image = operations[index](image)
+    return image
+
+
+@dataclass(frozen=True)
+class ScaleCrop:
+    """Zhou et al.'s augmentation: resize to ``(up_height, up_width)``, then crop ``(height, width)`` at
+    (``top``, ``left``)."""
+
+    up_height: int
+    up_width: int
+    top: int
+    left: int
+    height: int
+    width: int
+
+
+def sample_scale_crop(
+    height: int, width: int, max_extra: float, generator: torch.Generator | None = None
+) -> ScaleCrop:
+    """Draw one factor ``f`` uniform in [1, 1 + max_extra] (same for both axes) and a uniform crop offset.
+
+    The upscaled size is ``round(f * height) x round(f * width)``; the intrinsics follow those actual sizes.
+    """
+    if max_extra < 0:
+        raise ValueError(f"scale_crop must be >= 0, got {max_extra}")
+    factor = 1.0 + _uniform(0.0, max_extra, generator)
+    up_height, up_width = round(height * factor), round(width * factor)
+    top = int(torch.randint(0, up_height - height + 1, (), generator=generator))
+    left = int(torch.randint(0, up_width - width + 1, (), generator=generator))
+    return ScaleCrop(up_height, up_width, top, left, height, width)
+
+
+def apply_scale_crop(image: torch.Tensor, crop: ScaleCrop) -> torch.Tensor:
+    """Resize ``image`` (C, H0, W0) to the upscaled size, then crop: (C, crop.height, crop.width)."""
+    up = resize_image(image, crop.up_height, crop.up_width)
+    return up[..., crop.top : crop.top + crop.height, crop.left : crop.left + crop.width]
+
+
+@dataclass(frozen=True)
+class Augmentation:
+    """The augmentation of one sample; ``Augmentation()`` is none (evaluation)."""
+
+    flip: bool = False
+    jitter: ColorJitterParams | None = None
+    scale_crop: ScaleCrop | None = None
+
+
+def sample_augmentation(
+    height: int,
+    width: int,
+    *,
+    flip: bool,
+    color_jitter: bool,
+    scale_crop: float,
+    flip_probability: float = 0.5,
+    jitter_probability: float = 0.5,
+    generator: torch.Generator | None = None,
+) -> Augmentation:
+    """Draw a sample's augmentation: flip (p = 0.5), then jitter (p = 0.5, then its factors), then scale-crop.
+
+    Args:
+        height, width: training size.
+        flip: allow horizontal flips.
+        color_jitter: allow colour jitter.
+        scale_crop: maximal extra scale of Zhou's scale-crop; 0 disables it.
+    """
+    do_flip = flip and float(torch.rand((), generator=generator)) < flip_probability
+    jitter = None
+    if color_jitter and float(torch.rand((), generator=generator)) < jitter_probability:
+        jitter = sample_color_jitter(generator=generator)
+    crop = sample_scale_crop(height, width, scale_crop, generator) if scale_crop > 0 else None
+    return Augmentation(flip=do_flip, jitter=jitter, scale_crop=crop)

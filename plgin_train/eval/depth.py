@@ -1,0 +1,421 @@
+"""KITTI Eigen depth evaluation with the community protocol's exact constants.
+
+Protocol (REFERENCE.md section 7), per test image:
+
+1. resize the predicted *disparity* to the ground-truth size with bilinear interpolation (``cv2.resize``,
+   pixel centres at half-integers), then ``depth = 1 / disparity``;
+2. keep pixels with ``MIN_DEPTH < gt < MAX_DEPTH`` inside the Garg crop;
+3. median scaling ``ratio = median(gt) / median(pred)`` (monocular models), or a fixed ``scale_factor``
+   (e.g. 5.4 for stereo-trained models); the ratios are reported as their median and the std of
+   ``ratios / median``;
+4. clamp the scaled prediction to ``[MIN_DEPTH, MAX_DEPTH]``;
+5. the seven metrics of :func:`compute_depth_errors`; the reported numbers are the mean over images.
+
+The metrics are computed in float64 (the reference code stays in float32); the difference is below the
+third decimal that tables report.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from plgin_train.data.splits import read_split
+
+MIN_DEPTH = 1e-3
+MAX_DEPTH = 80.0
+#: Garg et al.'s crop as fractions of the ground-truth height and width: rows [top, bottom), cols [left, right).
+GARG_CROP_ROWS = (0.40810811, 0.99189189)
+GARG_CROP_COLS = (0.03594771, 0.96405229)
+#: The reported metrics, in the column order of the papers' tables.
+METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+#: Width of one ramp of :func:`post_process_disparity` as a fraction of the image width.
+POST_PROCESS_RAMP = 0.05
+
+
+def garg_crop_mask(height: int, width: int) -> np.ndarray:
+    """The Garg crop of an ``height x width`` ground-truth map.
+
+    The bounds are the fractions times the size, truncated to int32 as in the community code: for 375 x 1242
+    rows 153..370 and columns 44..1196 are kept.
+
+    Returns:
+        (height, width) bool, True inside the crop.
+    """
+    top, bottom = (np.array(GARG_CROP_ROWS) * height).astype(np.int32)
+    left, right = (np.array(GARG_CROP_COLS) * width).astype(np.int32)
+    mask = np.zeros((height, width), dtype=bool)
+    mask[top:bottom, left:right] = True
+    return mask
+
+
+def compute_depth_errors(gt: np.ndarray, pred: np.ndarray) -> dict[str, float]:
+    """The seven Eigen metrics of matched depths.
+
+    ``abs_rel = mean(|gt - p| / gt)``, ``sq_rel = mean((gt - p)^2 / gt)``, ``rmse = sqrt(mean((gt - p)^2))``,
+    ``rmse_log = sqrt(mean((ln gt - ln p)^2))``, ``a_k = mean(max(gt / p, p / gt) < 1.25^k)``.
+
+    Args:
+        gt: (N,) positive ground-truth depths.
+        pred: (N,) positive predicted depths.
+    """
+    gt = np.asarray(gt, dtype=np.float64)
+    pred = np.asarray(pred, dtype=np.float64)
+    if gt.ndim != 1 or gt.shape != pred.shape or gt.size == 0:
+        raise ValueError(f"gt and pred must be non-empty 1-D arrays of one length, got {gt.shape} and {pred.shape}")
+    thresh = np.maximum(gt / pred, pred / gt)
+    diff = gt - pred
+    return {
+        "abs_rel": float(np.mean(np.abs(diff) / gt)),
+        "sq_rel": float(np.mean(diff**2 / gt)),
+        "rmse": float(np.sqrt(np.mean(diff**2))),
+        "rmse_log": float(np.sqrt(np.mean((np.log(gt) - np.log(pred)) ** 2))),
+        "a1": float(np.mean(thresh < 1.25)),
+        "a2": float(np.mean(thresh < 1.25**2)),
+        "a3": float(np.mean(thresh < 1.25**3)),
+    }
+
+
+def _check_scaling(median_scaling: bool, scale_factor: float) -> None:
+    if median_scaling and scale_factor != 1.0:
+        raise ValueError(f"scale_factor={scale_factor} is only used without median scaling (median_scaling=False)")
+    if not scale_factor > 0:
+        raise ValueError(f"scale_factor must be positive, got {scale_factor}")
+
+
+def evaluate_depth_maps(
+    gt_depths: Sequence[np.ndarray],
+    pred_disps: Sequence[np.ndarray] | np.ndarray,
+    median_scaling: bool = True,
+    scale_factor: float = 1.0,
+    garg_crop: bool = True,
+    min_depth: float = MIN_DEPTH,
+    max_depth: float = MAX_DEPTH,
+) -> dict[str, float]:
+    """Evaluate predicted disparities against sparse ground truth with the Eigen protocol (module docstring).
+
+    Args:
+        gt_depths: N maps (H_i, W_i) in metres, 0 (or anything outside (min_depth, max_depth)) = no point.
+        pred_disps: N disparities (h, w) (or one (N, h, w) array), any positive scale; each is resized to its
+            ground-truth map.
+        median_scaling: per-image median scaling; otherwise every prediction is multiplied by ``scale_factor``.
+        scale_factor: fixed scale, only with ``median_scaling=False``.
+        garg_crop: restrict to the Garg crop.
+
+    Returns:
+        The mean of the seven metrics over images, ``n_images``, ``median_scale`` (the median of the
+        per-image ratios; ``scale_factor`` without median scaling) and ``scale_std`` (std of
+        ``ratios / median_scale``; 0 without median scaling).
+
+    Raises:
+        ValueError: on a length mismatch, a non-2-D map, a NaN/inf or non-positive disparity, or an image
+            without a valid ground-truth pixel; the message names the image index.
+    """
+    _check_scaling(median_scaling, scale_factor)
+    if len(gt_depths) != len(pred_disps):
+        raise ValueError(
+            f"{len(pred_disps)} predicted disparities for {len(gt_depths)} ground-truth depth maps: "
+            "expected one prediction per test image"
+        )
+    if len(gt_depths) == 0:
+        raise ValueError("no images to evaluate")
+    per_image = []
+    ratios = []
+    for index, (gt, disp) in enumerate(zip(gt_depths, pred_disps)):
+        gt = np.asarray(gt)
+        disp = np.asarray(disp)
+        if gt.ndim != 2 or disp.ndim != 2:
+            raise ValueError(
+                f"image {index}: ground truth and disparity must be 2-D maps, got {gt.shape} and {disp.shape}"
+            )
+        if not np.all(np.isfinite(disp)):
+            raise ValueError(f"image {index}: predicted disparity contains NaN or inf")
+        if not np.all(disp > 0):
+            raise ValueError(f"image {index}: predicted disparity has non-positive values (min {disp.min():g})")
+        gt_height, gt_width = gt.shape
+        # cv2.resize works in the array's float type; the reference resizes float32 disparities.
+        disp = disp.astype(np.float64 if disp.dtype == np.float64 else np.float32)
+        pred_depth = 1.0 / cv2.resize(disp, (gt_width, gt_height), interpolation=cv2.INTER_LINEAR).astype(np.float64)
+        mask = (gt > min_depth) & (gt < max_depth)
+        if garg_crop:
+            mask &= garg_crop_mask(gt_height, gt_width)
+        if not mask.any():
+            raise ValueError(f"image {index}: no valid ground-truth pixel (in ({min_depth}, {max_depth}) and the crop)")
+        gt_valid = gt[mask].astype(np.float64)
+        pred_valid = pred_depth[mask]
+        if median_scaling:
+            ratio = np.median(gt_valid) / np.median(pred_valid)
+            ratios.append(ratio)
+        else:
+            ratio = scale_factor
+        pred_valid = np.clip(pred_valid * ratio, min_depth, max_depth)
+        per_image.append(compute_depth_errors(gt_valid, pred_valid))
+    result = {name: float(np.mean([m[name] for m in per_image])) for name in METRIC_NAMES}
+    result["n_images"] = len(per_image)
+    if median_scaling:
+        median_ratio = float(np.median(ratios))
+        result["median_scale"] = median_ratio
+        result["scale_std"] = float(np.std(np.array(ratios) / median_ratio))
+    else:
+        result["median_scale"] = float(scale_factor)
+        result["scale_std"] = 0.0
+    return result
+
+
+def _depth_errors_torch(gt: torch.Tensor, pred: torch.Tensor) -> torch.Tensor:
+    """:func:`compute_depth_errors` on (N,) tensors; returns (7,) in ``METRIC_NAMES`` order."""
+    thresh = torch.maximum(gt / pred, pred / gt)
+    diff = gt - pred
+    return torch.stack(
+        [
+            (diff.abs() / gt).mean(),
+            (diff**2 / gt).mean(),
+            (diff**2).mean().sqrt(),
+            ((gt.log() - pred.log()) ** 2).mean().sqrt(),
+            (thresh < 1.25).to(gt.dtype).mean(),
+            (thresh < 1.25**2).to(gt.dtype).mean(),
+            (thresh < 1.25**3).to(gt.dtype).mean(),
+        ]
+    )
+
+
+def depth_metrics_batch(
+    gt: torch.Tensor,
+    pred_depth: torch.Tensor,
+    median_scaling: bool = True,
+    scale_factor: float = 1.0,
+    garg_crop: bool = True,
+    min_depth: float = MIN_DEPTH,
+    max_depth: float = MAX_DEPTH,
+) -> dict[str, float]:
+    """The Eigen protocol on a batch of tensors, for validation during training.
+
+    Same steps as :func:`evaluate_depth_maps`: the disparity ``1 / pred_depth`` is resized bilinearly
+    (``align_corners=False``, which matches ``cv2.resize``) to the ground-truth size and inverted; the median
+    is the interpolated one (``torch.quantile(x, 0.5)``, like ``np.median``), not ``torch.median``'s lower
+    value. Computed on the inputs' device in their dtype promoted to at least float32.
+
+    Args:
+        gt: (B, 1, H, W) ground-truth depth, 0 = no point (the batch's ``"depth_gt"``).
+        pred_depth: (B, 1, h, w) predicted depth (e.g. ``("depth", 0, 0)``), positive.
+
+    Returns:
+        The batch mean of each metric and ``n_images`` = B, so that callers can accumulate
+        ``sum(metric * n_images) / sum(n_images)``.
+    """
+    _check_scaling(median_scaling, scale_factor)
+    if gt.dim() != 4 or pred_depth.dim() != 4 or gt.shape[1] != 1 or pred_depth.shape[1] != 1:
+        raise ValueError(f"gt and pred_depth must be (B, 1, H, W), got {tuple(gt.shape)} and {tuple(pred_depth.shape)}")
+    if gt.shape[0] != pred_depth.shape[0]:
+        raise ValueError(f"batch sizes differ: gt has {gt.shape[0]} images, pred_depth {pred_depth.shape[0]}")
+    dtype = torch.promote_types(pred_depth.dtype, torch.float32)
+    pred_depth = pred_depth.detach().to(dtype)
+    gt = gt.detach().to(device=pred_depth.device, dtype=dtype)
+    bad = ~(torch.isfinite(pred_depth) & (pred_depth > 0)).flatten(1).all(dim=1)
+    if bad.any():
+        index = int(bad.nonzero()[0, 0])
+        raise ValueError(f"image {index}: predicted depth contains NaN, inf or non-positive values")
+    height, width = gt.shape[-2:]
+    disp = F.interpolate(1.0 / pred_depth, size=(height, width), mode="bilinear", align_corners=False)
+    depth = 1.0 / disp
+    mask = (gt > min_depth) & (gt < max_depth)
+    if garg_crop:
+        mask &= torch.from_numpy(garg_crop_mask(height, width)).to(mask.device)
+    errors = []
+    for index in range(gt.shape[0]):
+        gt_valid = gt[index, 0][mask[index, 0]]
+        if gt_valid.numel() == 0:
+            raise ValueError(f"image {index}: no valid ground-truth pixel (in ({min_depth}, {max_depth}) and the crop)")
+        pred_valid = depth[index, 0][mask[index, 0]]
+        ratio = torch.quantile(gt_valid, 0.5) / torch.quantile(pred_valid, 0.5) if median_scaling else scale_factor
+        errors.append(_depth_errors_torch(gt_valid, (pred_valid * ratio).clamp(min_depth, max_depth)))
+    means = torch.stack(errors).mean(dim=0).tolist()
+    result = dict(zip(METRIC_NAMES, means))
+    result["n_images"] = int(gt.shape[0])
+    return result
+
+
+def post_process_disparity(
+    disp: np.ndarray | torch.Tensor, disp_flipped: np.ndarray | torch.Tensor
+) -> np.ndarray | torch.Tensor:
+    """Merge a prediction with the prediction of the horizontally flipped image (monodepth2-style).
+
+    With ``x = linspace(0, 1, W)`` over the columns, ``l_mask = 1 - clip(20 (x - 0.05), 0, 1)`` (1 on the left
+    5 %, ramping to 0 at 10 %) and ``r_mask = l_mask`` mirrored; with ``r_disp`` the flipped prediction flipped
+    back and ``mean = (disp + r_disp) / 2``::
+
+        result = r_mask * disp + l_mask * r_disp + (1 - l_mask - r_mask) * mean
+
+    so the left 5 % comes from the flipped prediction, the right 5 % from the plain one and the middle is the
+    average. Why: disparity networks trained on stereo-like warps show a border artefact on one side of the
+    image; the flipped prediction has it on the other side.
+
+    Args:
+        disp: (..., H, W) prediction of the image.
+        disp_flipped: (..., H, W) prediction of the mirrored image, as predicted (still mirrored).
+
+    Returns:
+        (..., H, W), the same array type as the inputs.
+    """
+    if tuple(disp.shape) != tuple(disp_flipped.shape):
+        raise ValueError(f"disp {tuple(disp.shape)} and disp_flipped {tuple(disp_flipped.shape)} differ in shape")
+    width = disp.shape[-1]
+    ramp_slope = 1.0 / POST_PROCESS_RAMP
+    if isinstance(disp, torch.Tensor):
+        r_disp = torch.flip(disp_flipped, dims=[-1])
+        x = torch.linspace(0.0, 1.0, width, dtype=disp.dtype, device=disp.device)
+        l_mask = 1.0 - (ramp_slope * (x - POST_PROCESS_RAMP)).clamp(0.0, 1.0)
+        r_mask = torch.flip(l_mask, dims=[-1])
+    else:
+        r_disp = np.asarray(disp_flipped)[..., ::-1]
+        x = np.linspace(0.0, 1.0, width)
+        l_mask = 1.0 - np.clip(ramp_slope * (x - POST_PROCESS_RAMP), 0.0, 1.0)
+        r_mask = l_mask[::-1]
+    mean = 0.5 * (disp + r_disp)
+    return r_mask * disp + l_mask * r_disp + (1.0 - l_mask - r_mask) * mean
+
+
+def format_depth_row(metrics: dict[str, float]) -> str:
+    """A header and a row of the seven metrics in the tables' column order, 3 decimals."""
+    missing = [name for name in METRIC_NAMES if name not in metrics]
+    if missing:
+        raise KeyError(f"metrics lack {', '.join(missing)} (expected {', '.join(METRIC_NAMES)})")
+    header = " | ".join(f"{name:>8}" for name in METRIC_NAMES)
+    row = " | ".join(f"{metrics[name]:8.3f}" for name in METRIC_NAMES)
+    return f"{header}\n{row}"
+
+
+class PredictorUnavailable(RuntimeError):
+    """``plgin_train.eval.predict`` (checkpoint inference) is missing or lacks the requested function."""
+
+
+def checkpoint_predictor(name: str) -> Callable:
+    """Import ``plgin_train.eval.predict.<name>`` lazily, so that evaluating saved predictions needs no model code.
+
+    Raises:
+        PredictorUnavailable: when the module or the function does not exist.
+    """
+    module_name = "plgin_train.eval.predict"
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name != module_name:
+            raise
+        raise PredictorUnavailable(
+            f"checkpoint evaluation is not available yet ({module_name} does not exist); "
+            "evaluate saved predictions instead (--pred_disps / --pred_poses)"
+        ) from None
+    function = getattr(module, name, None)
+    if function is None:
+        raise PredictorUnavailable(f"checkpoint evaluation is not available yet: {module_name} has no '{name}'")
+    return function
+
+
+def resolve_device(device: str) -> str:
+    """``auto`` -> ``cuda`` when available, else ``cpu``; other names are returned unchanged."""
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    return device
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Arguments of ``scripts/evaluate_depth.py``."""
+    parser = argparse.ArgumentParser(description="Evaluate depth predictions on a KITTI split (Eigen protocol).")
+    parser.add_argument("--data_path", type=Path, help="KITTI raw root (needed for --checkpoint and GT export)")
+    parser.add_argument("--split", default="eigen", help="split name under splits/ or a split folder")
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--checkpoint", help="run folder or checkpoint file to predict with")
+    source.add_argument("--pred_disps", type=Path, help=".npy (N, h, w) disparities, one per test line")
+    parser.add_argument("--gt", type=Path, help="ground-truth .npz (default: the export location of the split)")
+    parser.add_argument("--depth_source", choices=("lidar_x", "camera_z"), default="lidar_x",
+                        help="GT depth when exporting on the fly; lidar_x reproduces published numbers")
+    parser.add_argument("--rounding", choices=("monodepth2", "round"), default="monodepth2",
+                        help="GT pixel rounding when exporting on the fly")
+    parser.add_argument("--json", type=Path, help="write the metrics to this JSON file")
+    parser.add_argument("--post_process", action="store_true", help="average with flipped predictions (--checkpoint)")
+    parser.add_argument("--save_pred", type=Path, help="save the evaluated disparities to this .npy")
+    parser.add_argument("--no_median_scaling", action="store_true", help="use --scale_factor instead of medians")
+    parser.add_argument("--scale_factor", type=float, default=1.0, help="fixed scale with --no_median_scaling")
+    parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    parser.add_argument("--batch_size", type=int, default=16)
+    return parser
+
+
+def run_depth_evaluation(args: argparse.Namespace) -> dict:
+    """Load or export the ground truth, obtain the disparities, evaluate; returns the JSON payload."""
+    from plgin_train.eval.gt_export import default_gt_path, export_gt_depths, load_gt_depths
+
+    if args.post_process and args.checkpoint is None:
+        raise ValueError("--post_process needs --checkpoint (it predicts on flipped images)")
+    if args.scale_factor != 1.0 and not args.no_median_scaling:
+        raise ValueError("--scale_factor is only used with --no_median_scaling")
+    n_lines = len(read_split(args.split, "test"))
+    gt_path = args.gt if args.gt is not None else default_gt_path(args.split, args.depth_source, args.rounding)
+    if not gt_path.is_file():
+        if args.data_path is None:
+            raise ValueError(f"ground truth {gt_path} does not exist; pass --data_path to export it")
+        print(f"ground truth {gt_path} not found: exporting it from {args.data_path} "
+              f"(depth_source={args.depth_source}, rounding={args.rounding})")
+        export_gt_depths(args.data_path, args.split, gt_path, args.depth_source, args.rounding)
+    gt_depths = load_gt_depths(gt_path)
+    if len(gt_depths) != n_lines:
+        raise ValueError(f"{gt_path} holds {len(gt_depths)} maps but split '{args.split}' has {n_lines} test lines")
+
+    if args.checkpoint is not None:
+        if args.data_path is None:
+            raise ValueError("--checkpoint needs --data_path (the test images)")
+        predict_disparities = checkpoint_predictor("predict_disparities")
+        disps = predict_disparities(
+            args.checkpoint, args.data_path, args.split, resolve_device(args.device), args.batch_size,
+            args.post_process,
+        )
+    else:
+        if not args.pred_disps.is_file():
+            raise FileNotFoundError(f"--pred_disps file not found: {args.pred_disps}")
+        disps = np.load(args.pred_disps, allow_pickle=False)
+        if disps.ndim != 3:
+            raise ValueError(f"{args.pred_disps}: expected (N, h, w) disparities, got shape {disps.shape}")
+    if args.save_pred is not None:
+        args.save_pred.parent.mkdir(parents=True, exist_ok=True)
+        np.save(args.save_pred, np.asarray(disps, dtype=np.float32))
+
+    metrics = evaluate_depth_maps(
+        gt_depths, disps, median_scaling=not args.no_median_scaling, scale_factor=args.scale_factor
+    )
+    return {
+        "metrics": metrics,
+        "split": str(args.split),
+        "gt": str(gt_path),
+        "prediction": str(args.checkpoint if args.checkpoint is not None else args.pred_disps),
+        "median_scaling": not args.no_median_scaling,
+        "post_process": bool(args.post_process),
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> dict:
+    """``scripts/evaluate_depth.py``: print the table row, optionally write JSON; returns the JSON payload.
+
+    Input errors exit with their message (``SystemExit``) instead of a traceback.
+    """
+    args = build_parser().parse_args(argv)
+    try:
+        result = run_depth_evaluation(args)
+    except (ValueError, FileNotFoundError, KeyError, PredictorUnavailable) as exc:
+        raise SystemExit(f"error: {exc}") from exc
+    metrics = result["metrics"]
+    print(format_depth_row(metrics))
+    if result["median_scaling"]:
+        print(f"median scaling ratios: median {metrics['median_scale']:.3f}, std {metrics['scale_std']:.3f}")
+    print(f"{metrics['n_images']} images")
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=2) + "\n")
+    return result

@@ -1,0 +1,185 @@
+"""KITTI odometry pose evaluation: absolute trajectory error (ATE) over overlapping 5-frame snippets.
+
+Conventions. ``poses/NN.txt`` gives ``P_t``, the pose of camera 0 at frame ``t`` in the coordinates of camera 0
+at frame 0 (it maps points of frame ``t`` into frame 0). The *relative pose* of step ``t`` is
+``rel_t = inv(P_t) @ P_{t+1}``: the pose of frame ``t + 1`` in frame ``t``'s coordinates, i.e. the transform
+mapping points of frame ``t + 1`` into frame ``t`` (``("T", 1, 0)`` in :mod:`plgin_train.schema` naming with
+target ``t`` and source ``t + 1``; a network's ``("T", 0, 1)`` must be inverted first).
+
+Chaining. Within a snippet the poses in the first frame's coordinates are ``Q_0 = I``,
+``Q_{k+1} = Q_k @ rel_{i+k}`` (right-multiplication, since ``inv(P_i) P_{i+k+1} = inv(P_i) P_{i+k} rel_{i+k}``);
+left-multiplying, as monodepth2 has been questioned for (REFERENCE.md section 7, issue #143), gives other
+positions as soon as rotations and translations do not commute.
+
+ATE of one snippet (Zhou et al.): ``pred += gt[0] - pred[0]``; ``s = sum(gt * pred) / sum(pred^2)``;
+``ATE = sqrt(sum ||s pred - gt||^2) / L`` with ``L`` the snippet length (RMSE / sqrt(L), the published
+definition). Reported: mean and (population) std over the snippets starting at every frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from plgin_train.data.calib import read_odometry_poses
+from plgin_train.eval.depth import PredictorUnavailable, checkpoint_predictor, resolve_device
+
+SNIPPET_LENGTH = 5
+
+
+def _sequence_name(sequence: str | int) -> str:
+    try:
+        return f"{int(sequence):02d}"
+    except ValueError:
+        raise ValueError(f"sequence must be a number such as 09, got {sequence!r}") from None
+
+
+def load_gt_poses(data_path: str | Path, sequence: str | int) -> np.ndarray:
+    """(N, 4, 4) ground-truth poses of ``<data_path>/poses/<NN>.txt``."""
+    return read_odometry_poses(Path(data_path) / "poses" / f"{_sequence_name(sequence)}.txt")
+
+
+def _check_transforms(name: str, transforms: np.ndarray) -> np.ndarray:
+    transforms = np.asarray(transforms, dtype=np.float64)
+    if transforms.ndim != 3 or transforms.shape[1:] != (4, 4):
+        raise ValueError(f"{name} must be (N, 4, 4) transforms, got shape {transforms.shape}")
+    if not np.all(np.isfinite(transforms)):
+        raise ValueError(f"{name} contains NaN or inf")
+    return transforms
+
+
+def relative_poses(poses: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) absolute poses -> (N - 1, 4, 4) ``inv(P_t) @ P_{t+1}`` (frame t+1 in frame t's coordinates)."""
+    poses = _check_transforms("poses", poses)
+    return np.linalg.inv(poses[:-1]) @ poses[1:]
+
+
+def snippet_positions(relatives: np.ndarray) -> np.ndarray:
+    """Positions of a snippet's frames in its first frame's coordinates by right-multiplying the steps.
+
+    Args:
+        relatives: (L - 1, 4, 4) relative poses ``rel_k`` (frame k+1 in frame k), e.g. (4, 4, 4) for L = 5.
+
+    Returns:
+        (L, 3): ``Q_0 = I``, ``Q_{k+1} = Q_k @ rel_k``; row k is the translation of ``Q_k``.
+    """
+    relatives = _check_transforms("relatives", relatives)
+    pose = np.eye(4)
+    positions = [pose[:3, 3].copy()]
+    for relative in relatives:
+        pose = pose @ relative
+        positions.append(pose[:3, 3].copy())
+    return np.stack(positions)
+
+
+def compute_ate(gt_xyz: np.ndarray, pred_xyz: np.ndarray) -> float:
+    """ATE of one snippet after aligning the first position and the least-squares scale (module docstring).
+
+    Args:
+        gt_xyz: (L, 3) ground-truth positions.
+        pred_xyz: (L, 3) predicted positions.
+
+    A prediction of no motion at all leaves the scale undefined; every scale then gives the same error
+    ``sqrt(sum ||gt - gt[0]||^2) / L``, which is returned.
+    """
+    gt_xyz = np.asarray(gt_xyz, dtype=np.float64)
+    pred_xyz = np.asarray(pred_xyz, dtype=np.float64)
+    if gt_xyz.ndim != 2 or gt_xyz.shape[1] != 3 or gt_xyz.shape != pred_xyz.shape:
+        raise ValueError(f"gt_xyz and pred_xyz must both be (L, 3), got {gt_xyz.shape} and {pred_xyz.shape}")
+    pred_xyz = pred_xyz + (gt_xyz[0] - pred_xyz[0])
+    norm = np.sum(pred_xyz**2)
+    scale = np.sum(gt_xyz * pred_xyz) / norm if norm > 0 else 1.0
+    return float(np.sqrt(np.sum((scale * pred_xyz - gt_xyz) ** 2)) / len(gt_xyz))
+
+
+def evaluate_pose(
+    gt_poses: np.ndarray, pred_relatives: np.ndarray, snippet_length: int = SNIPPET_LENGTH
+) -> dict[str, float]:
+    """ATE over every snippet of ``snippet_length`` frames (overlapping, one starting at each frame).
+
+    Args:
+        gt_poses: (N, 4, 4) absolute ground-truth poses.
+        pred_relatives: (N - 1, 4, 4) predicted relative poses in the ``inv(P_t) @ P_{t+1}`` convention.
+        snippet_length: frames per snippet.
+
+    Returns:
+        ``ate_mean``, ``ate_std`` and ``n_snippets`` (= N - snippet_length + 1).
+    """
+    gt_poses = _check_transforms("gt_poses", gt_poses)
+    pred_relatives = _check_transforms("pred_relatives", pred_relatives)
+    if snippet_length < 2:
+        raise ValueError(f"snippet_length must be at least 2, got {snippet_length}")
+    if len(pred_relatives) != len(gt_poses) - 1:
+        raise ValueError(
+            f"{len(pred_relatives)} predicted relative poses for {len(gt_poses)} ground-truth frames: "
+            f"expected {len(gt_poses) - 1} (one per consecutive pair)"
+        )
+    if len(gt_poses) < snippet_length:
+        raise ValueError(f"{len(gt_poses)} frames are fewer than one snippet of {snippet_length}")
+    gt_relatives = relative_poses(gt_poses)
+    steps = snippet_length - 1
+    errors = np.array(
+        [
+            compute_ate(
+                snippet_positions(gt_relatives[start : start + steps]),
+                snippet_positions(pred_relatives[start : start + steps]),
+            )
+            for start in range(len(gt_poses) - snippet_length + 1)
+        ]
+    )
+    return {"ate_mean": float(errors.mean()), "ate_std": float(errors.std()), "n_snippets": int(len(errors))}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Arguments of ``scripts/evaluate_pose.py``."""
+    parser = argparse.ArgumentParser(description="Evaluate ego-motion on a KITTI odometry sequence (5-frame ATE).")
+    parser.add_argument("--data_path", type=Path, required=True, help="KITTI odometry root (poses/, sequences/)")
+    parser.add_argument("--sequence", default="09", help="sequence number, e.g. 09 or 10")
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--checkpoint", help="run folder or checkpoint file to predict with")
+    source.add_argument("--pred_poses", type=Path, help=".npy (N-1, 4, 4) relative poses inv(P_t) @ P_t+1")
+    parser.add_argument("--json", type=Path, help="write the result to this JSON file")
+    parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    return parser
+
+
+def run_pose_evaluation(args: argparse.Namespace) -> dict:
+    """Load GT, obtain the relative poses, evaluate; returns the JSON payload."""
+    gt_poses = load_gt_poses(args.data_path, args.sequence)
+    if args.checkpoint is not None:
+        predict_relative_poses = checkpoint_predictor("predict_relative_poses")
+        pred = predict_relative_poses(args.checkpoint, args.data_path, args.sequence, resolve_device(args.device))
+    else:
+        if not args.pred_poses.is_file():
+            raise FileNotFoundError(f"--pred_poses file not found: {args.pred_poses}")
+        pred = np.load(args.pred_poses, allow_pickle=False)
+    return {
+        "metrics": evaluate_pose(gt_poses, pred),
+        "sequence": _sequence_name(args.sequence),
+        "prediction": str(args.checkpoint if args.checkpoint is not None else args.pred_poses),
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> dict:
+    """``scripts/evaluate_pose.py``: print ATE mean and std, optionally write JSON; returns the JSON payload.
+
+    Input errors exit with their message (``SystemExit``) instead of a traceback.
+    """
+    args = build_parser().parse_args(argv)
+    try:
+        result = run_pose_evaluation(args)
+    except (ValueError, FileNotFoundError, PredictorUnavailable) as exc:
+        raise SystemExit(f"error: {exc}") from exc
+    metrics = result["metrics"]
+    print(
+        f"sequence {result['sequence']}: ATE {metrics['ate_mean']:.4f} +- {metrics['ate_std']:.4f} m "
+        f"over {metrics['n_snippets']} snippets of {SNIPPET_LENGTH} frames"
+    )
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=2) + "\n")
+    return result

@@ -1,0 +1,167 @@
+"""PLG-IN's Wasserstein consistency loss (WCL): Sinkhorn distance between point clouds of two views.
+
+For the target frame A = 0 and each source frame B = f (Hirose et al. 2020, eq. (1)-(2))::
+
+    Q_A^A = D_A K^-1 [u, v, 1]^T            Q_B^B likewise from D_B
+    Q_A^B = T_{B->A} Q_B^B  (("T", f, 0))   Q_B^A = T_{A->B} Q_A^A  (("T", 0, f))
+    L_wass = W~^2(Q_A^A, Q_A^B) + W~^2(Q_B^B, Q_B^A)
+
+with ``W~^2`` the Sinkhorn cost of ``plgin_train.losses.wasserstein``. The clouds are subsampled on a regular
+pixel grid (supplementary "Sparse Sampling"): every ``n_c``-th row and ``n_r``-th column, starting at random
+offsets redrawn at every call, so that all pixels are covered over training; one grid per call and scale,
+shared by both depth maps and all sources. ``n_c = n_r = 1`` uses every pixel.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+from torch import Tensor
+
+from plgin_train.geometry.camera import backproject, transform_points
+from plgin_train.losses.build import LOSSES, Loss
+from plgin_train.losses.photometric import fetch
+from plgin_train.losses.wasserstein import GRAD_MODES, sinkhorn_cost
+from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
+
+
+def draw_grid_offsets(n_c: int, n_r: int, height: int, width: int) -> tuple[int, int]:
+    """Random grid offsets from torch's global (CPU) generator, so a seeded trainer reproduces them.
+
+    Args:
+        n_c: vertical interval (rows).
+        n_r: horizontal interval (columns).
+        height: image height; offsets are also kept below it so that a coarse scale keeps at least one row.
+        width: image width, likewise for columns.
+
+    Returns:
+        ``(m_c, m_r)`` with ``0 <= m_c < min(n_c, height)`` and ``0 <= m_r < min(n_r, width)``.
+    """
+    m_c = int(torch.randint(min(n_c, height), (1,)))
+    m_r = int(torch.randint(min(n_r, width), (1,)))
+    return m_c, m_r
+
+
+def sample_grid(image: Tensor, n_c: int, n_r: int, m_c: int, m_r: int) -> Tensor:
+    """Values on the sparse pixel grid: rows ``m_c, m_c + n_c, ...`` and columns ``m_r, m_r + n_r, ...``.
+
+    Args:
+        image: (B, C, H, W) per-pixel values (here back-projected points, C = 3).
+        n_c: vertical interval.
+        n_r: horizontal interval.
+        m_c: row offset, ``0 <= m_c < min(n_c, H)``.
+        m_r: column offset, ``0 <= m_r < min(n_r, W)``.
+
+    Returns:
+        (B, C, N) the sampled values in row-major order, ``N = ceil((H - m_c) / n_c) * ceil((W - m_r) / n_r)``.
+    """
+    if image.dim() != 4:
+        raise ValueError(f"sample_grid: image must have shape (B, C, H, W), got {tuple(image.shape)}")
+    height, width = image.shape[-2:]
+    if not (0 <= m_c < min(n_c, height) and 0 <= m_r < min(n_r, width)):
+        raise ValueError(
+            f"sample_grid: offsets (m_c, m_r) = ({m_c}, {m_r}) must satisfy 0 <= m_c < min(n_c, H) = "
+            f"{min(n_c, height)} and 0 <= m_r < min(n_r, W) = {min(n_r, width)}"
+        )
+    return image[:, :, m_c::n_c, m_r::n_r].flatten(2)
+
+
+def check_frame_ids(frame_ids: Sequence[int], owner: str) -> tuple[int, ...]:
+    """The source frame ids (every id but 0), or a ValueError if 0 or all sources are missing."""
+    frame_ids = tuple(frame_ids)
+    if 0 not in frame_ids:
+        raise ValueError(f"{owner}: frame_ids must contain the target frame 0, got {list(frame_ids)}")
+    sources = tuple(f for f in frame_ids if f != 0)
+    if not sources:
+        raise ValueError(f"{owner}: frame_ids needs at least one source frame besides 0, got {list(frame_ids)}")
+    return sources
+
+
+def check_grid(n_c: int, n_r: int, owner: str) -> None:
+    """A ValueError unless both grid intervals are positive."""
+    if n_c < 1 or n_r < 1:
+        raise ValueError(f"{owner}: grid intervals n_c and n_r must be >= 1, got n_c={n_c}, n_r={n_r}")
+
+
+@LOSSES.register("wcl")
+class WassersteinConsistencyLoss(Loss):
+    """``weight * mean_s sum_f mean_b L_wass``: eq. (2) per source and scale, averaged over the batch,
+    summed over the sources, averaged over the chosen depth scales.
+
+    The paper evaluates WCL on the finest depth only; ``scales`` is this loss's own choice of depth scales
+    (not the model's scales, which the framework does not inject here), and a mean rather than a sum keeps
+    ``weight`` comparable to the paper's lambda_w whatever the number of scales.
+
+    Args:
+        weight: lambda_w (paper: 7.0 Zhou et al., 2.0 vid2depth, 3.0 Gordon et al., 0.5 monodepth2).
+        eps: Sinkhorn regularisation in m^2 (paper: 1e-3).
+        n_iters: Sinkhorn iterations (paper: 100).
+        n_c: vertical grid interval in rows (paper: 16).
+        n_r: horizontal grid interval in columns (paper: 4); 8 x 104 = 832 points at 128 x 416.
+        scales: depth scales ``s`` to evaluate, each with ``("inv_K", s)``; default the finest.
+        grad: "unrolled" (the paper's back-propagation through the iterations) or "envelope".
+        frame_ids: frame ids of the batch; 0 is the target A, every other id a source B.
+    """
+
+    needs = frozenset({DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS})
+
+    def __init__(
+        self,
+        *,
+        weight: float = 0.5,
+        eps: float = 1e-3,
+        n_iters: int = 100,
+        n_c: int = 16,
+        n_r: int = 4,
+        scales: Sequence[int] = (0,),
+        grad: str = "unrolled",
+        frame_ids: Sequence[int] = (0, -1, 1),
+    ) -> None:
+        super().__init__()
+        if grad not in GRAD_MODES:
+            raise ValueError(f"wcl: grad must be one of {', '.join(GRAD_MODES)}, got '{grad}'")
+        if not eps > 0:
+            raise ValueError(f"wcl: eps must be positive, got {eps}")
+        if n_iters < 1:
+            raise ValueError(f"wcl: n_iters must be at least 1, got {n_iters}")
+        check_grid(n_c, n_r, "wcl")
+        self.scales = tuple(scales)
+        if not self.scales or any(s < 0 for s in self.scales):
+            raise ValueError(f"wcl: scales must be a non-empty list of scales >= 0, got {list(self.scales)}")
+        self.sources = check_frame_ids(frame_ids, "wcl")
+        self.weight = weight
+        self.eps = eps
+        self.n_iters = n_iters
+        self.n_c = n_c
+        self.n_r = n_r
+        self.grad = grad
+
+    def forward(self, batch: dict, outputs: dict) -> dict[str, Tensor]:
+        """Returns ``{"wcl": weighted loss}``; reads ``("depth", f, s)``, ``("T", 0, f)``, ``("T", f, 0)``
+        and ``("inv_K", s)``."""
+        per_scale = []
+        for s in self.scales:
+            inv_K = fetch(batch, ("inv_K", s), "batch", "wcl")
+            depth_a = fetch(outputs, ("depth", 0, s), "outputs", "wcl")
+            height, width = depth_a.shape[-2:]
+            m_c, m_r = draw_grid_offsets(self.n_c, self.n_r, height, width)
+            q_aa = sample_grid(backproject(depth_a, inv_K), self.n_c, self.n_r, m_c, m_r)
+            firsts, seconds = [], []
+            for f in self.sources:
+                depth_b = fetch(outputs, ("depth", f, s), "outputs", "wcl")
+                q_bb = sample_grid(backproject(depth_b, inv_K), self.n_c, self.n_r, m_c, m_r)
+                q_ab = transform_points(fetch(outputs, ("T", f, 0), "outputs", "wcl"), q_bb)
+                q_ba = transform_points(fetch(outputs, ("T", 0, f), "outputs", "wcl"), q_aa)
+                firsts += [q_aa, q_bb]
+                seconds += [q_ab, q_ba]
+            # All pairs of one scale have the same size, so one batched Sinkhorn call solves them together.
+            cost = sinkhorn_cost(
+                torch.cat(firsts).transpose(1, 2),
+                torch.cat(seconds).transpose(1, 2),
+                eps=self.eps,
+                n_iters=self.n_iters,
+                grad=self.grad,
+            )
+            per_scale.append(cost.sum() / depth_a.shape[0])
+        return {"wcl": self.weight * torch.stack(per_scale).mean()}

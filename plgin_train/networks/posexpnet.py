@@ -1,0 +1,217 @@
+"""PoseExpNet of Zhou et al. 2017 (SfMLearner): ego-motion of N - 1 sources and explainability masks.
+
+Architecture (every convolution but the prediction heads is followed by ReLU; no batch norm):
+
+* Input: ``concat(target, sources...)``, 3N channels, sources in the order of ``frame_ids`` without 0,
+  normalised as ``(x - 0.5) / 0.5``.
+* Trunk: ``conv1..conv5``, stride 2, channels 16, 32, 64, 128, 256, kernels 7, 5, 3, 3, 3 ("same" padding).
+* Pose branch: ``conv6``, ``conv7`` (256 channels, 3x3, stride 2), then a 1x1 convolution to ``6 (N - 1)``
+  channels, spatial mean, times 0.01. Each 6-vector is ``(tx, ty, tz, rx, ry, rz)``, converted with Euler
+  angles ``R = Rx Ry Rz`` into the transform mapping target-camera points into that source's camera.
+* Explainability branch (``explainability=True``): ``upconv5..upconv1`` from ``conv5``, transposed
+  convolutions with stride 2 and channels 256, 128, 64, 32, 16; kernels 3, 3, 3, 5, 7 mirror the trunk's,
+  padding ``(k - 1) / 2`` and output padding 1 so each exactly doubles; each output is cropped (top-left) to
+  the size of the trunk feature one level up (the input for ``upconv1``). Mask heads after ``upconv4..upconv1``
+  (1/8, 1/4, 1/2, 1 of the input): 3x3 convolution to ``N - 1`` channels and a sigmoid, one channel per
+  source. This is the PyTorch port's head; the TF original predicts 2 classes per source with a softmax,
+  which is the same family of functions (a 2-class softmax is a sigmoid of the logit difference).
+
+Weights are Xavier-uniform, biases zero (as in the PyTorch port).
+
+The number of frames is derived from ``frame_ids`` (``N = len(frame_ids)``) rather than given separately, so
+the network and the data can never disagree; use ``frame_ids = (0, -2, -1, 1, 2)`` for the 5-frame pose
+experiments.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+from torch import nn
+
+from plgin_train.geometry.pose import euler_pose_vec_to_transform
+from plgin_train.networks.build import NETWORKS, PoseNet
+
+TRUNK_CHANNELS = (16, 32, 64, 128, 256)
+TRUNK_KERNELS = (7, 5, 3, 3, 3)
+POSE_CHANNELS = (256, 256)
+#: Output channels and kernels of upconv5 .. upconv1.
+UPCONV_CHANNELS = (256, 128, 64, 32, 16)
+UPCONV_KERNELS = (3, 3, 3, 5, 7)
+#: Zhou et al. scale the raw pose outputs down so that training starts near the identity motion.
+POSE_SCALE = 0.01
+MASK_SCALES = (0, 1, 2, 3)
+
+
+def _conv_relu(in_channels: int, out_channels: int, kernel: int, stride: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(in_channels, out_channels, kernel, stride=stride, padding=(kernel - 1) // 2),
+        nn.ReLU(inplace=True),
+    )
+
+
+def _upconv_relu(in_channels: int, out_channels: int, kernel: int) -> nn.Sequential:
+    """Stride-2 transposed convolution whose output is exactly twice its input size, then ReLU."""
+    return nn.Sequential(
+        nn.ConvTranspose2d(
+            in_channels, out_channels, kernel, stride=2, padding=(kernel - 1) // 2, output_padding=1
+        ),
+        nn.ReLU(inplace=True),
+    )
+
+
+def _validate_frame_ids(frame_ids: Sequence[int]) -> tuple[int, ...]:
+    ids = tuple(frame_ids)
+    if not all(isinstance(f, int) and not isinstance(f, bool) for f in ids):
+        raise ValueError(f"posexpnet: frame_ids must be integers, got {ids}")
+    if 0 not in ids:
+        raise ValueError(f"posexpnet: frame_ids must contain the target frame 0, got {ids}")
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"posexpnet: frame_ids must not repeat an id, got {ids}")
+    if len(ids) < 2:
+        raise ValueError(f"posexpnet: frame_ids needs at least one source besides 0, got {ids}")
+    return ids
+
+
+@NETWORKS.register("posexpnet")
+class PoseExpNet(PoseNet):
+    """Zhou et al.'s pose and explainability network (see the module docstring for the layer list).
+
+    Args:
+        explainability: build the explainability branch and return ``("exp_mask", f, s)`` masks.
+        frame_ids: injected by the framework: 0 (target) and the source offsets; ``N = len(frame_ids)``.
+
+    Attributes:
+        frame_ids: the ids it was built for; ``source_ids`` the same without 0 (the input channel order).
+        num_input_frames: ``N``, the frames of one forward pass (the model's check for pairwise networks).
+        has_explainability: whether masks are predicted.
+    """
+
+    def __init__(self, *, explainability: bool = True, frame_ids: Sequence[int] = (0, -1, 1)) -> None:
+        super().__init__()
+        self.frame_ids = _validate_frame_ids(frame_ids)
+        self.source_ids = tuple(f for f in self.frame_ids if f != 0)
+        self.num_input_frames = len(self.frame_ids)
+        self.has_explainability = bool(explainability)
+        num_sources = len(self.source_ids)
+
+        self.trunk = nn.ModuleList()
+        in_channels = 3 * self.num_input_frames
+        for channels, kernel in zip(TRUNK_CHANNELS, TRUNK_KERNELS):
+            self.trunk.append(_conv_relu(in_channels, channels, kernel, 2))
+            in_channels = channels
+
+        self.pose_convs = nn.Sequential(
+            *(_conv_relu(c_in, c_out, 3, 2) for c_in, c_out in zip((in_channels,) + POSE_CHANNELS, POSE_CHANNELS))
+        )
+        self.pose_pred = nn.Conv2d(POSE_CHANNELS[-1], 6 * num_sources, 1)
+
+        self.upconvs = nn.ModuleList()
+        self.mask_heads = nn.ModuleList()
+        if self.has_explainability:
+            for j, (channels, kernel) in enumerate(zip(UPCONV_CHANNELS, UPCONV_KERNELS)):
+                self.upconvs.append(_upconv_relu(in_channels, channels, kernel))
+                if j >= 1:
+                    self.mask_heads.append(nn.Conv2d(channels, num_sources, 3, padding=1))
+                in_channels = channels
+
+        for module in self.modules():
+            if isinstance(module, (nn.Conv2d, nn.ConvTranspose2d)):
+                nn.init.xavier_uniform_(module.weight)
+                if module.bias is not None:
+                    nn.init.zeros_(module.bias)
+
+    def _trunk(self, frames: dict[int, torch.Tensor]) -> tuple[list[torch.Tensor], tuple[int, int]]:
+        """Trunk features ``conv1..conv5`` of ``concat(target, sources)`` and the input size ``(H, W)``."""
+        for f in self.frame_ids:
+            if f not in frames:
+                raise KeyError(f"posexpnet: frames has no image for frame id {f} (has {sorted(frames)})")
+        images = [frames[0]] + [frames[f] for f in self.source_ids]
+        shape = images[0].shape
+        for f, image in zip((0,) + self.source_ids, images):
+            if image.dim() != 4 or image.shape[1] != 3 or image.shape != shape:
+                raise ValueError(
+                    f"posexpnet: frames[{f}] must be (B, 3, H, W) like frames[0] {tuple(shape)}, "
+                    f"got {tuple(image.shape)}"
+                )
+        x = (torch.cat(images, dim=1) - 0.5) / 0.5
+        features: list[torch.Tensor] = []
+        for conv in self.trunk:
+            x = conv(x)
+            features.append(x)
+        return features, (shape[-2], shape[-1])
+
+    def _transforms(self, conv5: torch.Tensor) -> torch.Tensor:
+        """Target-to-source transforms (B, N - 1, 4, 4) from ``conv5: (B, 256, h, w)``."""
+        vec = self.pose_pred(self.pose_convs(conv5)).mean(dim=(2, 3)) * POSE_SCALE
+        return euler_pose_vec_to_transform(vec.view(vec.shape[0], len(self.source_ids), 6))
+
+    def forward(
+        self, frames: dict[int, torch.Tensor], frame_ids: Sequence[int]
+    ) -> dict[tuple[str, int, int], torch.Tensor]:
+        """Predict ego-motion (and explainability masks).
+
+        Args:
+            frames: ``{f: (B, 3, H, W)}`` in [0, 1] for every id of ``frame_ids``; with explainability H and
+                W must be multiples of 8 so every mask scale is exactly H / 2^s.
+            frame_ids: the ids of this batch; must be the network's ``frame_ids`` (in any order), because
+                the input channels are laid out for them.
+
+        Returns:
+            ``("T", 0, f)``: (B, 4, 4) mapping target-camera points into source camera ``f``, for every source;
+            with explainability also ``("exp_mask", f, s)``: (B, 1, H / 2^s, W / 2^s) in (0, 1), s = 0..3.
+        """
+        if sorted(frame_ids) != sorted(self.frame_ids):
+            raise ValueError(
+                f"posexpnet: built for frame_ids {self.frame_ids} but called with {tuple(frame_ids)}"
+            )
+        features, (height, width) = self._trunk(frames)
+        transforms = self._transforms(features[-1])
+        outputs: dict[tuple[str, int, int], torch.Tensor] = {
+            ("T", 0, f): transforms[:, i] for i, f in enumerate(self.source_ids)
+        }
+        if not self.has_explainability:
+            return outputs
+        if height % 8 or width % 8:
+            raise ValueError(
+                f"posexpnet: with explainability, image height and width must be multiples of 8 (the coarsest "
+                f"mask is at 1/8), got {height}x{width}"
+            )
+        # upconv5..upconv2 land on the sizes of conv4..conv1, upconv1 on the input size.
+        sizes = [(feature.shape[-2], feature.shape[-1]) for feature in features[-2::-1]] + [(height, width)]
+        x = features[-1]
+        for j, (upconv, size) in enumerate(zip(self.upconvs, sizes)):
+            x = upconv(x)[..., : size[0], : size[1]]
+            if j >= 1:
+                masks = torch.sigmoid(self.mask_heads[j - 1](x))
+                for i, f in enumerate(self.source_ids):
+                    outputs[("exp_mask", f, 4 - j)] = masks[:, i : i + 1]
+        return outputs
+
+    def predict_snippet(self, frames: list[torch.Tensor]) -> torch.Tensor:
+        """Ego-motion of a whole snippet, for the pose (ATE) evaluator.
+
+        The snippet is in temporal order and matches ``sorted(frame_ids)``: with Zhou's 5-frame protocol,
+        ``frame_ids = (0, -2, -1, 1, 2)`` and ``frames = [I_{t-2}, I_{t-1}, I_t, I_{t+1}, I_{t+2}]``, the target
+        being the middle frame ``I_t``.
+
+        Args:
+            frames: N images (B, 3, H, W) in [0, 1], ordered like ``sorted(frame_ids)``.
+
+        Returns:
+            (B, N - 1, 4, 4): entry ``k`` is ``T_{0 -> f_k}`` with ``f_k`` the k-th source in temporal order
+            (for N = 5: ``f = -2, -1, 1, 2``, i.e. snippet positions 0, 1, 3, 4). It maps target-camera points
+            into camera ``f_k``; its inverse is the pose of camera ``f_k`` in the target camera's coordinates
+            (camera-to-target), which is what trajectories are built from. Masks are not computed.
+        """
+        ordered = sorted(self.frame_ids)
+        if len(frames) != len(ordered):
+            raise ValueError(
+                f"posexpnet: predict_snippet expects {len(ordered)} frames (ordered like {ordered}), "
+                f"got {len(frames)}"
+            )
+        features, _ = self._trunk(dict(zip(ordered, frames)))
+        transforms = self._transforms(features[-1])
+        index = [self.source_ids.index(f) for f in ordered if f != 0]
+        return transforms[:, index]

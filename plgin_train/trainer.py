@@ -1,0 +1,560 @@
+"""The trainer: one loop for every model and loss combination.
+
+The step never knows loss names: it asks the model for the union of the losses' ``needs``, sums every
+term of every loss (``plgin_train.losses.build``) and logs each as ``<loss>/<term>``.
+
+Determinism and exact resume (CPU): the data order comes from a sampler seeded by ``(train.seed, epoch)``
+that can start mid-epoch; each sample's augmentation is drawn from an RNG seeded by
+``(train.seed, epoch, index)``, independent of worker processes; model-side randomness (tie-break noise,
+WCL grid offsets) uses the global torch RNG, whose state is saved in every checkpoint. So training
+2 x 10 steps with a resume in between equals 20 steps straight.
+
+Distributed data parallel: launched by ``torchrun --nproc_per_node=N -m plgin_train --config ...``
+(NCCL on CUDA, gloo on CPU). Each process loads ``train.batch_size`` samples per step, so the effective
+batch is ``train.batch_size x N``; logging, validation and checkpoints happen on rank 0 only.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import time
+from contextlib import nullcontext
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch import nn
+from torch.utils.data import DataLoader, Dataset, Sampler
+from tqdm import tqdm
+
+from plgin_train.config import Config, config_to_dict, save_config
+from plgin_train.data.build import build_dataset, ensure_synthetic
+from plgin_train.losses import Loss, build_loss
+from plgin_train.model import DepthPoseModel, build_model
+from plgin_train.networks.monodepth2 import count_parameters
+
+
+# ------------------------------------------------------------------------------------------------ helpers
+def resolve_device(name: str, local_rank: int = 0) -> torch.device:
+    """``auto`` -> CUDA when available else CPU; ``cuda`` under DDP -> the process's local GPU."""
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise RuntimeError("train.device is 'cuda' but no CUDA device is available (use train.device=cpu)")
+        if name == "cuda":
+            name = f"cuda:{local_rank}"
+    return torch.device(name)
+
+
+def mix_seed(*values: int) -> int:
+    """A 63-bit seed from integers (stable across processes and runs)."""
+    seed = 0x9E3779B97F4A7C15
+    for value in values:
+        seed = (seed ^ (int(value) + 0x9E3779B97F4A7C15 + (seed << 6) + (seed >> 2))) & ((1 << 63) - 1)
+    return seed
+
+
+class SeededAugmentation(Dataset):
+    """Wraps a dataset so that item ``i`` of epoch ``e`` is drawn with RNGs seeded by ``(seed, e, i)``.
+
+    The global torch / numpy / ``random`` states are restored afterwards, so with ``num_workers=0`` the
+    main process's RNG stream is not disturbed by data loading.
+    """
+
+    def __init__(self, dataset: Dataset, seed: int):
+        self.dataset = dataset
+        self.seed = seed
+        self.epoch = 0
+
+    def __len__(self) -> int:
+        return len(self.dataset)  # type: ignore[arg-type]
+
+    def __getitem__(self, index: int) -> dict:
+        item_seed = mix_seed(self.seed, self.epoch, index)
+        np_state, py_state = np.random.get_state(), random.getstate()
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(item_seed)
+            np.random.seed(item_seed % (2**32))
+            random.seed(item_seed)
+            try:
+                return self.dataset[index]
+            finally:
+                np.random.set_state(np_state)
+                random.setstate(py_state)
+
+
+class ResumableSampler(Sampler[int]):
+    """Shuffled (or ordered) indices for one epoch, split across ranks, starting at any batch.
+
+    Args:
+        size: dataset length.
+        batch_size: per-process batch size (only complete batches are produced: drop-last).
+        seed: base seed; the permutation of epoch ``e`` is seeded by ``(seed, e)``.
+        rank, world_size: the process's share of the permutation (interleaved, DistributedSampler-style).
+        shuffle: False keeps the file order.
+    """
+
+    def __init__(self, size: int, batch_size: int, seed: int, rank: int = 0, world_size: int = 1, shuffle: bool = True):
+        self.size, self.batch_size, self.seed = size, batch_size, seed
+        self.rank, self.world_size, self.shuffle = rank, world_size, shuffle
+        self.epoch, self.start_batch = 0, 0
+
+    def batches_per_epoch(self) -> int:
+        return (self.size // self.world_size) // self.batch_size
+
+    def set_epoch(self, epoch: int, start_batch: int = 0) -> None:
+        self.epoch, self.start_batch = epoch, start_batch
+
+    def __iter__(self) -> Iterator[int]:
+        if self.shuffle:
+            generator = torch.Generator().manual_seed(mix_seed(self.seed, self.epoch))
+            order = torch.randperm(self.size, generator=generator).tolist()
+        else:
+            order = list(range(self.size))
+        mine = order[self.rank : self.batches_per_epoch() * self.batch_size * self.world_size : self.world_size]
+        return iter(mine[self.start_batch * self.batch_size :])
+
+    def __len__(self) -> int:
+        return (self.batches_per_epoch() - self.start_batch) * self.batch_size
+
+
+def to_device(batch: dict, device: torch.device) -> dict:
+    return {k: (v.to(device, non_blocking=True) if torch.is_tensor(v) else v) for k, v in batch.items()}
+
+
+def colormap(disp: torch.Tensor) -> torch.Tensor:
+    """(1, H, W) disparity -> (3, H, W) magma-like colours in [0, 1] (no matplotlib needed)."""
+    x = disp[0]
+    x = (x - x.min()) / (x.max() - x.min() + 1e-8)
+    red = torch.clamp(1.5 * x, 0, 1)
+    green = torch.clamp(1.5 * x - 0.5, 0, 1)
+    blue = torch.clamp(0.4 + 0.6 * torch.sin(math.pi * x), 0, 1) * (1 - 0.5 * x)
+    return torch.stack([red, green, blue])
+
+
+class NonFiniteLossError(RuntimeError):
+    """Training stopped after too many consecutive non-finite steps."""
+
+
+# ------------------------------------------------------------------------------------------------ trainer
+class Trainer:
+    """Builds data, model, losses and optimiser from a validated ``Config`` and runs training.
+
+    Hook points: ``train_step`` (one optimiser step), ``validate``, ``save_checkpoint`` /
+    ``load_checkpoint``, ``evaluate_test``.
+    """
+
+    def __init__(self, cfg: Config, progress: bool = True):
+        self.cfg = cfg
+        self.progress = progress
+        self.world_size = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        self.local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+        self.device = resolve_device(cfg.train.device, self.local_rank)
+        self.distributed = self.world_size > 1
+        if self.distributed and not dist.is_initialized():
+            dist.init_process_group("nccl" if self.device.type == "cuda" else "gloo")
+        self.is_main = self.rank == 0
+        if self.device.type == "cuda":
+            torch.cuda.set_device(self.device)
+            torch.backends.cudnn.benchmark = True
+
+        torch.manual_seed(cfg.train.seed)
+        np.random.seed(cfg.train.seed % (2**32))
+        random.seed(cfg.train.seed)
+
+        self.out_dir = Path(cfg.output.dir).expanduser()
+        if self.is_main:
+            ensure_synthetic(cfg.data, progress=progress)
+        if self.distributed:
+            dist.barrier()
+
+        self.model: DepthPoseModel = build_model(cfg).to(self.device)
+        self.losses: list[Loss] = [
+            build_loss(entry, f"losses.{i}", frame_ids=cfg.data.frame_ids).to(self.device)
+            for i, entry in enumerate(cfg.losses)
+        ]
+        self.loss_names = [self._loss_label(i) for i in range(len(self.losses))]
+        self.needs = set().union(*(loss.needs for loss in self.losses))
+        self.net: nn.Module = self.model
+        if self.distributed:
+            self.net = nn.parallel.DistributedDataParallel(
+                self.model,
+                device_ids=[self.device.index] if self.device.type == "cuda" else None,
+                find_unused_parameters=True,
+            )
+
+        self.train_set = SeededAugmentation(build_dataset(cfg.data, "train", is_train=True), cfg.train.seed)
+        self.sampler = ResumableSampler(
+            len(self.train_set), cfg.train.batch_size, cfg.train.seed, self.rank, self.world_size
+        )
+        if self.sampler.batches_per_epoch() == 0:
+            raise ValueError(
+                f"the train split has {len(self.train_set)} samples, fewer than one batch of "
+                f"train.batch_size={cfg.train.batch_size} per process"
+            )
+        self.val_set = self._build_val_set()
+
+        params = [p for p in self.model.parameters() if p.requires_grad]
+        self.optimizer = torch.optim.Adam(
+            params, lr=cfg.train.lr, betas=tuple(cfg.train.betas), weight_decay=cfg.train.weight_decay
+        )
+        step_size = cfg.train.scheduler_step if cfg.train.scheduler_step > 0 else 10**9
+        self.scheduler = torch.optim.lr_scheduler.StepLR(self.optimizer, step_size, cfg.train.scheduler_gamma)
+        self.amp_dtype = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(cfg.train.amp)
+        if self.amp_dtype is not None and self.device.type != "cuda":
+            raise ValueError(f"train.amp={cfg.train.amp} needs a CUDA device (train.device is {self.device})")
+        self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp_dtype == torch.float16)
+
+        self.step = 0
+        self.epoch = 0
+        self.batch_in_epoch = 0
+        self.nonfinite_total = 0
+        self.nonfinite_run = 0
+        self.writer = None
+        self.history: list[dict] = []
+
+    # -------------------------------------------------------------------------------------------- setup
+    def _loss_label(self, index: int) -> str:
+        name = self.cfg.losses[index]["name"]
+        same = [i for i, e in enumerate(self.cfg.losses) if e["name"] == name]
+        return name if len(same) == 1 else f"{name}_{same.index(index)}"
+
+    def _build_val_set(self) -> Dataset | None:
+        try:
+            dataset = build_dataset(self.cfg.data, "val", is_train=False, load_depth=False)
+        except FileNotFoundError as error:
+            if "split file not found" in str(error):
+                return None
+            raise
+        if self.cfg.data.dataset == "kitti_raw":
+            try:
+                return build_dataset(self.cfg.data, "val", is_train=False, load_depth=True)
+            except FileNotFoundError:
+                return dataset  # no Velodyne scans: validation loss only
+        return dataset
+
+    def describe(self) -> str:
+        depth = count_parameters(self.model.depth_net)
+        pose = count_parameters(self.model.pose_net)
+        lines = [
+            f"device {self.device} | world size {self.world_size} | effective batch "
+            f"{self.cfg.train.batch_size * self.world_size}",
+            f"depth network {self.cfg.model.depth['name']}: {depth:,} parameters | pose network "
+            f"{self.cfg.model.pose['name']}: {pose:,} parameters",
+            f"losses: {', '.join(self.loss_names)} | model computes: {', '.join(sorted(self.needs)) or 'target depth + poses'}",
+            f"train samples {len(self.train_set)} ({self.sampler.batches_per_epoch()} steps/epoch) | "
+            f"val samples {len(self.val_set) if self.val_set is not None else 0}",
+        ]
+        return "\n".join(lines)
+
+    def _loader(self, dataset: Dataset, sampler: Sampler | None, batch_size: int, shuffle_seed: int) -> DataLoader:
+        return DataLoader(
+            dataset,
+            batch_size=batch_size,
+            sampler=sampler,
+            shuffle=False,
+            num_workers=self.cfg.train.num_workers,
+            pin_memory=self.device.type == "cuda",
+            drop_last=sampler is not None,
+            # An explicit generator keeps worker seeding from consuming the global RNG (exact resume).
+            generator=torch.Generator().manual_seed(shuffle_seed),
+        )
+
+    # ------------------------------------------------------------------------------------------- losses
+    def compute_losses(self, batch: dict, outputs: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor], dict]:
+        """Sum every loss term. Returns (total, {"loss/term": value}, {"_aux": tensors for images})."""
+        terms: dict[str, torch.Tensor] = {}
+        aux: dict[str, torch.Tensor] = {}
+        for label, loss in zip(self.loss_names, self.losses):
+            for key, value in loss(batch, outputs).items():
+                if key.startswith("_"):
+                    aux[key] = value
+                else:
+                    terms[f"{label}/{key}"] = value
+        total = torch.stack([v.float() for v in terms.values()]).sum()
+        return total, terms, aux
+
+    def train_step(self, batch: dict) -> tuple[bool, torch.Tensor, dict, dict, dict]:
+        """One optimiser step. Returns (applied, total, terms, outputs, aux); a non-finite step is skipped."""
+        self.net.train()
+        autocast = (
+            torch.autocast(device_type="cuda", dtype=self.amp_dtype) if self.amp_dtype is not None else nullcontext()
+        )
+        with autocast:
+            outputs = self.net(batch, self.needs)
+            total, terms, aux = self.compute_losses(batch, outputs)
+        finite = torch.isfinite(total.detach()).float()
+        self.optimizer.zero_grad(set_to_none=True)
+        if bool(finite):
+            self.scaler.scale(total).backward()
+        if self.distributed:
+            dist.all_reduce(finite, op=dist.ReduceOp.MIN)
+        applied = bool(finite)
+        if applied:
+            self.scaler.unscale_(self.optimizer)
+            clip = self.cfg.train.grad_clip if self.cfg.train.grad_clip > 0 else float("inf")
+            norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), clip)
+            if not torch.isfinite(norm):
+                applied = False
+                terms["_grad"] = norm
+            else:
+                self.scaler.step(self.optimizer)
+                self.scaler.update()
+        if not applied:
+            self.optimizer.zero_grad(set_to_none=True)
+        return applied, total.detach(), terms, outputs, aux
+
+    def _handle_nonfinite(self, terms: dict) -> None:
+        self.nonfinite_total += 1
+        self.nonfinite_run += 1
+        bad = [k for k, v in terms.items() if not torch.isfinite(v.detach()).all()]
+        culprit = ", ".join(bad) if bad else "gradients"
+        if self.is_main:
+            tqdm.write(f"step {self.step}: non-finite loss ({culprit}); step skipped "
+                       f"({self.nonfinite_run} in a row, {self.nonfinite_total} in total)")
+        if self.nonfinite_run >= self.cfg.train.max_nonfinite_steps:
+            raise NonFiniteLossError(
+                f"training stopped: {self.nonfinite_run} consecutive non-finite steps at step {self.step}; "
+                f"the term that went bad: {culprit}"
+            )
+
+    # --------------------------------------------------------------------------------------------- loop
+    def total_steps(self) -> int:
+        per_epoch = self.sampler.batches_per_epoch()
+        total = per_epoch * self.cfg.train.epochs
+        return min(total, self.cfg.train.max_steps) if self.cfg.train.max_steps > 0 else total
+
+    def train(self) -> dict:
+        """Run (or resume) training; returns the last validation metrics (and test metrics if asked)."""
+        cfg = self.cfg
+        if cfg.train.resume:
+            self.load_checkpoint(self.find_resume_checkpoint(cfg.train.resume))
+        if self.is_main:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            save_config(cfg, self.out_dir / "config.yaml")
+            print(self.describe(), flush=True)
+            if cfg.output.tensorboard:
+                from torch.utils.tensorboard import SummaryWriter
+
+                self.writer = SummaryWriter(str(self.out_dir))
+        total_steps = self.total_steps()
+        last_val: dict = {}
+        done = self.step >= total_steps
+        while not done and self.epoch < cfg.train.epochs:
+            self.train_set.epoch = self.epoch
+            self.sampler.set_epoch(self.epoch, self.batch_in_epoch)
+            loader = self._loader(self.train_set, self.sampler, cfg.train.batch_size, mix_seed(cfg.train.seed, self.epoch, 1))
+            bar = tqdm(
+                total=self.sampler.batches_per_epoch(),
+                initial=self.batch_in_epoch,
+                desc=f"epoch {self.epoch + 1}/{cfg.train.epochs}",
+                disable=not (self.progress and self.is_main),
+                dynamic_ncols=True,
+            )
+            tick, images = time.perf_counter(), 0
+            for batch in loader:
+                batch = to_device(batch, self.device)
+                applied, total, terms, outputs, aux = self.train_step(batch)
+                self.batch_in_epoch += 1
+                if not applied:
+                    self._handle_nonfinite(terms)
+                    bar.update(1)
+                    continue
+                self.nonfinite_run = 0
+                self.step += 1
+                images += cfg.train.batch_size * self.world_size
+                elapsed = time.perf_counter() - tick
+                rate = images / max(elapsed, 1e-9)
+                bar.set_postfix(loss=f"{total.item():.4f}", img_s=f"{rate:.1f}")
+                bar.update(1)
+                if self.is_main and (self.step % cfg.output.log_every == 0 or self.step == 1):
+                    self._log_scalars(total, terms, rate)
+                if self.is_main and cfg.output.image_every > 0 and self.step % cfg.output.image_every == 0:
+                    self._log_images(batch, outputs, aux)
+                if cfg.val.every > 0 and self.step % cfg.val.every == 0:
+                    last_val = self.validate()
+                if cfg.output.checkpoint_every > 0 and self.step % cfg.output.checkpoint_every == 0:
+                    self.save_checkpoint()
+                if self.step >= total_steps:
+                    done = True
+                    break
+            bar.close()
+            if self.batch_in_epoch >= self.sampler.batches_per_epoch():
+                # StepLR after the epoch's optimiser steps (monodepth2 stepped it first: a drop one epoch early)
+                self.scheduler.step()
+                self.epoch += 1
+                self.batch_in_epoch = 0
+                if cfg.val.every == 0:
+                    last_val = self.validate()
+            self.save_checkpoint()
+        results = {"step": self.step, "epoch": self.epoch, "nonfinite_steps": self.nonfinite_total, "val": last_val}
+        if cfg.eval.after_training and self.is_main:
+            results["test"] = self.evaluate_test()
+        if self.is_main:
+            (self.out_dir / "metrics.json").write_text(json.dumps(results, indent=2))
+            if self.writer is not None:
+                self.writer.close()
+        if self.distributed:
+            dist.barrier()
+        return results
+
+    # ------------------------------------------------------------------------------------------ logging
+    def _log_scalars(self, total: torch.Tensor, terms: dict, rate: float) -> None:
+        values = {k: float(v) for k, v in terms.items() if not k.startswith("_")}
+        lr = self.optimizer.param_groups[0]["lr"]
+        text = " | ".join(f"{k} {v:.4g}" for k, v in values.items())
+        tqdm.write(f"step {self.step} | epoch {self.epoch + 1} | loss {float(total):.4f} | {text} | {rate:.1f} img/s | lr {lr:.2e}")
+        if self.writer is not None:
+            self.writer.add_scalar("loss/total", float(total), self.step)
+            for key, value in values.items():
+                self.writer.add_scalar(f"loss/{key}", value, self.step)
+            self.writer.add_scalar("train/lr", lr, self.step)
+            self.writer.add_scalar("train/images_per_second", rate, self.step)
+
+    def _log_images(self, batch: dict, outputs: dict, aux: dict) -> None:
+        if self.writer is None:
+            return
+        self.writer.add_image("train/color", batch[("color", 0, 0)][0].clamp(0, 1), self.step)
+        self.writer.add_image("train/disp", colormap(outputs[("disp", 0, 0)][0].detach().float()), self.step)
+        if "_automask" in aux:
+            self.writer.add_image("train/automask", aux["_automask"][0].detach().float(), self.step)
+        if "_warped" in aux:
+            self.writer.add_image("train/warped_source", aux["_warped"][0].detach().float().clamp(0, 1), self.step)
+
+    # ------------------------------------------------------------------------------------------ validation
+    @torch.no_grad()
+    def validate(self) -> dict:
+        """Validation loss terms and, when the split has Velodyne GT, Eigen-style depth metrics (rank 0)."""
+        if self.val_set is None or not self.is_main:
+            if self.distributed:
+                dist.barrier()
+            return {}
+        from plgin_train.eval.depth import depth_metrics_batch
+
+        self.model.eval()
+        batch_size = self.cfg.val.batch_size or self.cfg.train.batch_size
+        loader = self._loader(self.val_set, None, batch_size, self.cfg.train.seed)
+        sums: dict[str, float] = {}
+        count, n_images = 0, 0
+        rng_state = torch.get_rng_state()  # validation must not perturb the training RNG stream
+        for i, batch in enumerate(loader):
+            if self.cfg.val.max_batches and i >= self.cfg.val.max_batches:
+                break
+            batch = to_device(batch, self.device)
+            outputs = self.model(batch, self.needs)
+            total, terms, _ = self.compute_losses(batch, outputs)
+            sums["loss"] = sums.get("loss", 0.0) + float(total)
+            for key, value in terms.items():
+                if not key.startswith("_"):
+                    sums[key] = sums.get(key, 0.0) + float(value)
+            count += 1
+            if "depth_gt" in batch:
+                metrics = depth_metrics_batch(batch["depth_gt"], outputs[("depth", 0, 0)])
+                n = int(metrics.pop("n_images"))
+                for key, value in metrics.items():
+                    sums[f"depth/{key}"] = sums.get(f"depth/{key}", 0.0) + value * n
+                n_images += n
+        torch.set_rng_state(rng_state)
+        results = {k: v / (n_images if k.startswith("depth/") else count) for k, v in sums.items() if count}
+        if results:
+            text = " | ".join(f"{k} {v:.4f}" for k, v in results.items())
+            tqdm.write(f"validation @ step {self.step}: {text}")
+            if self.writer is not None:
+                for key, value in results.items():
+                    self.writer.add_scalar(f"val/{key}", value, self.step)
+        self.history.append({"step": self.step, **results})
+        if self.distributed:
+            dist.barrier()
+        return results
+
+    def evaluate_test(self) -> dict:
+        """Eigen-protocol depth evaluation of the current model on the split's test_files.txt."""
+        from plgin_train.eval.predict import evaluate_model_depth
+
+        split = self.cfg.eval.split or self.cfg.data.split
+        metrics = evaluate_model_depth(self.model, self.cfg, split, self.device, self.cfg.eval.batch_size, self.progress)
+        return metrics
+
+    # ------------------------------------------------------------------------------------------ checkpoints
+    @property
+    def checkpoint_dir(self) -> Path:
+        return self.out_dir / "checkpoints"
+
+    def state_dict(self) -> dict:
+        return {
+            "model": self.model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "scheduler": self.scheduler.state_dict(),
+            "scaler": self.scaler.state_dict(),
+            "step": self.step,
+            "epoch": self.epoch,
+            "batch_in_epoch": self.batch_in_epoch,
+            "nonfinite_total": self.nonfinite_total,
+            "rng": {
+                "torch": torch.get_rng_state(),
+                "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+                "numpy": np.random.get_state(),
+                "python": random.getstate(),
+            },
+            "config": config_to_dict(self.cfg),
+        }
+
+    def save_checkpoint(self) -> Path | None:
+        """Write ``checkpoints/step_<N>.pt`` atomically (temp file + rename) and keep the last K."""
+        if not self.is_main:
+            return None
+        self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
+        path = self.checkpoint_dir / f"step_{self.step:08d}.pt"
+        tmp = path.with_suffix(".pt.tmp")
+        torch.save(self.state_dict(), tmp)
+        os.replace(tmp, path)
+        keep = max(1, self.cfg.output.keep_checkpoints)
+        for old in sorted(self.checkpoint_dir.glob("step_*.pt"))[:-keep]:
+            old.unlink()
+        return path
+
+    def find_resume_checkpoint(self, resume: str) -> Path:
+        """``auto`` -> newest checkpoint of output.dir; a run folder -> its newest; a file -> itself."""
+        target = self.out_dir if resume == "auto" else Path(resume).expanduser()
+        if target.is_file():
+            return target
+        found = sorted((target / "checkpoints").glob("step_*.pt")) if target.is_dir() else []
+        if not found:
+            raise FileNotFoundError(f"train.resume={resume!r}: no checkpoints/step_*.pt under {target}")
+        return found[-1]
+
+    def load_checkpoint(self, path: Path) -> None:
+        """Restore everything ``state_dict`` saved, so training continues exactly where it stopped."""
+        state = torch.load(path, map_location=self.device, weights_only=False)
+        self.model.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.scheduler.load_state_dict(state["scheduler"])
+        self.scaler.load_state_dict(state["scaler"])
+        self.step, self.epoch = state["step"], state["epoch"]
+        self.batch_in_epoch = state["batch_in_epoch"]
+        self.nonfinite_total = state["nonfinite_total"]
+        rng = state["rng"]
+        torch.set_rng_state(rng["torch"].cpu())
+        if rng["cuda"] and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all([s.cpu() for s in rng["cuda"]])
+        np.random.set_state(rng["numpy"])
+        random.setstate(rng["python"])
+        if self.is_main:
+            print(f"resumed from {path} at step {self.step} (epoch {self.epoch + 1}, batch {self.batch_in_epoch})")
+
+
+def train(cfg: Config, progress: bool = True) -> dict[str, Any]:
+    """Train a validated config; the function behind ``python -m plgin_train``."""
+    trainer = Trainer(cfg, progress=progress)
+    try:
+        return trainer.train()
+    finally:
+        if trainer.distributed and dist.is_initialized():
+            dist.destroy_process_group()

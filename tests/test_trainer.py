@@ -1,0 +1,133 @@
+"""Trainer: exact resume, determinism, non-finite handling, checkpoints, DDP on CPU, CLI."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+import torch.multiprocessing as mp
+
+from plgin_train.cli import main
+from plgin_train.config import load_config
+from plgin_train.losses import LOSSES, Loss
+from plgin_train.trainer import NonFiniteLossError, ResumableSampler, Trainer
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@LOSSES.register("test_nan_after")
+class NanAfterLoss(Loss):
+    """Test-only loss: a finite mean disparity until step ``start``, NaN afterwards."""
+
+    def __init__(self, *, weight: float = 1.0, start: int = 0):
+        super().__init__()
+        self.weight, self.start, self.calls = weight, start, 0
+
+    def forward(self, batch, outputs):
+        self.calls += 1
+        value = outputs[("disp", 0, 0)].mean() * self.weight
+        return {"bad_term": value * float("nan") if self.calls > self.start else value}
+
+
+def tiny_overrides(root: Path, out: Path, *extra: str) -> list[str]:
+    return [
+        f"data.path={root}",
+        f"data.split={root / 'splits'}",
+        "data.png=true",
+        "data.height=64",
+        "data.width=192",
+        "train.batch_size=2",
+        "train.num_workers=0",
+        "train.epochs=50",
+        "output.tensorboard=false",
+        "output.log_every=1000",
+        "output.image_every=0",
+        "val.max_batches=1",
+        f"output.dir={out}",
+        *extra,
+    ]
+
+
+def parameters(trainer: Trainer) -> torch.Tensor:
+    return torch.cat([p.detach().flatten() for p in trainer.model.parameters()])
+
+
+def test_resume_equals_straight_run(synthetic_raw_root, tmp_path):
+    """2 x 5 steps with a resume in between equal 10 steps straight (same data order, augmentation and
+    tie-break noise), because every random stream is either seeded per sample or saved in the checkpoint."""
+    straight = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "a", "train.max_steps=10")), progress=False)
+    straight.train()
+    first = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "b", "train.max_steps=5")), progress=False)
+    first.train()
+    assert first.step == 5 and (tmp_path / "b" / "checkpoints" / "step_00000005.pt").is_file()
+    resumed = Trainer(
+        load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "b", "train.max_steps=10", "train.resume=auto")),
+        progress=False,
+    )
+    resumed.train()
+    assert resumed.step == 10
+    torch.testing.assert_close(parameters(resumed), parameters(straight), rtol=1e-5, atol=1e-6)
+    # and the run actually moved the weights (the comparison is not between two untouched models)
+    assert not torch.allclose(parameters(first), parameters(straight))
+    assert (tmp_path / "b" / "config.yaml").is_file()
+
+
+def test_nonfinite_steps_are_skipped_then_stop_names_the_term(synthetic_raw_root, tmp_path):
+    overrides = tiny_overrides(
+        synthetic_raw_root, tmp_path / "nan", "train.max_steps=20", "train.max_nonfinite_steps=3",
+        "losses=[{name: test_nan_after, start: 2}]",
+    )
+    trainer = Trainer(load_config(None, overrides), progress=False)
+    with pytest.raises(NonFiniteLossError, match="3 consecutive non-finite steps at step 2.*test_nan_after/bad_term"):
+        trainer.train()
+    assert trainer.step == 2 and trainer.nonfinite_total == 3
+
+
+def test_sampler_shards_and_resumes():
+    """Two ranks see disjoint halves of one permutation; starting at batch k drops exactly k batches."""
+    a = ResumableSampler(20, batch_size=3, seed=1, rank=0, world_size=2)
+    b = ResumableSampler(20, batch_size=3, seed=1, rank=1, world_size=2)
+    ia, ib = list(a), list(b)
+    assert len(ia) == len(ib) == 9 and not set(ia) & set(ib)
+    a.set_epoch(0, start_batch=2)
+    assert list(a) == ia[6:]
+    a.set_epoch(1)
+    assert list(a) != ia
+
+
+def _ddp_worker(rank: int, world: int, port: int, overrides: list[str], out: str) -> None:
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), WORLD_SIZE=str(world), RANK=str(rank), LOCAL_RANK=str(rank))
+    torch.set_num_threads(1)
+    trainer = Trainer(load_config(None, overrides), progress=False)
+    trainer.train()
+    torch.save(parameters(trainer), Path(out) / f"rank{rank}.pt")
+
+
+def test_ddp_two_cpu_processes_keep_parameters_identical(synthetic_raw_root, tmp_path):
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    overrides = tiny_overrides(synthetic_raw_root, tmp_path / "ddp", "train.max_steps=3")
+    mp.spawn(_ddp_worker, args=(2, port, overrides, str(tmp_path)), nprocs=2, join=True)
+    p0, p1 = torch.load(tmp_path / "rank0.pt"), torch.load(tmp_path / "rank1.pt")
+    torch.testing.assert_close(p0, p1, rtol=0, atol=1e-6)
+    # rank 0 alone writes checkpoints
+    assert (tmp_path / "ddp" / "checkpoints" / "step_00000003.pt").is_file()
+
+
+def test_cli_print_config_and_errors(capsys):
+    assert main(["--config", str(REPO / "configs" / "monodepth2_wcl.yaml"), "--print-config", "train.lr=3e-4"]) == 0
+    printed = capsys.readouterr().out
+    assert "lr: 0.0003" in printed and "name: wcl" in printed
+    assert main(["--config", str(REPO / "configs" / "monodepth2.yaml"), "train.lr_rate=1"]) == 2
+    assert "did you mean 'train.lr'?" in capsys.readouterr().err
+
+
+def test_help_explains_overrides():
+    out = subprocess.run([sys.executable, "-m", "plgin_train", "--help"], capture_output=True, text=True, check=True).stdout
+    assert "dotted.key=value" in out and "losses.0.weight=0.5" in out
