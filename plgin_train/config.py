@@ -51,6 +51,7 @@ class DataConfig:
     color_jitter: bool = True  # brightness/contrast/saturation 0.8-1.2, hue 0.1, p = 0.5 (training only)
     flip: bool = True  # horizontal flip with p = 0.5, principal point mirrored (training only)
     scale_crop: float = 0.0  # Zhou et al.'s random scale in [1, 1 + scale_crop] then crop back; 0 = off
+    intrinsics_convention: str = "monodepth2"  # K scaling on resize/flip: monodepth2 (plain multiply) | pixel_centre (exact)
     gt_depth_source: str = "camera_z"  # Velodyne GT for validation/test: camera_z (geometric) | lidar_x (legacy Eigen)
     gt_rounding: str = "round"  # pixel rounding of projected Velodyne points: round | monodepth2 (round - 1)
     synthetic: SyntheticConfig = field(default_factory=SyntheticConfig)  # auto-generated synthetic data
@@ -332,7 +333,7 @@ def _check_entry(registry: Registry, entry: Any, where: str, injected: tuple[str
     if not isinstance(entry, dict):
         raise ConfigError(f"'{where}': expected a mapping {{name: ..., ...}}, got {entry!r}")
     if "name" not in entry:
-        raise ConfigError(f"'{where}': missing 'name' (registered {registry.family}s: {', '.join(registry.names())})")
+        raise ConfigError(f"'{where}': missing 'name' (registered {registry.plural}: {', '.join(registry.names())})")
     name = entry["name"]
     cls = registry.get(name, where=f"{where}.name")
     params = {k: v for k, v in entry.items() if k != "name"}
@@ -368,6 +369,7 @@ def validate_registries(cfg: Config) -> None:
     _check_choice(cfg.train.device.split(":")[0], ("auto", "cpu", "cuda"), "train.device")
     _check_choice(cfg.train.amp, ("none", "bf16", "fp16"), "train.amp")
     _check_choice(cfg.model.reverse_pose, ("invert", "network"), "model.reverse_pose")
+    _check_choice(cfg.data.intrinsics_convention, ("monodepth2", "pixel_centre"), "data.intrinsics_convention")
     _check_choice(cfg.data.gt_depth_source, ("camera_z", "lidar_x"), "data.gt_depth_source")
     _check_choice(cfg.data.gt_rounding, ("round", "monodepth2"), "data.gt_rounding")
     _check_choice(cfg.data.synthetic.kind, ("", "raw", "odom"), "data.synthetic.kind")

@@ -58,6 +58,7 @@ class Registry:
 
     def __init__(self, family: str) -> None:
         self.family = family
+        self.plural = family + ("es" if family.endswith("s") else "s")
         self._entries: dict[str, Callable[..., Any]] = {}
 
     def register(self, name: str) -> Callable[[T], T]:
@@ -81,9 +82,9 @@ class Registry:
         """Return the entry, or raise ConfigError listing what is registered."""
         if name not in self._entries:
             guess = closest(str(name), self._entries)
-            hint = f"; did you mean '{guess}'?" if guess else ""
+            hint = f"; did you mean '{guess}'?" if guess else "."
             raise ConfigError(
-                f"{where}: unknown {self.family} '{name}'{hint} Registered {self.family}s: {', '.join(self.names())}"
+                f"{where}: unknown {self.family} '{name}'{hint} Registered {self.plural}: {', '.join(self.names())}"
             )
         return self._entries[name]
 

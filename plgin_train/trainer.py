@@ -407,7 +407,7 @@ class Trainer:
 
     # ------------------------------------------------------------------------------------------ logging
     def _log_scalars(self, total: torch.Tensor, terms: dict, rate: float) -> None:
-        values = {k: float(v) for k, v in terms.items() if not k.startswith("_")}
+        values = {k: float(v.detach()) for k, v in terms.items() if not k.startswith("_")}
         lr = self.optimizer.param_groups[0]["lr"]
         text = " | ".join(f"{k} {v:.4g}" for k, v in values.items())
         tqdm.write(f"step {self.step} | epoch {self.epoch + 1} | loss {float(total):.4f} | {text} | {rate:.1f} img/s | lr {lr:.2e}")

@@ -14,9 +14,11 @@ An image of width ``W`` resized to ``W' = r W`` with an area-consistent filter (
 how the geometry code back-projects pixel grids) the same map reads ``x' = (x + 0.5) r - 0.5``.
 
 * ``"monodepth2"``: K is scaled by plain multiplication (``fx' = r fx``, ``cx' = r cx``) and a horizontal
-  flip mirrors ``cx -> W - cx``. This is exact in the corner convention; read in the centre convention it
-  puts the principal point ``0.5 (1 - r)`` pixels off (about 0.25 px for 1242 -> 640, 0.47 px at scale 3).
-  Default, because it is what the published monodepth2 numbers were trained with.
+  flip mirrors ``cx -> W - cx``. This is exact in the corner convention, but the KITTI calibration and the
+  geometry code use the centre convention, in which it puts the principal point ``0.5 (1 - r)`` pixels too
+  far right/down after a resize by ``r`` (0.24 px for 1242 -> 640, 0.47 px at scale 3) and, on flipped
+  images, ``0.5 (1 + r)`` pixels too far right. Default, because the published monodepth2 numbers were
+  trained with it (with one fixed K whose ``cx = W / 2`` hides the flip term).
 * ``"pixel_centre"``: ``cx' = (cx + 0.5) r - 0.5`` (same for ``cy``; focal lengths ``r f``) and a flip
   mirrors ``cx -> W - 1 - cx``: exact for integer pixel centres.
 

@@ -108,6 +108,7 @@ def build_dataset(
             load_depth=load_depth,
             depth_source=cfg.gt_depth_source,
             depth_rounding=cfg.gt_rounding,
+            intrinsics_convention=cfg.intrinsics_convention,
         ),
         where="data.dataset",
     )

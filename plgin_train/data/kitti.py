@@ -65,12 +65,12 @@ def read_image(path: str | Path) -> torch.Tensor:
     """
     try:
         with Image.open(path) as image:
-            array = np.asarray(image.convert("RGB"))
+            array = np.array(image.convert("RGB"))
     except FileNotFoundError:
         raise FileNotFoundError(f"image not found: {path}") from None
     except (OSError, ValueError, SyntaxError) as error:  # PIL's decoders raise all three on corrupt data
         raise OSError(f"cannot read image {path}: {error}") from error
-    return torch.from_numpy(array.copy()).permute(2, 0, 1).float().div_(255.0)
+    return torch.from_numpy(array).permute(2, 0, 1).float().div_(255.0)
 
 
 class _DirectoryListing:
@@ -226,8 +226,11 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
             )
 
     def _parse(self, line: str, number: int) -> tuple[str, int, str]:
-        folder, frame, side = parse_line(line)
-        return self._parse_folder(folder, line), frame, side
+        try:
+            folder, frame, side = parse_line(line)
+            return self._parse_folder(folder, line), frame, side
+        except ValueError as error:
+            raise ValueError(f"{type(self).__name__}: split line {number}: {error}") from None
 
     def _check_files(self) -> None:
         listing = _DirectoryListing()
@@ -269,11 +272,16 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
 
     def load_item(self, index: int, augmentation: Augmentation) -> Item:
         """Build item ``index`` with explicit augmentation parameters (keys: see the module docstring)."""
+        crop = augmentation.scale_crop
+        if crop and (crop.height, crop.width) != (self.height, self.width):
+            raise ValueError(
+                f"scale_crop output {crop.height} x {crop.width} differs from the training size "
+                f"{self.height} x {self.width}"
+            )
         folder, frame, side = self.samples[index]
         originals = {f: read_image(self.image_path(folder, frame + f, side)) for f in self.frame_ids}
         item: Item = {"index": torch.tensor(index, dtype=torch.int64)}
 
-        crop = augmentation.scale_crop
         for f, image in originals.items():
             if crop:
                 full = augment.apply_scale_crop(image, crop)

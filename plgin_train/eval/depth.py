@@ -374,7 +374,7 @@ def run_depth_evaluation(args: argparse.Namespace) -> dict:
             raise ValueError("--checkpoint needs --data_path (the test images)")
         predict_disparities = checkpoint_predictor("predict_disparities")
         disps = predict_disparities(
-            args.checkpoint, args.data_path, args.split, resolve_device(args.device), args.batch_size,
+            args.checkpoint, str(args.data_path), str(args.split), resolve_device(args.device), args.batch_size,
             args.post_process,
         )
     else:

@@ -30,7 +30,9 @@ from plgin_train.data.splits import parse_line, read_split, resolve_split
 LEGACY_CHOICE = ("lidar_x", "monodepth2")
 
 
-def default_gt_path(split: str | Path, depth_source: DepthSource = "lidar_x", rounding: Rounding = "monodepth2") -> Path:
+def default_gt_path(
+    split: str | Path, depth_source: DepthSource = "lidar_x", rounding: Rounding = "monodepth2"
+) -> Path:
     """``<split folder>/gt_depths.npz`` for the legacy choice, else ``gt_depths_<source>_<rounding>.npz``.
 
     The split folder is ``splits/<name>`` for a split name, or the folder itself for a path.

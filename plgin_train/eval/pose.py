@@ -152,7 +152,9 @@ def run_pose_evaluation(args: argparse.Namespace) -> dict:
     gt_poses = load_gt_poses(args.data_path, args.sequence)
     if args.checkpoint is not None:
         predict_relative_poses = checkpoint_predictor("predict_relative_poses")
-        pred = predict_relative_poses(args.checkpoint, args.data_path, args.sequence, resolve_device(args.device))
+        pred = predict_relative_poses(
+            args.checkpoint, str(args.data_path), args.sequence, resolve_device(args.device)
+        )
     else:
         if not args.pred_poses.is_file():
             raise FileNotFoundError(f"--pred_poses file not found: {args.pred_poses}")

@@ -18,8 +18,9 @@ given to ``pixels_to_grid`` and ``grid_sample``, which ``warp_image`` guarantees
 
 * ``align_corners=True``: ``x_n = 2 u / (W - 1) - 1``; grid ``-1`` / ``+1`` are the centres of the first / last
   pixels. This is what the configs use. monodepth2 normalises this way but then calls ``grid_sample`` with the
-  default ``align_corners=False``, which samples half a pixel off (scaled by ``W / (W - 1)``); re-implementers
-  pass ``True`` so that the sample of pixel ``u`` is pixel ``u``. That mismatch is deliberately not reproduced.
+  default ``align_corners=False``, which samples pixel ``u W / (W - 1) - 0.5`` instead of ``u`` (half a pixel off);
+  re-implementers pass ``True`` so that the sample of pixel ``u`` is pixel ``u``. That mismatch is deliberately
+  not reproduced.
 * ``align_corners=False``: ``x_n = (2 u + 1) / W - 1``; grid ``-1`` / ``+1`` are the outer image edges.
 
 Intrinsics may be given as ``(B, 3, 3)`` or as the ``(B, 4, 4)`` homogeneous form of the batch schema; only the

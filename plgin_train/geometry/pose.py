@@ -84,7 +84,9 @@ def matrix_to_axis_angle(R: Tensor) -> Tensor:
     """
     _check_last_dims(R, (3, 3), "R")
     cos = ((R.diagonal(dim1=-2, dim2=-1).sum(dim=-1) - 1.0) / 2.0).clamp(-1.0, 1.0)
-    w = 0.5 * torch.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], dim=-1)
+    w = 0.5 * torch.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], dim=-1
+    )
     sin = torch.linalg.vector_norm(w, dim=-1)
     angle = torch.atan2(sin, cos)
 

@@ -47,17 +47,16 @@ def squared_distances(x: Tensor, y: Tensor) -> Tensor:
     """Pairwise squared euclidean distances in difference form (accurate in float32, unlike ``cdist``).
 
     Args:
-        x: (B, m, D) points.
+        x: (B, m, D) points, D >= 1.
         y: (B, n, D) points.
 
     Returns:
         (B, m, n) ``C_ij = sum_k (x_ik - y_jk)^2``.
     """
-    cost = None
     # One coordinate at a time: peak memory is one (B, m, n) temporary instead of (B, m, n, D).
-    for k in range(x.shape[-1]):
-        term = (x[:, :, k : k + 1] - y[:, :, k].unsqueeze(1)).square()
-        cost = term if cost is None else cost + term
+    cost = (x[:, :, 0:1] - y[:, :, 0].unsqueeze(1)).square()
+    for k in range(1, x.shape[-1]):
+        cost = cost + (x[:, :, k : k + 1] - y[:, :, k].unsqueeze(1)).square()
     return cost
 
 
@@ -70,7 +69,7 @@ def _check_inputs(x: Tensor, y: Tensor, eps: float, n_iters: int) -> None:
         raise ValueError(
             f"sinkhorn: x and y must share batch size and point dimension, got {tuple(x.shape)} and {tuple(y.shape)}"
         )
-    if x.shape[1] == 0 or y.shape[1] == 0:
+    if x.shape[1] == 0 or y.shape[1] == 0 or x.shape[2] == 0:
         raise ValueError(f"sinkhorn: point clouds must not be empty, got {tuple(x.shape)} and {tuple(y.shape)}")
     if not eps > 0:
         raise ValueError(f"sinkhorn: eps must be positive, got {eps}")

@@ -67,6 +67,15 @@ def sample_grid(image: Tensor, n_c: int, n_r: int, m_c: int, m_r: int) -> Tensor
     return image[:, :, m_c::n_c, m_r::n_r].flatten(2)
 
 
+def full_precision(tensor: Tensor) -> Tensor:
+    """``tensor`` in float32 if it is a half-precision float, else unchanged.
+
+    The geometric losses run their maths in float32 or better (with autocast disabled): in bfloat16 an 80 m
+    coordinate is rounded to ~0.3 m, far more than the sqrt(eps) = 3 cm resolution of the Sinkhorn kernel.
+    """
+    return tensor.float() if tensor.dtype in (torch.float16, torch.bfloat16) else tensor
+
+
 def check_frame_ids(frame_ids: Sequence[int], owner: str) -> tuple[int, ...]:
     """The source frame ids (every id but 0), or a ValueError if 0 or all sources are missing."""
     frame_ids = tuple(frame_ids)
@@ -142,26 +151,31 @@ class WassersteinConsistencyLoss(Loss):
         and ``("inv_K", s)``."""
         per_scale = []
         for s in self.scales:
-            inv_K = fetch(batch, ("inv_K", s), "batch", "wcl")
-            depth_a = fetch(outputs, ("depth", 0, s), "outputs", "wcl")
-            height, width = depth_a.shape[-2:]
-            m_c, m_r = draw_grid_offsets(self.n_c, self.n_r, height, width)
-            q_aa = sample_grid(backproject(depth_a, inv_K), self.n_c, self.n_r, m_c, m_r)
-            firsts, seconds = [], []
-            for f in self.sources:
-                depth_b = fetch(outputs, ("depth", f, s), "outputs", "wcl")
-                q_bb = sample_grid(backproject(depth_b, inv_K), self.n_c, self.n_r, m_c, m_r)
-                q_ab = transform_points(fetch(outputs, ("T", f, 0), "outputs", "wcl"), q_bb)
-                q_ba = transform_points(fetch(outputs, ("T", 0, f), "outputs", "wcl"), q_aa)
-                firsts += [q_aa, q_bb]
-                seconds += [q_ab, q_ba]
-            # All pairs of one scale have the same size, so one batched Sinkhorn call solves them together.
-            cost = sinkhorn_cost(
-                torch.cat(firsts).transpose(1, 2),
-                torch.cat(seconds).transpose(1, 2),
-                eps=self.eps,
-                n_iters=self.n_iters,
-                grad=self.grad,
-            )
-            per_scale.append(cost.sum() / depth_a.shape[0])
+            inv_K = full_precision(fetch(batch, ("inv_K", s), "batch", "wcl"))
+            with torch.autocast(device_type=inv_K.device.type, enabled=False):
+                per_scale.append(self._scale_loss(outputs, inv_K, s))
         return {"wcl": self.weight * torch.stack(per_scale).mean()}
+
+    def _scale_loss(self, outputs: dict, inv_K: Tensor, s: int) -> Tensor:
+        """Scalar ``sum_f mean_b L_wass`` at scale ``s``."""
+        depth_a = full_precision(fetch(outputs, ("depth", 0, s), "outputs", "wcl"))
+        height, width = depth_a.shape[-2:]
+        m_c, m_r = draw_grid_offsets(self.n_c, self.n_r, height, width)
+        q_aa = sample_grid(backproject(depth_a, inv_K), self.n_c, self.n_r, m_c, m_r)
+        firsts, seconds = [], []
+        for f in self.sources:
+            depth_b = full_precision(fetch(outputs, ("depth", f, s), "outputs", "wcl"))
+            q_bb = sample_grid(backproject(depth_b, inv_K), self.n_c, self.n_r, m_c, m_r)
+            q_ab = transform_points(full_precision(fetch(outputs, ("T", f, 0), "outputs", "wcl")), q_bb)
+            q_ba = transform_points(full_precision(fetch(outputs, ("T", 0, f), "outputs", "wcl")), q_aa)
+            firsts += [q_aa, q_bb]
+            seconds += [q_ab, q_ba]
+        # All pairs of one scale have the same size, so one batched Sinkhorn call solves them together.
+        cost = sinkhorn_cost(
+            torch.cat(firsts).transpose(1, 2),
+            torch.cat(seconds).transpose(1, 2),
+            eps=self.eps,
+            n_iters=self.n_iters,
+            grad=self.grad,
+        )
+        return cost.sum() / depth_a.shape[0]

@@ -29,7 +29,9 @@ class PoseDecoder(nn.Module):
         num_frames_to_predict_for: number ``k`` of motions predicted.
     """
 
-    def __init__(self, num_ch_enc: Sequence[int], num_input_features: int = 1, num_frames_to_predict_for: int = 1) -> None:
+    def __init__(
+        self, num_ch_enc: Sequence[int], num_input_features: int = 1, num_frames_to_predict_for: int = 1
+    ) -> None:
         super().__init__()
         if num_input_features < 1 or num_frames_to_predict_for < 1:
             raise ValueError(

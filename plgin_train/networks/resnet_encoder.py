@@ -114,8 +114,9 @@ class ResnetEncoder(nn.Module):
                 f"'{path}' does not hold a state_dict (a dict of tensors as in torchvision's {url.rsplit('/', 1)[-1]})"
             )
         state = {k: v for k, v in state.items() if not k.startswith("fc.")}
-        if self.num_input_images > 1 and "conv1.weight" in state:
-            state["conv1.weight"] = torch.cat([state["conv1.weight"]] * self.num_input_images, dim=1) / self.num_input_images
+        n = self.num_input_images
+        if n > 1 and "conv1.weight" in state:
+            state["conv1.weight"] = torch.cat([state["conv1.weight"]] * n, dim=1) / n
 
         own = self.state_dict()
         # Old torchvision checkpoints predate BatchNorm's num_batches_tracked buffer; the fresh value is kept.
@@ -127,9 +128,10 @@ class ResnetEncoder(nn.Module):
             if k in state and state[k].shape != own[k].shape
         ]
         if missing or unexpected or wrong_shape:
+            listed = (("missing keys", missing), ("unexpected keys", unexpected), ("wrong shapes", wrong_shape))
             problems = [
                 f"{label}: {', '.join(keys[:_LISTED_KEYS])}{' ...' if len(keys) > _LISTED_KEYS else ''}"
-                for label, keys in (("missing keys", missing), ("unexpected keys", unexpected), ("wrong shapes", wrong_shape))
+                for label, keys in listed
                 if keys
             ]
             raise ValueError(

@@ -243,7 +243,8 @@ def test_format_depth_row() -> None:
     metrics = dict(zip(METRIC_NAMES, (0.1154, 0.9031, 4.8634, 0.1932, 0.8771, 0.9594, 0.9815)))
     header, row = format_depth_row(metrics).splitlines()
     assert header.split(" | ")[0].strip() == "abs_rel" and header.split(" | ")[-1].strip() == "a3"
-    assert [cell.strip() for cell in row.split(" | ")] == ["0.115", "0.903", "4.863", "0.193", "0.877", "0.959", "0.982"]
+    cells = [cell.strip() for cell in row.split(" | ")]
+    assert cells == ["0.115", "0.903", "4.863", "0.193", "0.877", "0.959", "0.982"]
     with pytest.raises(KeyError, match="rmse_log"):
         format_depth_row({k: v for k, v in metrics.items() if k != "rmse_log"})
 
@@ -312,6 +313,6 @@ def test_main_calls_the_checkpoint_hook(tmp_path, monkeypatch) -> None:
         ["--split", str(split), "--checkpoint", "run", "--data_path", str(tmp_path), "--device", "cpu",
          "--batch_size", "3", "--post_process", "--no_median_scaling", "--save_pred", str(tmp_path / "p.npy")]
     )
-    assert calls == [("run", tmp_path, str(split), "cpu", 3, True)]
+    assert calls == [("run", str(tmp_path), str(split), "cpu", 3, True)]
     assert result["metrics"]["abs_rel"] == pytest.approx(0.0, abs=1e-6)
     np.testing.assert_array_equal(np.load(tmp_path / "p.npy"), np.full((2, 4, 4), 0.25))

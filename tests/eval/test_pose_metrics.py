@@ -139,3 +139,43 @@ def test_bad_inputs() -> None:
         evaluate_pose(gt[:3], relative_poses(gt[:3]))
     with pytest.raises(ValueError, match=r"both be \(L, 3\)"):
         compute_ate(np.zeros((5, 3)), np.zeros((4, 3)))
+
+
+def test_cli_on_synthetic_odometry(synthetic_odom_root, tmp_path) -> None:
+    """GT deltas of the test sequence saved as predictions give ATE 0 over N - 4 snippets and the JSON; a
+    prediction one transform short is an error naming both lengths."""
+    sequence = sorted((synthetic_odom_root / "splits").glob("test_files_*.txt"))[-1].stem.split("_")[-1]
+    gt = load_gt_poses(synthetic_odom_root, sequence)
+    np.save(tmp_path / "pred.npy", relative_poses(gt))
+    out = tmp_path / "ate.json"
+    result = main(["--data_path", str(synthetic_odom_root), "--sequence", sequence,
+                   "--pred_poses", str(tmp_path / "pred.npy"), "--json", str(out)])
+    assert result["metrics"]["ate_mean"] == pytest.approx(0.0, abs=1e-9)
+    assert result["metrics"]["n_snippets"] == len(gt) - 4
+    assert json.loads(out.read_text()) == result
+    np.save(tmp_path / "short.npy", relative_poses(gt)[:-1])
+    with pytest.raises(SystemExit, match=f"{len(gt) - 2} predicted relative poses for {len(gt)} ground-truth"):
+        main(["--data_path", str(synthetic_odom_root), "--sequence", sequence,
+              "--pred_poses", str(tmp_path / "short.npy")])
+
+
+def test_cli_checkpoint_hook(synthetic_odom_root, monkeypatch) -> None:
+    """Without plgin_train.eval.predict the CLI says checkpoint evaluation is not available; with it, it calls
+    predict_relative_poses(checkpoint, data_path, sequence, device) and evaluates the result."""
+    args = ["--data_path", str(synthetic_odom_root), "--sequence", "2", "--checkpoint", "run", "--device", "cpu"]
+    monkeypatch.setitem(sys.modules, "plgin_train.eval.predict", None)
+    with pytest.raises(SystemExit, match="checkpoint evaluation is not available yet"):
+        main(args)
+    calls = []
+
+    def predict_relative_poses(checkpoint, data_path, sequence, device):
+        calls.append((checkpoint, data_path, sequence, device))
+        return relative_poses(load_gt_poses(data_path, sequence))
+
+    module = types.ModuleType("plgin_train.eval.predict")
+    module.predict_relative_poses = predict_relative_poses
+    monkeypatch.setitem(sys.modules, "plgin_train.eval.predict", module)
+    result = main(args)
+    assert calls == [("run", str(synthetic_odom_root), "2", "cpu")]
+    assert result["metrics"]["ate_mean"] == pytest.approx(0.0, abs=1e-9)
+    assert result["sequence"] == "02"

@@ -156,7 +156,8 @@ def test_subpixel_shift_on_horizontal_ramp_batch_of_three():
     for b, shift in enumerate((0.75, 1.125, 1.5)):
         assert torch.allclose(warped[b, :, :, : width - 2], (0.1 * (u + shift)).expand(3, 5, -1), atol=1e-9)
         # Each item equals the same warp run alone with its own K.
-        alone, _ = warp_image(ramp[b : b + 1], depth[b : b + 1], T[b : b + 1], K[b : b + 1], torch.linalg.inv(K[b : b + 1]))
+        item = slice(b, b + 1)
+        alone, _ = warp_image(ramp[item], depth[item], T[item], K[item], torch.linalg.inv(K[item]))
         assert torch.allclose(alone, warped[b : b + 1], atol=1e-12)
 
 
@@ -170,7 +171,8 @@ def test_rotation_about_y_moves_principal_point_by_f_tan():
     for value in (2.0, 30.0):
         depth = torch.full((1, 1, 7, 9), value, dtype=torch.float64)
         pixels, z = project(transform_points(T, backproject(depth, torch.linalg.inv(K))), K)
-        assert torch.allclose(pixels[0, :, 3, 4], torch.tensor([4.0 + 20.0 * math.tan(angle), 3.0], dtype=torch.float64))
+        expected = torch.tensor([4.0 + 20.0 * math.tan(angle), 3.0], dtype=torch.float64)
+        assert torch.allclose(pixels[0, :, 3, 4], expected)
         assert torch.allclose(z[0, 0, 3, 4], torch.tensor(value * math.cos(angle), dtype=torch.float64))
     torch.manual_seed(0)
     source = torch.rand(1, 3, 7, 9, dtype=torch.float64)
@@ -210,9 +212,8 @@ def test_dtype_follows_inputs():
     """float64 inputs give float64 outputs, float32 give float32."""
     for dtype in (torch.float32, torch.float64):
         K = intrinsics(5.0, 5.0, 2.0, 2.0, dtype=dtype)
-        warped, valid = warp_image(
-            torch.rand(1, 3, 5, 5, dtype=dtype), torch.ones(1, 1, 5, 5, dtype=dtype), translation(0, 0, 0, dtype=dtype), K, torch.linalg.inv(K)
-        )
+        source, depth = torch.rand(1, 3, 5, 5, dtype=dtype), torch.ones(1, 1, 5, 5, dtype=dtype)
+        warped, valid = warp_image(source, depth, translation(0, 0, 0, dtype=dtype), K, torch.linalg.inv(K))
         assert warped.dtype == dtype and valid.dtype == dtype
 
 

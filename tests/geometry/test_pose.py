@@ -57,8 +57,9 @@ def test_rodrigues_matches_scipy() -> None:
 def test_quarter_turn_about_z_maps_x_to_y() -> None:
     """A right-handed 90-degree rotation about z takes (1, 0, 0) to (0, 1, 0) and (0, 1, 0) to (-1, 0, 0)."""
     R = axis_angle_to_matrix(torch.tensor([0.0, 0.0, math.pi / 2], dtype=DOUBLE))
-    assert torch.allclose(R @ torch.tensor([1.0, 0.0, 0.0], dtype=DOUBLE), torch.tensor([0.0, 1.0, 0.0], dtype=DOUBLE), rtol=0, atol=1e-7)
-    assert torch.allclose(R @ torch.tensor([0.0, 1.0, 0.0], dtype=DOUBLE), torch.tensor([-1.0, 0.0, 0.0], dtype=DOUBLE), rtol=0, atol=1e-7)
+    x, y = torch.eye(3, dtype=DOUBLE)[:2]
+    assert torch.allclose(R @ x, y, rtol=0, atol=1e-7)
+    assert torch.allclose(R @ y, -x, rtol=0, atol=1e-7)
 
 
 def test_zero_rotation_is_identity_with_any_batch_shape() -> None:
@@ -169,7 +170,8 @@ def test_euler_pose_vec_to_transform_layout() -> None:
     """(tx, ty, tz, rx, ry, rz) -> [Rx Ry Rz | t]: a quarter turn about z plus (1, 2, 3) sends x to (1, 3, 3)."""
     vec = torch.tensor([1.0, 2.0, 3.0, 0.0, 0.0, math.pi / 2], dtype=DOUBLE)
     T = euler_pose_vec_to_transform(vec)
-    assert torch.allclose(T @ torch.tensor([1.0, 0.0, 0.0, 1.0], dtype=DOUBLE), torch.tensor([1.0, 3.0, 3.0, 1.0], dtype=DOUBLE), rtol=0, atol=1e-12)
+    mapped = T @ torch.tensor([1.0, 0.0, 0.0, 1.0], dtype=DOUBLE)
+    assert torch.allclose(mapped, torch.tensor([1.0, 3.0, 3.0, 1.0], dtype=DOUBLE), rtol=0, atol=1e-12)
     general = torch.tensor([[0.1, -0.2, 0.3, 0.4, -0.5, 0.6]], dtype=DOUBLE)
     expected = make_transform(euler_to_matrix(general[:, 3:]), general[:, :3])
     assert torch.equal(euler_pose_vec_to_transform(general), expected)

@@ -107,7 +107,8 @@ def test_paper_setting_matches_plain_algorithm1() -> None:
     x, y = road_like_clouds(2, 60, generator)
     expected = torch.tensor([algorithm1_log_domain(x[b], y[b], 1e-3, 100) for b in range(2)], dtype=torch.float64)
     torch.testing.assert_close(sinkhorn_cost(x, y, eps=1e-3, n_iters=100), expected, rtol=1e-9, atol=0.0)
-    torch.testing.assert_close(sinkhorn_cost(x.float(), y.float(), eps=1e-3, n_iters=100).double(), expected, rtol=1e-4, atol=0.0)
+    float32_value = sinkhorn_cost(x.float(), y.float(), eps=1e-3, n_iters=100).double()
+    torch.testing.assert_close(float32_value, expected, rtol=1e-4, atol=0.0)
 
 
 def test_update_order_matches_multiplicative_algorithm1() -> None:

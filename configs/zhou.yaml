@@ -1,0 +1,39 @@
+# Zhou et al. 2017 (SfMLearner), PLG-IN Table 1 row "Zhou et al.", 416x128 (REFERENCE.md section 2):
+# DispNet + PoseExpNet with explainability masks, 4-scale L1 view synthesis (explainability-masked),
+# explainability regulariser 0.2 (the paper's value; the released code used 0), second-order smoothness 0.5/2^s,
+# Adam 2e-4 (beta1 0.9), batch 4, sequence length 3.
+# Augmentation as in Zhou et al.: random scale in [1, 1.15] and crop back only; no colour jitter and no flip.
+# Length: eigen_zhou has 39,810 training samples, 9,952 steps per epoch at batch 4; Zhou et al. trained for
+# ~160-200k steps, so 21 epochs capped at max_steps 200,000 (= 20.1 epochs).
+data:
+  dataset: kitti_raw
+  path: data/kitti_raw
+  split: eigen_zhou
+  height: 128
+  width: 416
+  frame_ids: [0, -1, 1]
+  png: false
+  color_jitter: false
+  flip: false
+  scale_crop: 0.15
+  gt_depth_source: lidar_x
+  gt_rounding: monodepth2
+model:
+  depth: {name: dispnet, batch_norm: false}
+  pose: {name: posexpnet, explainability: true}
+  scales: [0, 1, 2, 3]
+train:
+  batch_size: 4
+  epochs: 21
+  max_steps: 200000
+  lr: 2.0e-4
+  betas: [0.9, 0.999]
+  scheduler_step: 0
+losses:
+  - {name: view_synthesis_l1, weight: 1.0, use_explainability: true}
+  - {name: explainability, weight: 0.2}
+  - {name: second_order_smoothness, weight: 0.5}
+output:
+  dir: runs/zhou
+eval:
+  split: eigen

@@ -1,0 +1,167 @@
+"""vid2depth's reconstruction loss (Mahjourian et al. 2018): masked L1 and valid-window SSIM at 4 scales.
+
+What is implemented (REFERENCE.md section 3 gives the weights, the SSIM variant and the masking):
+
+* At every scale ``s`` the target depth ``("depth", 0, s)`` at its own resolution and ``("K", s)`` warp each
+  source ``("color", f, s)`` into the target with ``("T", 0, f)`` (bilinear, border padding), exactly like
+  Zhou et al.'s view synthesis. vid2depth reconstructs every ordered pair of adjacent frames with depth for
+  each frame; here, as in the other baselines of this package, the target is frame 0 and the pairs are
+  (0, f) warped into 0, so the loss shares the model's outputs with the rest of the framework.
+* ``mask``: the warp's validity mask (the target pixel lands inside the source image, in front of its
+  camera). vid2depth masks pixels that project outside the source instead of letting border padding invent
+  values for them.
+* L1 term: ``mean_c |warped - target|`` per pixel times the mask.
+* SSIM term: ``clip((1 - SSIM) / 2, 0, 1)`` with 3x3 means and (co)variances over **valid** windows (no
+  padding, so the map is ``(H - 2) x (W - 2)``, centred on the interior pixels), averaged over channels, times
+  the mask eroded by the same 3x3 window: a window counts only when all nine of its pixels are valid, so
+  no invalid (border-padded) sample enters an SSIM value that is kept.
+* Reduction of each map: its mean over all of its pixels (masked pixels count as zero), as vid2depth does;
+  ``normalize_by_valid=True`` divides by the number of valid pixels instead (which removes the incentive to
+  push pixels out of the source view that a plain mean has).
+* ``total = weight * sum_s sum_f (l1_weight * L1_{s,f} + ssim_weight * SSIM_{s,f})``: summed over sources
+  and scales with no per-scale factor, as vid2depth sums its per-scale reconstruction losses.
+
+``ssim_valid`` and ``masked_l1_ssim`` are reused by Gordon et al.'s photometric loss (``gordon.py``).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from plgin_train.geometry.camera import warp_image
+from plgin_train.losses.build import LOSSES, Loss
+from plgin_train.losses.photometric import SSIM_C1, SSIM_C2, fetch
+
+
+def ssim_valid(x: Tensor, y: Tensor) -> Tensor:
+    """Per-window SSIM dissimilarity on 3x3 windows without padding.
+
+    Args:
+        x: (B, C, H, W) image in [0, 1], H and W at least 3.
+        y: (B, C, H, W) image in [0, 1].
+
+    Returns:
+        (B, C, H - 2, W - 2) ``clamp((1 - SSIM) / 2, 0, 1)``; entry ``(i, j)`` is the window centred on
+        pixel ``(i + 1, j + 1)``. 0 for identical images.
+    """
+    if x.shape != y.shape or x.dim() != 4:
+        raise ValueError(f"ssim_valid: x and y must be (B, C, H, W) of one shape, got {tuple(x.shape)}, {tuple(y.shape)}")
+    if x.shape[2] < 3 or x.shape[3] < 3:
+        raise ValueError(f"ssim_valid: images must be at least 3x3, got {tuple(x.shape[2:])}")
+    mu_x = F.avg_pool2d(x, 3, 1)
+    mu_y = F.avg_pool2d(y, 3, 1)
+    sigma_x = F.avg_pool2d(x * x, 3, 1) - mu_x * mu_x
+    sigma_y = F.avg_pool2d(y * y, 3, 1) - mu_y * mu_y
+    sigma_xy = F.avg_pool2d(x * y, 3, 1) - mu_x * mu_y
+    numerator = (2 * mu_x * mu_y + SSIM_C1) * (2 * sigma_xy + SSIM_C2)
+    denominator = (mu_x * mu_x + mu_y * mu_y + SSIM_C1) * (sigma_x + sigma_y + SSIM_C2)
+    return torch.clamp((1 - numerator / denominator) / 2, 0, 1)
+
+
+def _reduce(error: Tensor, mask: Tensor, normalize_by_valid: bool) -> Tensor:
+    """Mean of ``error * mask`` over all entries, or its sum over the number of valid entries."""
+    masked = error * mask
+    if normalize_by_valid:
+        return masked.sum() / mask.sum().clamp_min(1.0)
+    return masked.mean()
+
+
+def masked_l1_ssim(
+    warped: Tensor, target: Tensor, mask: Tensor, normalize_by_valid: bool = False
+) -> tuple[Tensor, Tensor]:
+    """Masked L1 and valid-window SSIM errors of a reconstruction (see the module docstring).
+
+    Args:
+        warped: (B, C, H, W) source warped into the target view.
+        target: (B, C, H, W) target image.
+        mask: (B, 1, H, W) 1 where the reconstruction is valid, else 0 (no gradient is taken through it).
+        normalize_by_valid: divide by the number of valid pixels (windows) instead of all of them.
+
+    Returns:
+        l1: scalar, reduced ``mean_c |warped - target| * mask``.
+        ssim: scalar, reduced ``mean_c ssim_valid(warped, target) * erode_3x3(mask)``.
+    """
+    if mask.dim() != 4 or mask.shape[1] != 1 or mask.shape[0] != target.shape[0] or mask.shape[2:] != target.shape[2:]:
+        raise ValueError(f"masked_l1_ssim: mask must be (B, 1, H, W) matching {tuple(target.shape)}, got {tuple(mask.shape)}")
+    mask = mask.detach().to(target.dtype)
+    l1 = _reduce((warped - target).abs().mean(1, keepdim=True), mask, normalize_by_valid)
+    eroded = -F.max_pool2d(-mask, 3, 1)
+    ssim = _reduce(ssim_valid(warped, target).mean(1, keepdim=True), eroded, normalize_by_valid)
+    return l1, ssim
+
+
+@LOSSES.register("vid2depth_photometric")
+class Vid2DepthPhotometric(Loss):
+    """vid2depth's multi-scale masked L1 + SSIM reconstruction loss (see the module docstring).
+
+    Args:
+        weight: multiplier of both terms.
+        l1_weight: weight of the L1 term (vid2depth: 0.85).
+        ssim_weight: weight of the SSIM term (vid2depth: 0.15).
+        normalize_by_valid: divide each masked map by its number of valid pixels instead of all pixels.
+        align_corners: pixel normalisation of the warp (see ``plgin_train.geometry.camera``); True is exact.
+        frame_ids: frame offsets of the sample; every non-zero one is a source.
+        scales: scales used, each with ``("color", f, s)``, ``("K", s)`` and ``("depth", 0, s)``.
+    """
+
+    def __init__(
+        self,
+        *,
+        weight: float = 1.0,
+        l1_weight: float = 0.85,
+        ssim_weight: float = 0.15,
+        normalize_by_valid: bool = False,
+        align_corners: bool = True,
+        frame_ids: Sequence[int] = (0, -1, 1),
+        scales: Sequence[int] = (0, 1, 2, 3),
+    ) -> None:
+        super().__init__()
+        self.source_ids = [f for f in frame_ids if f != 0]
+        if not self.source_ids:
+            raise ValueError(f"vid2depth_photometric: frame_ids {list(frame_ids)} has no source frame (f != 0)")
+        if not scales:
+            raise ValueError("vid2depth_photometric: scales must not be empty")
+        if l1_weight < 0 or ssim_weight < 0:
+            raise ValueError(
+                f"vid2depth_photometric: l1_weight and ssim_weight must be >= 0, got {l1_weight}, {ssim_weight}"
+            )
+        self.weight = weight
+        self.l1_weight = l1_weight
+        self.ssim_weight = ssim_weight
+        self.normalize_by_valid = normalize_by_valid
+        self.align_corners = align_corners
+        self.scales = list(scales)
+
+    def forward(self, batch: dict, outputs: dict) -> dict[str, Tensor]:
+        """Compute the loss.
+
+        Returns:
+            ``l1`` and ``ssim``: weighted scalars (``weight * l1_weight * sum L1``, ``weight * ssim_weight *
+            sum SSIM``); ``_warped``: (B, 3, H, W) first source warped at the finest scale (detached).
+        """
+        owner = "vid2depth_photometric"
+        finest = min(self.scales)
+        l1_terms, ssim_terms = [], []
+        for scale in self.scales:
+            target = fetch(batch, ("color", 0, scale), "batch", owner)
+            depth = fetch(outputs, ("depth", 0, scale), "outputs", owner)
+            K = fetch(batch, ("K", scale), "batch", owner)
+            inv_K = fetch(batch, ("inv_K", scale), "batch", owner)
+            for f in self.source_ids:
+                source = fetch(batch, ("color", f, scale), "batch", owner)
+                pose = fetch(outputs, ("T", 0, f), "outputs", owner)
+                warped, valid = warp_image(source, depth, pose, K, inv_K, self.align_corners, "border")
+                l1, ssim = masked_l1_ssim(warped, target, valid, self.normalize_by_valid)
+                l1_terms.append(l1)
+                ssim_terms.append(ssim)
+                if scale == finest and f == self.source_ids[0]:
+                    logged_warp = warped.detach()
+        return {
+            "l1": self.weight * self.l1_weight * torch.stack(l1_terms).sum(),
+            "ssim": self.weight * self.ssim_weight * torch.stack(ssim_terms).sum(),
+            "_warped": logged_warp,
+        }

@@ -1,0 +1,107 @@
+"""Training throughput: images/s and seconds per optimiser step, and the data loader alone.
+
+    python scripts/bench_train.py [--configs monodepth2_416x128 monodepth2_416x128_wcl] [--steps 10]
+                                  [--batch_size 4] [--device cpu] [--amp none] [--data data/bench_synthetic]
+
+Each config runs on synthetic KITTI-format data (generated on first use at the config's resolution
+x 1.5), after ``--warmup`` untimed steps. Prints one markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import torch
+from torch.utils.data import DataLoader
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from plgin_train.config import load_config  # noqa: E402
+from plgin_train.data.build import build_dataset, ensure_synthetic  # noqa: E402
+from plgin_train.trainer import Trainer, to_device  # noqa: E402
+
+
+def bench_config(name: str, args: argparse.Namespace) -> dict:
+    overrides = [
+        f"data.path={args.data}",
+        f"data.split={Path(args.data) / 'splits'}",
+        "data.png=true",
+        "data.synthetic.kind=raw",
+        "data.synthetic.height=192",
+        "data.synthetic.width=624",
+        "data.synthetic.frames=40",
+        f"train.batch_size={args.batch_size}",
+        f"train.device={args.device}",
+        f"train.amp={args.amp}",
+        "train.num_workers=0",
+        "output.tensorboard=false",
+        "output.dir=/tmp/plgin_bench_run",
+        *args.overrides,
+    ]
+    cfg = load_config(REPO / "configs" / f"{name}.yaml", overrides)
+    trainer = Trainer(cfg, progress=False)
+    loader = DataLoader(trainer.train_set, batch_size=args.batch_size, shuffle=True, drop_last=True)
+    batches = [to_device(b, trainer.device) for _, b in zip(range(args.steps + args.warmup), loader)]
+    for batch in batches[: args.warmup]:
+        trainer.train_step(batch)
+    if trainer.device.type == "cuda":
+        torch.cuda.synchronize()
+    start = time.perf_counter()
+    for batch in batches[args.warmup :]:
+        trainer.train_step(batch)
+    if trainer.device.type == "cuda":
+        torch.cuda.synchronize()
+    seconds = (time.perf_counter() - start) / len(batches[args.warmup :])
+    return {"config": name, "res": f"{cfg.data.width}x{cfg.data.height}", "s_per_step": seconds,
+            "img_per_s": args.batch_size / seconds}
+
+
+def bench_loader(args: argparse.Namespace, workers: int, height: int, width: int) -> float:
+    cfg = load_config(None, [
+        f"data.path={args.data}", f"data.split={Path(args.data) / 'splits'}", "data.png=true",
+        f"data.height={height}", f"data.width={width}",
+    ])
+    dataset = build_dataset(cfg.data, "train", is_train=True)
+    loader = DataLoader(dataset, batch_size=args.batch_size, shuffle=True, num_workers=workers, drop_last=True)
+    iterator = iter(loader)
+    next(iterator)  # start-up of the workers is not throughput
+    start, images = time.perf_counter(), 0
+    for _, batch in zip(range(args.loader_batches), iterator):
+        images += batch[("color", 0, 0)].shape[0]
+    return images / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--configs", nargs="+", default=["monodepth2_416x128", "monodepth2_416x128_wcl"])
+    parser.add_argument("--steps", type=int, default=10)
+    parser.add_argument("--warmup", type=int, default=2)
+    parser.add_argument("--batch_size", type=int, default=4)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--amp", default="none")
+    parser.add_argument("--data", default=str(REPO / "data" / "bench_synthetic"))
+    parser.add_argument("--loader_batches", type=int, default=20)
+    parser.add_argument("--overrides", nargs="*", default=[], help="extra dotted overrides for every config")
+    args = parser.parse_args()
+
+    base = load_config(None, [f"data.path={args.data}", "data.synthetic.kind=raw", "data.synthetic.height=192",
+                              "data.synthetic.width=624", "data.synthetic.frames=40"])
+    ensure_synthetic(base.data)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, device {args.device}, batch {args.batch_size}\n")
+    print("| config | resolution | s / step | images / s |")
+    print("|---|---|---|---|")
+    for name in args.configs:
+        row = bench_config(name, args)
+        print(f"| {row['config']} | {row['res']} | {row['s_per_step']:.3f} | {row['img_per_s']:.2f} |", flush=True)
+    print("\n| data loader (416x128, train augmentation) | images / s |")
+    print("|---|---|")
+    for workers in (0, 1, 2):
+        print(f"| {workers} workers | {bench_loader(args, workers, 128, 416):.1f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

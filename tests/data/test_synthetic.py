@@ -1,0 +1,415 @@
+"""Tests of the synthetic KITTI generator: geometry, calibration chain, ground truth, splits, determinism.
+
+The warping tests are written plainly here (numpy, bilinear sampling), independent of ``plgin_train.geometry``:
+a target pixel p with depth z back-projects to ``X = z K^-1 [p, 1]``, moves to the source camera by
+``source_T_target``, and is sampled at ``K X'`` in the source image. Measured on the session fixtures
+(64x192, seed 0, drive 0001, frames 2-9 averaged): temporal warp t+1 -> t 0.0245 mean abs RGB error (in [0, 1])
+vs 0.0768 unwarped, 0.0429 with depth x1.5, 0.0366 with x0.8; stereo right -> left 0.0190 vs 0.0968, 0.0515 with
+depth x1.5; at half resolution (32x96) 0.0234 vs 0.0641, 0.0366 with x1.5.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from plgin_train.data import calib
+from plgin_train.data.splits import parse_line
+from plgin_train.data.synthetic import (
+    DATE,
+    SyntheticDataError,
+    drive_trajectory,
+    generate_odom,
+    generate_raw,
+    load_camera_poses,
+    load_dense_depth,
+    main,
+)
+
+DRIVE = f"{DATE}/{DATE}_drive_0001_sync"
+FRAMES = range(2, 10)
+
+
+def read_rgb(path: Path) -> np.ndarray:
+    """(H, W, 3) float64 RGB in [0, 1]."""
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    assert image is not None, path
+    return image[:, :, ::-1].astype(np.float64) / 255.0
+
+
+def raw_image(root: Path, folder: str, cam: int, frame: int) -> np.ndarray:
+    return read_rgb(root / folder / f"image_0{cam}" / "data" / f"{frame:010d}.png")
+
+
+def intrinsics(root: Path, cam: int, image: np.ndarray) -> np.ndarray:
+    """(3, 3) K of ``P_rect_0c`` scaled from ``S_rect_0c`` to the image size (row 0 by W'/W, row 1 by H'/H)."""
+    p_rect, (height, width) = calib.raw_projection(root / DATE, cam)
+    K = p_rect[:, :3].copy()
+    K[0] *= image.shape[1] / width
+    K[1] *= image.shape[0] / height
+    return K
+
+
+def warp(
+    source: np.ndarray, depth: np.ndarray, K: np.ndarray, source_T_target: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bilinearly sample ``source`` (H, W, 3) at the projections of the target pixels with ``depth`` (H, W).
+
+    Returns the warped image (H, W, 3) and the mask (H, W) of pixels with depth > 0 whose projection lies
+    in front of the source camera and inside the source image.
+    """
+    height, width = depth.shape
+    v, u = np.mgrid[0:height, 0:width].astype(np.float64)
+    pixels = np.stack([u, v, np.ones_like(u)]).reshape(3, -1)
+    points = (np.linalg.inv(K) @ pixels) * depth.reshape(1, -1)
+    moved = source_T_target[:3, :3] @ points + source_T_target[:3, 3:]
+    projected = K @ moved
+    z = np.where(np.abs(projected[2]) > 1e-9, projected[2], 1e-9)
+    us, vs = projected[0] / z, projected[1] / z
+    valid = (depth.reshape(-1) > 0) & (moved[2] > 0.1) & (us >= 0) & (us <= width - 1) & (vs >= 0) & (vs <= height - 1)
+    us, vs = np.where(valid, us, 0.0), np.where(valid, vs, 0.0)
+    u0 = np.minimum(np.floor(us).astype(np.int64), width - 2)
+    v0 = np.minimum(np.floor(vs).astype(np.int64), height - 2)
+    a, b = (us - u0)[:, None], (vs - v0)[:, None]
+    out = (
+        source[v0, u0] * (1 - a) * (1 - b)
+        + source[v0, u0 + 1] * a * (1 - b)
+        + source[v0 + 1, u0] * (1 - a) * b
+        + source[v0 + 1, u0 + 1] * a * b
+    )
+    return out.reshape(height, width, 3), valid.reshape(height, width)
+
+
+def warp_errors(
+    target: np.ndarray, source: np.ndarray, depth: np.ndarray, K: np.ndarray, source_T_target: np.ndarray
+) -> tuple[float, float]:
+    """Mean abs RGB error of the warped source and of the unwarped source, over the warp's valid mask."""
+    warped, valid = warp(source, depth, K, source_T_target)
+    return float(np.abs(warped - target)[valid].mean()), float(np.abs(source - target)[valid].mean())
+
+
+def temporal_errors(root: Path, scale: float = 1.0, factor: int = 1) -> tuple[float, float]:
+    """Average warp errors of frames t+1 -> t over ``FRAMES`` with depth x ``scale`` at 1/``factor`` resolution.
+
+    At 1/factor resolution (block means of factor x factor pixels), coarse pixel i is centred on fine
+    coordinate ``factor i + (factor - 1) / 2``, so ``K_c = [[fx/f, 0, (cx - (f-1)/2)/f], ...]``; the coarse depth
+    is the harmonic mean of the block (1/z is affine in the pixel coordinates on a plane, so it is exact
+    on planar surfaces), invalid where the block touches the sky.
+    """
+    poses = load_camera_poses(root, DRIVE, "l")
+    warped_errors, identity_errors = [], []
+    for frame in FRAMES:
+        target, source = raw_image(root, DRIVE, 2, frame), raw_image(root, DRIVE, 2, frame + 1)
+        depth = load_dense_depth(root, DRIVE, frame, "l").astype(np.float64)
+        K = intrinsics(root, 2, target)
+        if factor > 1:
+            def down(x: np.ndarray) -> np.ndarray:
+                blocks = x.reshape(x.shape[0] // factor, factor, x.shape[1] // factor, factor, *x.shape[2:])
+                return blocks.mean(axis=(1, 3))
+
+            valid = depth > 0
+            inverse = down(np.where(valid, 1.0 / np.where(valid, depth, 1.0), 0.0))
+            depth = np.where(down(valid.astype(np.float64)) == 1.0, 1.0 / np.maximum(inverse, 1e-12), 0.0)
+            target, source = down(target), down(source)
+            K = K.copy()
+            K[:2, 2] -= (factor - 1) / 2
+            K[:2] /= factor
+        source_T_target = np.linalg.inv(poses[frame + 1]) @ poses[frame]
+        warped_error, identity_error = warp_errors(target, source, depth * scale, K, source_T_target)
+        warped_errors.append(warped_error)
+        identity_errors.append(identity_error)
+    return float(np.mean(warped_errors)), float(np.mean(identity_errors))
+
+
+def test_temporal_warp_with_true_depth_and_pose_reconstructs(synthetic_raw_root: Path) -> None:
+    """Frame t+1 warped into t with the true depth, K and ``(T_{t+1})^-1 T_t`` matches frame t far better than the
+    unwarped frame; a depth scaled by 1.5 (or 0.8) is clearly worse: the textures are fixed to the surfaces."""
+    warped, identity = temporal_errors(synthetic_raw_root)
+    assert warped < 0.035
+    assert warped < 0.45 * identity
+    wrong_far, _ = temporal_errors(synthetic_raw_root, scale=1.5)
+    wrong_near, _ = temporal_errors(synthetic_raw_root, scale=0.8)
+    assert wrong_far > 1.5 * warped
+    assert wrong_near > 1.2 * warped
+
+
+def test_coarse_scale_warp_still_discriminates(synthetic_raw_root: Path) -> None:
+    """At half the fixture resolution (32x96, ~1/7 of 640x192) the textures still carry structure: the true depth
+    reconstructs much better than no warp and better than depth x1.5 (a photometric loss has gradients)."""
+    warped, identity = temporal_errors(synthetic_raw_root, factor=2)
+    wrong, _ = temporal_errors(synthetic_raw_root, scale=1.5, factor=2)
+    assert warped < 0.5 * identity
+    assert wrong > 1.3 * warped
+
+
+def test_stereo_warp_with_calibrated_baseline(synthetic_raw_root: Path) -> None:
+    """Right image (camera 3) warped into the left (camera 2) with ``X_3 = X_2 + (b_3 - b_2, 0, 0)``, where
+    ``b_c = P_rect_0c[0, 3] / f``: b_3 - b_2 = -0.54 m (camera 3 is 0.54 m to the right)."""
+    p2, _ = calib.raw_projection(synthetic_raw_root / DATE, 2)
+    p3, _ = calib.raw_projection(synthetic_raw_root / DATE, 3)
+    baseline = (p3[0, 3] - p2[0, 3]) / p2[0, 0]
+    assert baseline == pytest.approx(-0.54, abs=1e-9)
+    source_T_target = np.eye(4)
+    source_T_target[0, 3] = baseline
+    errors = []
+    for frame in FRAMES:
+        left, right = raw_image(synthetic_raw_root, DRIVE, 2, frame), raw_image(synthetic_raw_root, DRIVE, 3, frame)
+        depth = load_dense_depth(synthetic_raw_root, DRIVE, frame, "l").astype(np.float64)
+        K = intrinsics(synthetic_raw_root, 2, left)
+        wrong, _ = warp_errors(left, right, 1.5 * depth, K, source_T_target)
+        errors.append((*warp_errors(left, right, depth, K, source_T_target), wrong))
+    warped, identity, wrong = np.mean(errors, axis=0)
+    assert warped < 0.03
+    assert warped < 0.3 * identity
+    assert wrong > 2.0 * warped
+    # the right camera's own depth map reconstructs the right image from the left one as well
+    right_depth = load_dense_depth(synthetic_raw_root, DRIVE, 5, "r").astype(np.float64)
+    left, right = raw_image(synthetic_raw_root, DRIVE, 2, 5), raw_image(synthetic_raw_root, DRIVE, 3, 5)
+    warped_right, identity_right = warp_errors(right, left, right_depth, K, np.linalg.inv(source_T_target))
+    assert warped_right < 0.3 * identity_right
+
+
+def velodyne_errors(calib_dir: Path, root: Path, frame: int, **projection: str) -> np.ndarray:
+    """|sparse - dense| / dense at pixels where both the projected scan and the dense depth are valid."""
+    scan = root / DRIVE / "velodyne_points" / "data" / f"{frame:010d}.bin"
+    sparse = calib.velodyne_to_depth_map(calib_dir, scan, cam=2, **projection)
+    dense = load_dense_depth(root, DRIVE, frame, "l")
+    both = (sparse > 0) & (dense > 0)
+    assert both.sum() > 2000
+    return np.abs(sparse[both] - dense[both]) / dense[both]
+
+
+def test_velodyne_projection_lands_on_dense_depth(synthetic_raw_root: Path, tmp_path: Path) -> None:
+    """Scans projected by ``P_rect_02 R_rect_00 [R|T]_velo2cam`` (camera z, plain rounding) match the dense depth:
+    a point lies <= 0.5 px from the pixel centre it is rounded to, which on the ground 5-20 m away changes the
+    depth by < 1 % (measured median 0.5 %, 0.04 m). Dropping R_rect_00 (a 0.46 deg, ~1 px rotation) more than
+    doubles the error; monodepth2's legacy recipe (LiDAR x, round - 1) is off by ~0.24 m as REFERENCE 6 says."""
+    date_dir = synthetic_raw_root / DATE
+    no_rect = tmp_path / "no_rect"
+    no_rect.mkdir()
+    shutil.copy(date_dir / "calib_velo_to_cam.txt", no_rect)
+    entries = calib.read_calib_file(date_dir / "calib_cam_to_cam.txt")
+    entries["R_rect_00"] = np.eye(3)
+    calib.write_calib_file(no_rect / "calib_cam_to_cam.txt", entries)
+    for frame in (3, 8):
+        plain = dict(depth_source="camera_z", rounding="round")
+        correct = np.median(velodyne_errors(date_dir, synthetic_raw_root, frame, **plain))
+        without_rect = np.median(velodyne_errors(no_rect, synthetic_raw_root, frame, **plain))
+        legacy = velodyne_errors(date_dir, synthetic_raw_root, frame, depth_source="lidar_x", rounding="monodepth2")
+        assert correct < 0.008
+        assert without_rect > 1.8 * correct
+        assert np.median(legacy) > 3 * correct
+    scan = calib.load_velodyne_points(synthetic_raw_root / DRIVE / "velodyne_points" / "data" / f"{3:010d}.bin")
+    distance = np.linalg.norm(scan[:, :3], axis=1)
+    elevation = np.degrees(np.arcsin(scan[:, 2] / distance))
+    assert scan.dtype == np.float32 and scan.shape[1] == 4 and len(scan) > 20000
+    assert distance.max() <= 80.0 + 1e-3
+    assert elevation.min() > -25.5 and elevation.max() < 2.5
+    assert 0.0 <= scan[:, 3].min() and scan[:, 3].max() <= 1.0
+    # the lowest beams hit the ground 1.73 m below the scanner (pitch/roll < 0.3 deg)
+    ground = scan[(elevation < -20.0) & (distance < 5.0)]
+    assert np.median(ground[:, 2]) == pytest.approx(-1.73, abs=0.05)
+
+
+def test_odometry_poses_follow_the_generated_motion(synthetic_odom_root: Path) -> None:
+    """``poses/NN.txt`` is the rectified camera 0 pose ``inv(W_0) W_i`` with ``W_i = world_T_velo_i Tr^-1``
+    (Tr from calib.txt), identity at frame 0; camera 2's GT poses are the same motion seen from a camera
+    offset by b_2: ``B P0_i B^-1`` with ``B = [I | (b_2, 0, 0)]``."""
+    sequence = 1
+    poses = calib.read_odometry_poses(synthetic_odom_root / "poses" / f"{sequence:02d}.txt")
+    odom_calib = calib.read_odometry_calib(synthetic_odom_root / "sequences" / f"{sequence:02d}" / "calib.txt")
+    world_T_velo = drive_trajectory(0, sequence, len(poses))
+    world_T_cam0 = world_T_velo @ np.linalg.inv(odom_calib["Tr"])
+    expected = np.linalg.inv(world_T_cam0[0]) @ world_T_cam0
+    assert np.array_equal(poses[0], np.eye(4))
+    np.testing.assert_allclose(poses, expected, atol=1e-7)
+    relative = np.linalg.inv(poses[:-1]) @ poses[1:]
+    np.testing.assert_allclose(relative, np.linalg.inv(expected[:-1]) @ expected[1:], atol=1e-7)
+    step = np.linalg.norm(relative[:, :3, 3], axis=1)
+    angle = np.degrees(np.arccos(np.clip((np.trace(relative[:, :3, :3], axis1=1, axis2=2) - 1) / 2, -1, 1)))
+    assert np.all((step > 0.65) & (step < 1.4))
+    assert np.all(relative[:, 2, 3] > 0.6)  # forward is camera +z
+    assert np.all(angle < 1.2)
+    b2 = odom_calib["P2"][0, 3] / odom_calib["P2"][0, 0]
+    offset = np.eye(4)
+    offset[0, 3] = b2
+    camera2 = load_camera_poses(synthetic_odom_root, str(sequence), "l")
+    np.testing.assert_allclose(camera2, offset @ poses @ np.linalg.inv(offset), atol=1e-7)
+
+
+def test_raw_camera_poses_follow_the_calibration_chain(synthetic_raw_root: Path) -> None:
+    """``poses_02.txt`` of drive k+1 equals ``inv(W_0) W_i`` with ``W_i = world_T_velo_i (rect2_T_velo)^-1``
+    and ``rect2_T_velo = [I | (b_2, 0, 0)] R_rect_00 [R|T]_velo2cam`` read from the calibration files."""
+    date_dir = synthetic_raw_root / DATE
+    cam2cam = calib.read_calib_file(date_dir / "calib_cam_to_cam.txt")
+    velo2cam = calib.read_calib_file(date_dir / "calib_velo_to_cam.txt")
+    for cam, side in ((2, "l"), (3, "r")):
+        rect_T_velo = np.eye(4)
+        rect_T_velo[:3, :3] = cam2cam["R_rect_00"].reshape(3, 3) @ velo2cam["R"].reshape(3, 3)
+        rect_T_velo[:3, 3] = cam2cam["R_rect_00"].reshape(3, 3) @ velo2cam["T"]
+        p_rect = cam2cam[f"P_rect_0{cam}"].reshape(3, 4)
+        rect_T_velo[0, 3] += p_rect[0, 3] / p_rect[0, 0]
+        poses = load_camera_poses(synthetic_raw_root, DRIVE, side)
+        world_T_cam = drive_trajectory(0, 0, len(poses)) @ np.linalg.inv(rect_T_velo)
+        np.testing.assert_allclose(poses, np.linalg.inv(world_T_cam[0]) @ world_T_cam, atol=1e-7)
+
+
+def test_calibration_files_are_complete_and_kitti_like(synthetic_raw_root: Path, synthetic_odom_root: Path) -> None:
+    """All devkit keys exist; R_rect_00 is a ~0.46 deg rotation; P_rect_0c = K [I | (b_c, 0, 0)] with
+    b = 0, -0.54, 0.06, -0.48; the unrectified extrinsics satisfy R_rect_0c R_0c = R_rect_00 and
+    R_rect_0c T_0c = (b_c, 0, 0); f/cx/cy are KITTI's scaled from 1242x375 to 192x64."""
+    date_dir = synthetic_raw_root / DATE
+    cam2cam = calib.read_calib_file(date_dir / "calib_cam_to_cam.txt")
+    assert "calib_time" in (date_dir / "calib_cam_to_cam.txt").read_text()
+    for cam in range(4):
+        sizes = (("S", 2), ("K", 9), ("D", 5), ("R", 9), ("T", 3), ("S_rect", 2), ("R_rect", 9), ("P_rect", 12))
+        for key, size in sizes:
+            calib.require(cam2cam, f"{key}_0{cam}", size, "calib_cam_to_cam.txt")
+    calib.require(cam2cam, "corner_dist", 1, "calib_cam_to_cam.txt")
+    r_rect = cam2cam["R_rect_00"].reshape(3, 3)
+    angle = np.degrees(np.arccos((np.trace(r_rect) - 1) / 2))
+    assert 0.3 < angle < 0.7
+    np.testing.assert_allclose(r_rect @ r_rect.T, np.eye(3), atol=1e-9)
+    for cam, baseline in enumerate((0.0, -0.5372, 0.06, -0.48)):
+        p_rect = cam2cam[f"P_rect_0{cam}"].reshape(3, 4)
+        assert p_rect[0, 3] / p_rect[0, 0] == pytest.approx(baseline, abs=1e-9)
+        np.testing.assert_array_equal(p_rect[1:, 3], [0.0, 0.0])
+        np.testing.assert_array_equal(cam2cam[f"S_rect_0{cam}"], [192, 64])
+        r_0c, t_0c = cam2cam[f"R_0{cam}"].reshape(3, 3), cam2cam[f"T_0{cam}"]
+        r_rect_0c = cam2cam[f"R_rect_0{cam}"].reshape(3, 3)
+        np.testing.assert_allclose(r_rect_0c @ r_0c, r_rect, atol=1e-9)
+        np.testing.assert_allclose(r_rect_0c @ t_0c, [baseline, 0.0, 0.0], atol=1e-9)
+    p2 = cam2cam["P_rect_02"].reshape(3, 4)
+    np.testing.assert_allclose(p2[:, :3], [[721.5377 * 192 / 1242, 0, 609.5593 * 192 / 1242],
+                                           [0, 721.5377 * 64 / 375, 172.854 * 64 / 375], [0, 0, 1]], atol=1e-6)
+    velo2cam = calib.read_calib_file(date_dir / "calib_velo_to_cam.txt")
+    np.testing.assert_allclose(velo2cam["R"].reshape(3, 3), [[0, -1, 0], [0, 0, -1], [1, 0, 0]], atol=0.02)
+    np.testing.assert_allclose(velo2cam["T"], [-0.004, -0.076, -0.27], atol=0.005)
+    imu2velo = calib.read_calib_file(date_dir / "calib_imu_to_velo.txt")
+    calib.require(imu2velo, "R", 9, "calib_imu_to_velo.txt")
+    calib.require(imu2velo, "T", 3, "calib_imu_to_velo.txt")
+    # odometry: P0..P3 identical to the raw P_rect, Tr = R_rect_00 [R|T]_velo2cam (Velodyne -> rectified camera 0)
+    odom = calib.read_odometry_calib(synthetic_odom_root / "sequences" / "00" / "calib.txt")
+    for cam in range(4):
+        np.testing.assert_allclose(odom[f"P{cam}"], cam2cam[f"P_rect_0{cam}"].reshape(3, 4), atol=1e-9)
+    velo_T = np.eye(4)
+    velo_T[:3, :3], velo_T[:3, 3] = velo2cam["R"].reshape(3, 3), velo2cam["T"]
+    np.testing.assert_allclose(odom["Tr"][:3], (r_rect @ velo_T[:3]), atol=1e-9)
+
+
+def test_layout_timestamps_and_ground_truth(synthetic_raw_root: Path, synthetic_odom_root: Path) -> None:
+    """Every frame has both images, a scan and both depth maps; timestamps are KITTI lines at 10 Hz; depth is
+    float32 at the image size, 0 only on the sky (top rows) and positive on the road (bottom rows)."""
+    for drive in (1, 2, 3):
+        folder = synthetic_raw_root / DATE / f"{DATE}_drive_{drive:04d}_sync"
+        for sub, ext in (("image_02", "png"), ("image_03", "png"), ("velodyne_points", "bin")):
+            names = sorted(p.name for p in (folder / sub / "data").iterdir())
+            assert names == [f"{i:010d}.{ext}" for i in range(14)]
+            stamps = (folder / sub / "timestamps.txt").read_text().splitlines()
+            assert len(stamps) == 14
+            assert all(re.fullmatch(r"2011-09-26 \d\d:\d\d:\d\d\.\d{9}", line) for line in stamps)
+            seconds = [float(line[-12:]) for line in stamps]
+            np.testing.assert_allclose(np.diff(seconds) % 60, 0.1, atol=1e-6)
+    depth = load_dense_depth(synthetic_raw_root, DRIVE, 0, "r")
+    image = raw_image(synthetic_raw_root, DRIVE, 3, 0)
+    assert depth.dtype == np.float32 and depth.shape == image.shape[:2] == (64, 192)
+    assert (depth[:3] == 0).any() and (depth[-5:] > 0).all() and depth.max() < 500
+    for cam in (2, 3):
+        names = sorted(p.name for p in (synthetic_odom_root / "sequences" / "02" / f"image_{cam}").iterdir())
+        assert names == [f"{i:06d}.png" for i in range(14)]
+    assert load_dense_depth(synthetic_odom_root, "2", 13, "r").shape == (64, 192)
+    assert load_camera_poses(synthetic_odom_root, "02").shape == (14, 4, 4)
+    times = np.loadtxt(synthetic_odom_root / "sequences" / "02" / "times.txt")
+    np.testing.assert_allclose(times, np.arange(14) * 0.1, atol=1e-6)
+
+
+def test_splits_frames_exist_with_neighbours(synthetic_raw_root: Path, synthetic_odom_root: Path) -> None:
+    """Split frames and their +-2 neighbours exist; train/val mix both sides; the test drive (raw 0003, odom
+    02) appears in no train/val line; odometry test lines cover every frame of sequence 02 with side l."""
+    splits = synthetic_raw_root / "splits"
+    lines = {mode: (splits / f"{mode}_files.txt").read_text().split("\n")[:-1] for mode in ("train", "val", "test")}
+    for mode, mode_lines in lines.items():
+        assert mode_lines
+        for line in mode_lines:
+            assert re.fullmatch(rf"{DATE}/{DATE}_drive_\d{{4}}_sync \d{{10}} [lr]", line)
+            folder, frame, side = parse_line(line)
+            for offset in (0, -2, -1, 1, 2):
+                camera = f"image_0{2 if side == 'l' else 3}"
+                image = synthetic_raw_root / folder / camera / "data" / f"{frame + offset:010d}.png"
+                assert image.is_file(), line
+    train_val = [parse_line(line) for line in lines["train"] + lines["val"]]
+    test = [parse_line(line) for line in lines["test"]]
+    assert {folder for folder, _, _ in test} == {f"{DATE}/{DATE}_drive_0003_sync"}
+    assert not {folder for folder, _, _ in test} & {folder for folder, _, _ in train_val}
+    assert {side for _, _, side in train_val} == {"l", "r"} and {side for _, _, side in test} == {"l"}
+    assert not set(lines["train"]) & set(lines["val"])
+
+    splits = synthetic_odom_root / "splits"
+    odom_lines = [line for mode in ("train", "val") for line in (splits / f"{mode}_files.txt").read_text().splitlines()]
+    train_val = [parse_line(line) for line in odom_lines]
+    for folder, frame, side in train_val:
+        for offset in (0, -2, -1, 1, 2):
+            camera = f"image_{2 if side == 'l' else 3}"
+            image = synthetic_odom_root / "sequences" / f"{int(folder):02d}" / camera / f"{frame + offset:06d}.png"
+            assert image.is_file()
+    assert {folder for folder, _, _ in train_val} == {"0", "1"}
+    test = (splits / "test_files_02.txt").read_text().splitlines()
+    assert test == [f"2 {frame} l" for frame in range(14)]
+
+
+def test_same_seed_same_bytes_other_seed_other_images(tmp_path: Path) -> None:
+    """Generation is a pure function of the arguments (whatever the number of workers); another seed changes
+    the street and the motion."""
+    kwargs = dict(height=32, width=64, n_drives=2, n_frames=5, progress=False)
+    first = generate_raw(tmp_path / "a", seed=0, workers=1, **kwargs)
+    second = generate_raw(tmp_path / "b", seed=0, workers=2, **kwargs)
+    other = generate_raw(tmp_path / "c", seed=1, workers=2, **kwargs)
+    files = sorted(p.relative_to(first) for p in first.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(second) for p in second.rglob("*") if p.is_file())
+    assert len(files) > 50
+    for relative in files:
+        assert (first / relative).read_bytes() == (second / relative).read_bytes(), relative
+    image = Path(DATE) / f"{DATE}_drive_0001_sync" / "image_02" / "data" / f"{2:010d}.png"
+    assert np.abs(read_rgb(first / image) - read_rgb(other / image)).mean() > 0.02
+
+
+def test_errors_name_the_problem(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Non-empty output folders, bad sizes and counts, and missing ground truth fail with clear messages;
+    ``--overwrite`` replaces only an earlier output of the generator."""
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("keep me")
+    with pytest.raises(SyntheticDataError, match="exists and is not empty"):
+        generate_raw(foreign, height=32, width=64, n_frames=5, progress=False)
+    with pytest.raises(SyntheticDataError, match="refusing to overwrite"):
+        generate_raw(foreign, height=32, width=64, n_frames=5, progress=False, overwrite=True)
+    assert (foreign / "notes.txt").read_text() == "keep me"
+    with pytest.raises(SyntheticDataError, match="height must be >= 16, got 8"):
+        generate_raw(tmp_path / "x", height=8, progress=False)
+    with pytest.raises(SyntheticDataError, match="width must be an integer"):
+        generate_odom(tmp_path / "x", width=64.0, progress=False)
+    with pytest.raises(SyntheticDataError, match="n_frames must be >= 5"):
+        generate_raw(tmp_path / "x", n_frames=4, progress=False)
+    with pytest.raises(SyntheticDataError, match="n_drives must be >= 2"):
+        generate_raw(tmp_path / "x", n_drives=1, progress=False)
+    with pytest.raises(SyntheticDataError, match="n_sequences must be >= 2"):
+        generate_odom(tmp_path / "x", n_sequences=1, progress=False)
+    assert not (tmp_path / "x").exists()
+    with pytest.raises(SyntheticDataError, match="synthetic depth not found: .*depth_02"):
+        load_dense_depth(tmp_path, DRIVE, 0)
+    with pytest.raises(SyntheticDataError, match="side must be 'l' or 'r'"):
+        load_camera_poses(tmp_path, "01", side="left")
+
+    out = str(tmp_path / "cli")
+    args = ["odom", "--out", out, "--height", "16", "--width", "32", "--drives", "2", "--frames", "5"]
+    args += ["--workers", "1", "--no-progress"]
+    assert main(args) == 0
+    assert main(args) == 2
+    assert "exists and is not empty" in capsys.readouterr().err
+    assert main(args + ["--overwrite"]) == 0
+    assert (Path(out) / "poses" / "01.txt").is_file()

@@ -1,0 +1,325 @@
+"""Tests of the pure PyTorch ICP and vid2depth's ICP loss, including its gradient rule."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+import plgin_train.losses.icp as icp_module
+from plgin_train.geometry.camera import backproject
+from plgin_train.geometry.pose import make_transform
+from plgin_train.losses import LOSSES
+from plgin_train.losses.icp import (
+    ICPLoss,
+    icp,
+    icp_consistency,
+    left_perturbation,
+    nearest_neighbours,
+    rigid_fit,
+    transform_to_vector,
+)
+from plgin_train.schema import DEPTH_ALL_FRAMES
+
+# Rotation by +90 degrees about the optical axis: (X, Y, Z) -> (-Y, X, Z).
+ROT_Z_90 = torch.tensor([[0.0, -1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+
+
+def random_cloud(batch: int, points: int, seed: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """Points in a 2 m cube centred 5 m in front of the camera."""
+    generator = torch.Generator().manual_seed(seed)
+    cloud = torch.rand(batch, points, 3, generator=generator, dtype=dtype) * 2 - 1
+    cloud[..., 2] += 5.0
+    return cloud
+
+
+def hat(w: torch.Tensor) -> torch.Tensor:
+    """(B, 3, 3) skew matrix [w]_x."""
+    zero = torch.zeros_like(w[:, 0])
+    return torch.stack(
+        [
+            torch.stack([zero, -w[:, 2], w[:, 1]], 1),
+            torch.stack([w[:, 2], zero, -w[:, 0]], 1),
+            torch.stack([-w[:, 1], w[:, 0], zero], 1),
+        ],
+        1,
+    )
+
+
+def known_motion(dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """(2, 4, 4) small rigid motions: ~3 degrees and up to 10 cm; exp([w]_x) is a rotation to rounding."""
+    rotation = torch.linalg.matrix_exp(hat(torch.tensor([[0.02, -0.03, 0.04], [0.0, 0.05, 0.0]], dtype=dtype)))
+    translation = torch.tensor([[0.05, -0.03, 0.08], [0.1, 0.0, 0.0]], dtype=dtype)
+    return make_transform(rotation, translation)
+
+
+def apply(T: torch.Tensor, cloud: torch.Tensor) -> torch.Tensor:
+    return cloud @ T[:, :3, :3].transpose(1, 2) + T[:, :3, 3].unsqueeze(1)
+
+
+def intrinsics(batch: int, height: int, width: int, focal: float = 10.0) -> torch.Tensor:
+    K = torch.eye(4)
+    K[0, 0] = K[1, 1] = focal
+    K[0, 2], K[1, 2] = (width - 1) / 2, (height - 1) / 2
+    return K.expand(batch, 4, 4).clone()
+
+
+def random_depth(batch: int, height: int, width: int, seed: int) -> torch.Tensor:
+    generator = torch.Generator().manual_seed(seed)
+    return 5.0 + 5.0 * torch.rand(batch, 1, height, width, generator=generator)
+
+
+def test_recovers_a_known_rigid_motion() -> None:
+    """target = T source (shuffled): with a 3 degree / 10 cm motion on a cloud with ~30 cm spacing the nearest
+    neighbours become exact after a few iterations, so ICP returns T and zero residuals (float32 rounding)."""
+    source = random_cloud(2, 300, seed=0)
+    T = known_motion()
+    target = apply(T, source)[:, torch.randperm(300, generator=torch.Generator().manual_seed(1))]
+    transform, residual = icp(source, target, n_iters=10)
+    assert transform.dtype == torch.float32 and residual.shape == (2, 300, 3)
+    torch.testing.assert_close(transform, T, rtol=0.0, atol=1e-5)
+    assert residual.abs().max() < 1e-5
+
+
+def test_identical_clouds_give_identity_and_zero_residual() -> None:
+    cloud = random_cloud(3, 100, seed=2, dtype=torch.float64)
+    transform, residual = icp(cloud, cloud.clone(), n_iters=5)
+    torch.testing.assert_close(transform, torch.eye(4, dtype=torch.float64).expand(3, 4, 4), rtol=0.0, atol=1e-12)
+    assert residual.abs().max() < 1e-12
+    assert transform_to_vector(transform).abs().max() < 1e-12
+
+
+def test_distance_threshold_drops_an_outlier() -> None:
+    """An extra source point 100 m away has no target counterpart. With max_distance = 0.5 m it is unmatched:
+    excluded from the fit (T recovered) and its residual is zero. Without a limit (vid2depth) it is matched
+    to some target point, biases the fit, and has a large residual."""
+    source = random_cloud(1, 200, seed=3, dtype=torch.float64)
+    T = known_motion(torch.float64)[:1]
+    target = apply(T, source)
+    with_outlier = torch.cat([source, torch.full((1, 1, 3), 100.0, dtype=torch.float64)], dim=1)
+    transform, residual = icp(with_outlier, target, n_iters=10, max_distance=0.5)
+    torch.testing.assert_close(transform, T, rtol=0.0, atol=1e-10)
+    assert residual[0, -1].abs().max() == 0.0
+    transform, residual = icp(with_outlier, target, n_iters=10)
+    assert (transform - T).abs().max() > 1e-2
+    assert residual[0, -1].abs().max() > 10.0
+
+
+def test_rigid_fit_is_a_rotation_and_ignores_zero_weights() -> None:
+    """Kabsch on a mirrored copy must still return det(R) = +1 (the reflection fix); a corrupted pair with
+    weight 0 does not affect an otherwise exact fit; fewer than 3 weighted pairs are flagged invalid."""
+    source = random_cloud(1, 50, seed=4, dtype=torch.float64)
+    mirrored = source * torch.tensor([-1.0, 1.0, 1.0], dtype=torch.float64)
+    transform, valid = rigid_fit(source, mirrored, torch.ones(1, 50, dtype=torch.float64))
+    assert valid.item()
+    assert torch.linalg.det(transform[:, :3, :3]).item() == pytest.approx(1.0, abs=1e-12)
+
+    T = known_motion(torch.float64)[:1]
+    target = apply(T, source)
+    target[0, 7] += 3.0
+    weights = torch.ones(1, 50, dtype=torch.float64)
+    weights[0, 7] = 0.0
+    transform, _ = rigid_fit(source, target, weights)
+    torch.testing.assert_close(transform, T, rtol=0.0, atol=1e-12)
+
+    weights = torch.zeros(1, 50, dtype=torch.float64)
+    weights[0, :2] = 1.0
+    assert not rigid_fit(source, target, weights)[1].item()
+
+
+def test_too_few_matches_keep_the_identity() -> None:
+    """With a threshold below every distance nothing matches: identity transform and zero residuals."""
+    source = random_cloud(1, 20, seed=5)
+    transform, residual = icp(source, source + 1.0, n_iters=3, max_distance=0.1)
+    torch.testing.assert_close(transform, torch.eye(4).expand(1, 4, 4))
+    assert residual.abs().max() == 0.0
+
+
+def test_chunked_nearest_neighbours_match_brute_force(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A tiny block size forces many chunks; the result must equal a plain argmin over all pairs."""
+    monkeypatch.setattr(icp_module, "_NN_BLOCK_ELEMENTS", 64)
+    points = random_cloud(2, 37, seed=6, dtype=torch.float64)
+    reference = random_cloud(2, 23, seed=7, dtype=torch.float64)
+    index, distance = nearest_neighbours(points, reference)
+    brute = ((points[:, :, None, :] - reference[:, None, :, :]) ** 2).sum(-1)
+    torch.testing.assert_close(index, brute.argmin(dim=2))
+    torch.testing.assert_close(distance, brute.min(dim=2).values)
+
+
+def test_left_perturbation_is_zero_with_the_perturbation_as_derivative() -> None:
+    """For T = (I + [d_w]_x, d_t) T0 at d = 0 the value is exactly 0 and the Jacobian w.r.t. d is I_6."""
+    T0 = known_motion(torch.float64)[:1]
+    d = torch.zeros(1, 6, dtype=torch.float64, requires_grad=True)
+
+    def perturbation(d: torch.Tensor) -> torch.Tensor:
+        E = make_transform(torch.eye(3, dtype=torch.float64) + hat(d[:, :3]), d[:, 3:])
+        return left_perturbation(E @ T0)
+
+    assert (perturbation(d) == 0).all()
+    jacobian = torch.autograd.functional.jacobian(perturbation, d)[0, :, 0, :]
+    torch.testing.assert_close(jacobian, torch.eye(6, dtype=torch.float64), rtol=0.0, atol=1e-12)
+
+
+def pair_inputs(seed: int):
+    """Depth of frame 0 (leaf), clouds Q_0 and Q_1 = T Q_0 (Q_1 a leaf), and the ego-motion
+    (I + [e_w]_x, e_t) exp(d) T with a fixed perturbation d and a zero leaf e: the ICP correction is then that
+    of d, and the gradient with respect to e is the gradient with respect to a left perturbation."""
+    depth_0 = random_depth(2, 6, 8, seed).double().requires_grad_(True)
+    inv_K = torch.linalg.inv(intrinsics(2, 6, 8)).double()
+    T = known_motion(torch.float64)
+    cloud_0 = backproject(depth_0, inv_K).flatten(2).transpose(1, 2)
+    cloud_1 = apply(T, cloud_0.detach()).requires_grad_(True)
+    d = torch.tensor(
+        [[0.01, -0.02, 0.015, 0.02, 0.01, -0.03], [-0.01, 0.0, 0.02, 0.0, -0.02, 0.01]], dtype=torch.float64
+    )
+    perturbation = make_transform(torch.linalg.matrix_exp(hat(d[:, :3])), d[:, 3:])
+    e = torch.zeros(2, 6, dtype=torch.float64, requires_grad=True)
+    ego = make_transform(torch.eye(3, dtype=torch.float64) + hat(e[:, :3]), e[:, 3:]) @ perturbation @ T
+    return depth_0, cloud_0, cloud_1, d, e, ego
+
+
+def test_transform_term_gradient_reaches_only_the_ego_motion() -> None:
+    """d mean|xi' - d| / d d = -sign(xi') / (6 B) by construction; the depths get nothing from this term."""
+    depth_0, cloud_0, cloud_1, _, e, ego = pair_inputs(seed=8)
+    moved = apply(ego, cloud_0)
+    transform_term, _ = icp_consistency(moved, cloud_1, ego, n_iters=10)
+    correction, _ = icp(moved.detach(), cloud_1.detach(), n_iters=10)
+    xi = transform_to_vector(correction)
+    assert transform_term.item() == pytest.approx(xi.abs().mean().item(), rel=1e-12)
+    transform_term.backward()
+    torch.testing.assert_close(e.grad, -torch.sign(xi) / 12, rtol=0.0, atol=1e-15)
+    assert depth_0.grad is None and cloud_1.grad is None
+
+
+def test_residual_term_gradient_reaches_only_the_moved_target_points() -> None:
+    """With T' and the matches constant, r_i = q_c(i) - R' p_i - t', so d mean|r| / d p_i = -R'^T sign(r_i) / (3 B N).
+    The source cloud gets no gradient; the depth of frame 0 and the ego-motion get it through p."""
+    depth_0, cloud_0, cloud_1, _, e, ego = pair_inputs(seed=9)
+    noise = 0.01 * torch.randn(cloud_1.shape, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    noisy_1 = cloud_1 + noise
+    moved = apply(ego, cloud_0)
+    moved.retain_grad()
+    _, residual_term = icp_consistency(moved, noisy_1, ego, n_iters=10)
+    correction, residual = icp(moved.detach(), noisy_1.detach(), n_iters=10)
+    residual_term.backward()
+    expected = -(torch.sign(residual) @ correction[:, :3, :3]) / residual.numel()
+    torch.testing.assert_close(moved.grad, expected, rtol=1e-12, atol=1e-15)
+    assert depth_0.grad.abs().sum() > 0 and e.grad.abs().sum() > 0
+    assert cloud_1.grad is None
+
+
+def test_correction_moves_against_an_ego_motion_perturbation() -> None:
+    """What the straight-through rule assumes: if the ego-motion is exact (Q_1 = T Q_0) and then perturbed on
+    the left by exp(d), ICP's correction is exp(-d): rotation vector -d_w exactly, translation -R_d^T d_t,
+    i.e. -d_t up to O(|d_w| |d_t|) ~ 1e-3."""
+    _, cloud_0, cloud_1, d, _, ego = pair_inputs(seed=10)
+    correction, _ = icp(apply(ego.detach(), cloud_0.detach()), cloud_1.detach(), n_iters=20)
+    xi = transform_to_vector(correction)
+    torch.testing.assert_close(xi[:, :3], -d[:, :3], rtol=0.0, atol=1e-9)
+    rotation_d = torch.linalg.matrix_exp(hat(d[:, :3]))
+    torch.testing.assert_close(xi[:, 3:], -(rotation_d.transpose(1, 2) @ d[:, 3:, None])[..., 0], rtol=0.0, atol=1e-9)
+    torch.testing.assert_close(xi[:, 3:], -d[:, 3:], rtol=0.0, atol=2e-3)
+
+
+def make_inputs(depths: dict[int, torch.Tensor], poses: dict[tuple[int, int], torch.Tensor], scale: int = 0):
+    batch_size, _, height, width = next(iter(depths.values())).shape
+    K = intrinsics(batch_size, height, width)
+    batch = {("K", scale): K, ("inv_K", scale): torch.linalg.inv(K)}
+    outputs = {("depth", f, scale): d for f, d in depths.items()}
+    outputs.update({("T", a, b): T for (a, b), T in poses.items()})
+    return batch, outputs
+
+
+def test_registered_with_needs() -> None:
+    assert LOSSES.get("icp") is ICPLoss
+    assert ICPLoss.needs == {DEPTH_ALL_FRAMES}
+
+
+def test_loss_vanishes_under_the_true_motion_and_not_with_the_wrong_direction() -> None:
+    """Camera 1 is camera 0 rotated by +90 degrees about the optical axis (("T", 0, 1) = R), square 8 x 8
+    image, principal point 3.5: D_1[i, j] = D_0[7 - j, i] and R Q_0 is Q_1 up to order (see test_wcl), so
+    ICP finds the identity and zero residuals. Moving Q_0 by R^T instead leaves the clouds 180 degrees apart,
+    which ICP (a local method) cannot undo: it stops with a large correction or large residuals (unweighted
+    loss of metres, against < 1e-6)."""
+    depth_0 = random_depth(2, 8, 8, seed=11)
+    depth_1 = depth_0.flip(-2).transpose(-2, -1)
+    rotation = ROT_Z_90.expand(2, 4, 4).clone()
+    loss = ICPLoss(weight=1.0, n_c=1, n_r=1, frame_ids=(0, 1), scales=(0,))
+    batch, outputs = make_inputs({0: depth_0, 1: depth_1}, {(0, 1): rotation})
+    assert loss(batch, outputs)["icp"].item() < 1e-6
+    batch, outputs = make_inputs({0: depth_0, 1: depth_1}, {(0, 1): rotation.transpose(1, 2)})
+    assert loss(batch, outputs)["icp"].item() > 0.1
+
+
+def test_loss_value_matches_direct_terms_over_scales_and_sources() -> None:
+    """weight * sum_s (1/2^s) sum_f (transform term + residual term), each term from icp_consistency on the
+    full clouds (n_c = n_r = 1, so no random grid), two sources and two scales."""
+    poses = {}
+    for f in (-1, 1):
+        T = torch.eye(4).expand(1, 4, 4).clone()
+        T[:, :3, 3] = torch.tensor([0.03 * f, 0.0, 0.1 * f])
+        poses[(0, f)] = T
+    batch, outputs = {}, {("T", a, b): T for (a, b), T in poses.items()}
+    for s, (height, width) in enumerate([(6, 8), (3, 4)]):
+        depths = {f: random_depth(1, height, width, seed=20 + 3 * s + f) for f in (-1, 0, 1)}
+        scale_batch, scale_outputs = make_inputs(depths, {}, scale=s)
+        batch.update(scale_batch)
+        outputs.update(scale_outputs)
+    value = ICPLoss(weight=0.1, n_c=1, n_r=1, scales=(0, 1))(batch, outputs)["icp"]
+    expected = 0.0
+    for s in (0, 1):
+        inv_K = batch[("inv_K", s)]
+        cloud_0 = backproject(outputs[("depth", 0, s)], inv_K).flatten(2).transpose(1, 2)
+        for f in (-1, 1):
+            cloud_f = backproject(outputs[("depth", f, s)], inv_K).flatten(2).transpose(1, 2)
+            terms = icp_consistency(apply(poses[(0, f)], cloud_0), cloud_f, poses[(0, f)], n_iters=10)
+            expected += (terms[0] + terms[1]).item() / 2**s
+    assert value.item() == pytest.approx(0.1 * expected, rel=1e-6)
+
+
+def test_loss_gradients_follow_the_rule() -> None:
+    """Frame 0's depth and ("T", 0, f) receive gradient; the source frame's depth receives none."""
+    torch.manual_seed(0)
+    depth_0 = random_depth(2, 8, 12, seed=12).requires_grad_(True)
+    depth_1 = (1.02 * random_depth(2, 8, 12, seed=12)).requires_grad_(True)
+    T = torch.eye(4).expand(2, 4, 4).clone()
+    T[:, 0, 3] = 0.05
+    T.requires_grad_(True)
+    batch, outputs = make_inputs({0: depth_0, 1: depth_1}, {(0, 1): T})
+    ICPLoss(n_c=2, n_r=2, frame_ids=(0, 1), scales=(0,))(batch, outputs)["icp"].backward()
+    assert torch.isfinite(depth_0.grad).all() and depth_0.grad.abs().sum() > 0
+    assert torch.isfinite(T.grad).all() and T.grad.abs().sum() > 0
+    assert depth_1.grad is None
+
+
+def test_bad_arguments_are_reported() -> None:
+    cloud = torch.zeros(1, 4, 3)
+    with pytest.raises(ValueError, match=r"icp: source must have shape \(B, N, 3\)"):
+        icp(cloud[0], cloud)
+    with pytest.raises(ValueError, match="icp: source and target batch sizes differ"):
+        icp(cloud, torch.zeros(2, 4, 3))
+    with pytest.raises(ValueError, match="icp: max_distance must be positive"):
+        icp(cloud, cloud, max_distance=0.0)
+    with pytest.raises(ValueError, match="icp: frame_ids must contain the target frame 0"):
+        ICPLoss(frame_ids=(1, 2))
+    with pytest.raises(ValueError, match="icp: grid intervals"):
+        ICPLoss(n_r=0)
+    depth = torch.ones(1, 1, 4, 4)
+    batch, outputs = make_inputs({0: depth}, {(0, 1): torch.eye(4)[None]})
+    with pytest.raises(KeyError, match=r"icp: outputs has no key \('depth', 1, 0\)"):
+        ICPLoss(frame_ids=(0, 1), scales=(0,))(batch, outputs)
+
+
+def test_half_precision_inputs_are_computed_in_float32() -> None:
+    """Under bfloat16 autocast with bfloat16 inputs the loss equals the float32 loss of the rounded values."""
+    depth_0 = random_depth(1, 6, 8, seed=13)
+    T = torch.eye(4)[None].clone()
+    T[0, 0, 3] = 0.1
+    batch, outputs = make_inputs({0: depth_0, 1: 1.02 * depth_0}, {(0, 1): T})
+    batch16 = {k: v.bfloat16() for k, v in batch.items()}
+    outputs16 = {k: v.bfloat16() for k, v in outputs.items()}
+    loss = ICPLoss(n_c=1, n_r=1, frame_ids=(0, 1), scales=(0,))
+    with torch.autocast(device_type="cpu", dtype=torch.bfloat16):
+        value = loss(batch16, outputs16)["icp"]
+    reference = loss({k: v.float() for k, v in batch16.items()}, {k: v.float() for k, v in outputs16.items()})["icp"]
+    assert value.dtype == torch.float32
+    assert value.item() == pytest.approx(reference.item(), rel=1e-6)

@@ -1,0 +1,273 @@
+"""Tests of vid2depth's reconstruction loss and Gordon et al.'s photometric and cycle-consistency losses."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from plgin_train.geometry.pose import axis_angle_to_matrix, invert_transform, make_transform
+from plgin_train.losses import LOSSES
+from plgin_train.losses.gordon import GordonPhotometric, PoseCycleConsistency, pose_cycle_errors
+from plgin_train.losses.photometric import SSIM_C1, SSIM_C2
+from plgin_train.losses.vid2depth import Vid2DepthPhotometric, masked_l1_ssim, ssim_valid
+from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
+
+DTYPE = torch.float64
+
+
+def intrinsics(focal: float, height: int, width: int, batch: int = 1) -> torch.Tensor:
+    """(B, 4, 4) intrinsics with a centred principal point."""
+    K = torch.eye(4, dtype=DTYPE).repeat(batch, 1, 1)
+    K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2] = focal, focal, (width - 1) / 2, (height - 1) / 2
+    return K
+
+
+def translation_x(tx: float, batch: int = 1) -> torch.Tensor:
+    T = torch.eye(4, dtype=DTYPE).repeat(batch, 1, 1)
+    T[:, 0, 3] = tx
+    return T
+
+
+def columns(values: list[float], height: int = 3) -> torch.Tensor:
+    """(1, 3, height, len(values)) image whose every row and channel is ``values``."""
+    return torch.tensor(values, dtype=DTYPE).expand(1, 3, height, len(values)).contiguous()
+
+
+def plain_ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Independent SSIM dissimilarity: explicit loops over every 3x3 window, population (co)variances."""
+    batch, channels, height, width = x.shape
+    out = torch.zeros(batch, channels, height - 2, width - 2, dtype=x.dtype)
+    for b in range(batch):
+        for c in range(channels):
+            for i in range(height - 2):
+                for j in range(width - 2):
+                    wx = x[b, c, i : i + 3, j : j + 3].flatten()
+                    wy = y[b, c, i : i + 3, j : j + 3].flatten()
+                    mx, my = wx.mean(), wy.mean()
+                    vx, vy = ((wx - mx) ** 2).mean(), ((wy - my) ** 2).mean()
+                    cxy = ((wx - mx) * (wy - my)).mean()
+                    s = ((2 * mx * my + SSIM_C1) * (2 * cxy + SSIM_C2)) / ((mx**2 + my**2 + SSIM_C1) * (vx + vy + SSIM_C2))
+                    out[b, c, i, j] = min(max((1 - s) / 2, 0.0), 1.0)
+    return out
+
+
+def luminance_dssim(a: float, b: float) -> float:
+    """SSIM dissimilarity of two constant windows a and b: variances vanish, leaving the luminance term."""
+    return (1 - (2 * a * b + SSIM_C1) / (a * a + b * b + SSIM_C1)) / 2
+
+
+# ----------------------------------------------------------------------------------------------- SSIM
+def test_valid_ssim_matches_plain_loops():
+    generator = torch.Generator().manual_seed(0)
+    x = torch.rand(2, 3, 5, 7, generator=generator, dtype=DTYPE)
+    y = torch.rand(2, 3, 5, 7, generator=generator, dtype=DTYPE)
+    result = ssim_valid(x, y)
+    assert result.shape == (2, 3, 3, 5)
+    torch.testing.assert_close(result, plain_ssim(x, y), rtol=0, atol=1e-12)
+    assert ssim_valid(x, x).abs().max() < 1e-12
+
+
+def test_valid_ssim_errors():
+    with pytest.raises(ValueError, match="at least 3x3"):
+        ssim_valid(torch.zeros(1, 1, 2, 5), torch.zeros(1, 1, 2, 5))
+    with pytest.raises(ValueError, match="one shape"):
+        ssim_valid(torch.zeros(1, 1, 3, 5), torch.zeros(1, 1, 3, 4))
+    with pytest.raises(ValueError, match="mask must be"):
+        masked_l1_ssim(torch.zeros(1, 3, 3, 5), torch.zeros(1, 3, 3, 5), torch.ones(1, 1, 3, 4))
+
+
+# -------------------------------------------------------------------------------------------- vid2depth
+def shift_example(scales: tuple[int, ...] = (0,), sources: tuple[int, ...] = (1,)) -> tuple[dict, dict]:
+    """3x5 images, f = 4, depth Z = 4 and tx = +1: every target pixel samples the source at u + 1.
+
+    target columns [0.5, 0.5, 0.5, 0.5, 0.9]; source constant 0.25, so the warp is 0.25 everywhere; the last
+    column lands at u = 5 > W - 0.5 = 4.5, outside the source: mask columns [1, 1, 1, 1, 0].
+    The same content is put at every scale in ``scales`` and for every source in ``sources``."""
+    K = intrinsics(4.0, 3, 5)
+    batch, outputs = {}, {}
+    for scale in scales:
+        batch[("color", 0, scale)] = columns([0.5, 0.5, 0.5, 0.5, 0.9])
+        batch[("K", scale)], batch[("inv_K", scale)] = K, torch.linalg.inv(K)
+        outputs[("depth", 0, scale)] = torch.full((1, 1, 3, 5), 4.0, dtype=DTYPE)
+        for f in sources:
+            batch[("color", f, scale)] = columns([0.25] * 5)
+    for f in sources:
+        outputs[("T", 0, f)] = translation_x(1.0)
+    return batch, outputs
+
+
+def test_vid2depth_identity_pose_identical_frames_is_zero():
+    """Identity motion warps each pixel onto its own centre: warped == target, so L1 = SSIM = 0 (up to the
+    1e-7 that ``project`` adds to z, which moves samples by ~u 1e-7 / Z pixels)."""
+    generator = torch.Generator().manual_seed(1)
+    image = torch.rand(2, 3, 8, 12, generator=generator, dtype=DTYPE)
+    K = intrinsics(10.0, 8, 12, batch=2)
+    batch = {("color", f, 0): image for f in (0, -1, 1)}
+    batch[("K", 0)], batch[("inv_K", 0)] = K, torch.linalg.inv(K)
+    outputs = {("depth", 0, 0): 3 + torch.rand(2, 1, 8, 12, generator=generator, dtype=DTYPE)}
+    outputs[("T", 0, -1)] = outputs[("T", 0, 1)] = torch.eye(4, dtype=DTYPE).repeat(2, 1, 1)
+    terms = Vid2DepthPhotometric(scales=(0,))(batch, outputs)
+    assert terms["l1"].abs() < 1e-6 and terms["ssim"].abs() < 1e-6
+    torch.testing.assert_close(terms["_warped"], image, rtol=0, atol=1e-6)
+
+
+def test_vid2depth_shift_by_hand():
+    """L1: 12 valid pixels of |0.25 - 0.5| = 0.25 over 15 pixels = 0.2 (the masked column's 0.65 is dropped);
+    normalised by the 12 valid pixels: 0.25.
+    SSIM: windows centred on columns 1, 2, 3; the eroded mask keeps the first two (the third touches the
+    invalid column), both constant 0.5 vs 0.25, so SSIM = luminance_dssim(0.5, 0.25) d: mean 2 d / 3,
+    normalised d. Terms are l1_weight x L1 and ssim_weight x SSIM."""
+    batch, outputs = shift_example()
+    d = luminance_dssim(0.5, 0.25)
+    terms = Vid2DepthPhotometric(scales=(0,), frame_ids=(0, 1))(batch, outputs)
+    assert math.isclose(terms["l1"].item(), 0.85 * 0.2, abs_tol=1e-7)
+    assert math.isclose(terms["ssim"].item(), 0.15 * 2 * d / 3, abs_tol=1e-7)
+    torch.testing.assert_close(terms["_warped"], columns([0.25] * 5))
+    normalised = Vid2DepthPhotometric(weight=2.0, scales=(0,), frame_ids=(0, 1), normalize_by_valid=True)(batch, outputs)
+    assert math.isclose(normalised["l1"].item(), 2 * 0.85 * 0.25, abs_tol=1e-7)
+    assert math.isclose(normalised["ssim"].item(), 2 * 0.15 * d, abs_tol=1e-7)
+
+
+def test_vid2depth_sums_over_sources_and_scales():
+    """Two sources x two scales of the same content give four times the single-term value; ("K", 1) is
+    the one used at scale 1 (it is the same matrix here because the content is the same)."""
+    single = Vid2DepthPhotometric(scales=(0,), frame_ids=(0, 1))(*shift_example())
+    batch, outputs = shift_example(scales=(0, 1), sources=(-1, 1))
+    total = Vid2DepthPhotometric(scales=(0, 1), frame_ids=(0, -1, 1))(batch, outputs)
+    for key in ("l1", "ssim"):
+        assert math.isclose(total[key].item(), 4 * single[key].item(), rel_tol=1e-12)
+
+
+def test_vid2depth_gradients_reach_depth_and_pose():
+    batch, outputs = shift_example()
+    batch[("color", 1, 0)] = torch.rand(1, 3, 3, 5, generator=torch.Generator().manual_seed(2), dtype=DTYPE)
+    depth = outputs[("depth", 0, 0)].clone().requires_grad_()
+    pose = outputs[("T", 0, 1)].clone().requires_grad_()
+    outputs[("depth", 0, 0)], outputs[("T", 0, 1)] = depth, pose
+    terms = Vid2DepthPhotometric(scales=(0,), frame_ids=(0, 1))(batch, outputs)
+    (terms["l1"] + terms["ssim"]).backward()
+    assert depth.grad.abs().sum() > 0 and pose.grad.abs().sum() > 0
+
+
+def test_vid2depth_errors_and_registry():
+    with pytest.raises(ValueError, match="vid2depth_photometric: frame_ids .* no source"):
+        Vid2DepthPhotometric(frame_ids=(0,))
+    with pytest.raises(ValueError, match="vid2depth_photometric: scales must not be empty"):
+        Vid2DepthPhotometric(scales=())
+    batch, outputs = shift_example()
+    with pytest.raises(KeyError, match=r"vid2depth_photometric: batch has no key \('color', 0, 1\)"):
+        Vid2DepthPhotometric(scales=(0, 1), frame_ids=(0, 1))(batch, outputs)
+    del outputs[("T", 0, 1)]
+    with pytest.raises(KeyError, match=r"vid2depth_photometric: outputs has no key \('T', 0, 1\)"):
+        Vid2DepthPhotometric(scales=(0,), frame_ids=(0, 1))(batch, outputs)
+    built = LOSSES.build("vid2depth_photometric", {"weight": 0.5}, where="losses.0", frame_ids=(0, -1, 1))
+    assert isinstance(built, Vid2DepthPhotometric) and built.source_ids == [-1, 1] and built.needs == frozenset()
+    assert (built.l1_weight, built.ssim_weight, built.scales) == (0.85, 0.15, [0, 1, 2, 3])
+
+
+# ---------------------------------------------------------------------------------------- gordon photometric
+def test_gordon_shift_by_hand_and_both_directions():
+    """Forward (0 <- 1): the vid2depth numbers, L1 0.2 and SSIM 2 d / 3, weighted 0.85 and 3.0 x 0.5.
+    Backward (1 <- 0) with ("T", 1, 0) = tx -1 and depth 4: frame 1 (0.25) samples frame 0 at u - 1, so
+    column 0 is invalid and columns 1..4 read frame 0's 0.5s: again 12 valid pixels of error 0.25 (0.2), and
+    of the windows centred on columns 1, 2, 3 the first touches column 0, the other two are constant 0.5 vs
+    0.25: 2 d / 3. So both_directions doubles both terms."""
+    batch, outputs = shift_example()
+    d = luminance_dssim(0.5, 0.25)
+    forward = GordonPhotometric(frame_ids=(0, 1))(batch, outputs)
+    assert math.isclose(forward["l1"].item(), 0.85 * 0.2, abs_tol=1e-7)
+    assert math.isclose(forward["ssim"].item(), 3.0 * 0.5 * 2 * d / 3, abs_tol=1e-7)
+    outputs[("depth", 1, 0)] = torch.full((1, 1, 3, 5), 4.0, dtype=DTYPE)
+    outputs[("T", 1, 0)] = translation_x(-1.0)
+    both = GordonPhotometric(frame_ids=(0, 1), both_directions=True)(batch, outputs)
+    for key in ("l1", "ssim"):
+        assert math.isclose(both[key].item(), 2 * forward[key].item(), rel_tol=1e-12)
+
+
+def occluder_example() -> tuple[dict, dict]:
+    """Identity motion, 3x5 images: target constant 0.5 at depth 4; the source shows 0.9 in column 2 where
+    its depth is 2 (an occluder in front of the target's surface), and 0.5 at depth 5 elsewhere."""
+    K = intrinsics(4.0, 3, 5)
+    source_depth = torch.full((1, 1, 3, 5), 5.0, dtype=DTYPE)
+    source_depth[..., 2] = 2.0
+    batch = {("color", 0, 0): columns([0.5] * 5), ("color", 1, 0): columns([0.5, 0.5, 0.9, 0.5, 0.5])}
+    batch[("K", 0)], batch[("inv_K", 0)] = K, torch.linalg.inv(K)
+    outputs = {
+        ("depth", 0, 0): torch.full((1, 1, 3, 5), 4.0, dtype=DTYPE),
+        ("depth", 1, 0): source_depth,
+        ("T", 0, 1): torch.eye(4, dtype=DTYPE)[None],
+    }
+    return batch, outputs
+
+
+def test_gordon_occlusion_aware_mask_drops_occluded_pixels():
+    """Without the occlusion mask column 2 costs |0.9 - 0.5| = 0.4 on 3 of 15 pixels: L1 0.08, and every
+    window touches column 2, so SSIM > 0. With it, column 2 is hidden (z' = 4 > 2 = the source depth there)
+    and the rest is in front (4 < 5): column 2 is masked, the eroded mask removes every window, both 0."""
+    batch, outputs = occluder_example()
+    plain = GordonPhotometric(frame_ids=(0, 1))(batch, outputs)
+    assert math.isclose(plain["l1"].item(), 0.85 * 0.08, abs_tol=1e-7) and plain["ssim"].item() > 1e-3
+    aware = GordonPhotometric(frame_ids=(0, 1), occlusion_aware=True)(batch, outputs)
+    assert aware["l1"].abs() < 1e-6 and aware["ssim"].abs() < 1e-6  # ~1e-9: project's 1e-7 on z blurs samples
+
+
+def test_gordon_needs_errors_and_registry():
+    assert GordonPhotometric().needs == frozenset()
+    assert GordonPhotometric(occlusion_aware=True).needs == frozenset({DEPTH_ALL_FRAMES})
+    assert GordonPhotometric(both_directions=True).needs == frozenset({DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS})
+    built = LOSSES.build("gordon_photometric", {}, where="losses.0", frame_ids=(0, -1, 1))
+    assert isinstance(built, GordonPhotometric) and (built.l1_weight, built.ssim_weight, built.scales) == (0.85, 3.0, [0])
+    with pytest.raises(ValueError, match="gordon_photometric: frame_ids .* no source"):
+        GordonPhotometric(frame_ids=(0,))
+    batch, outputs = occluder_example()
+    del outputs[("depth", 1, 0)]
+    with pytest.raises(KeyError, match=r"gordon_photometric: outputs has no key \('depth', 1, 0\)"):
+        GordonPhotometric(frame_ids=(0, 1), occlusion_aware=True)(batch, outputs)
+
+
+# ------------------------------------------------------------------------------------------ cycle consistency
+def rotation_z(angle: float) -> torch.Tensor:
+    c, s = math.cos(angle), math.sin(angle)
+    return torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=DTYPE)
+
+
+def test_cycle_of_exact_inverse_is_zero():
+    """("T", f, 0) = invert(("T", 0, f)), what the model returns with reverse_pose: invert: the cycle is the
+    identity, so both terms vanish up to float64 rounding (~1e-14), for any motion."""
+    generator = torch.Generator().manual_seed(3)
+    forward = make_transform(axis_angle_to_matrix(0.3 * torch.randn(4, 3, generator=generator, dtype=DTYPE)),
+                             torch.randn(4, 3, generator=generator, dtype=DTYPE))
+    rotation, translation = pose_cycle_errors(forward, invert_transform(forward))
+    assert rotation.abs().max() < 1e-12 and translation.abs().max() < 1e-12
+    outputs = {("T", 0, 1): forward, ("T", 1, 0): invert_transform(forward)}
+    terms = PoseCycleConsistency(frame_ids=(0, 1))({}, outputs)
+    assert terms["rotation_cycle"].abs() < 1e-12 and terms["translation_cycle"].abs() < 1e-12
+
+
+def test_cycle_of_hand_made_pair():
+    """Forward: R = I, t_f = (1, 0, 0). Backward: R_b = Rz(90 deg), t_b = (0, 1, 0).
+    R_c = R_b: ||Rz(a) - I||_F^2 = 2 (1 - cos a)^2 + 2 sin^2 a = 4 (1 - cos a) = 4 at 90 degrees.
+    t_c = R_b t_f + t_b = (0, 1, 0) + (0, 1, 0) = (0, 2, 0): |t_c|^2 = 4 over |t_f|^2 + |t_b|^2 = 2 gives 2.
+    Two sources with this pair: rotation_cycle = 2 x 1e-3 x 4, translation_cycle = 2 x 1e-2 x 2."""
+    forward = make_transform(torch.eye(3, dtype=DTYPE), torch.tensor([1.0, 0, 0], dtype=DTYPE))[None]
+    backward = make_transform(rotation_z(math.pi / 2), torch.tensor([0.0, 1, 0], dtype=DTYPE))[None]
+    rotation, translation = pose_cycle_errors(forward, backward)
+    assert math.isclose(rotation.item(), 4.0, rel_tol=1e-12) and math.isclose(translation.item(), 2.0, rel_tol=1e-9)
+    outputs = {("T", 0, f): forward for f in (-1, 1)} | {("T", f, 0): backward for f in (-1, 1)}
+    terms = PoseCycleConsistency(frame_ids=(0, -1, 1))({}, outputs)
+    assert math.isclose(terms["rotation_cycle"].item(), 2 * 1e-3 * 4, rel_tol=1e-12)
+    assert math.isclose(terms["translation_cycle"].item(), 2 * 1e-2 * 2, rel_tol=1e-9)
+
+
+def test_cycle_needs_errors_and_registry():
+    assert PoseCycleConsistency.needs == frozenset({POSE_BOTH_DIRECTIONS})
+    built = LOSSES.build("pose_cycle_consistency", {"rotation_weight": 0.5}, where="losses.3", frame_ids=(0, 1))
+    assert isinstance(built, PoseCycleConsistency) and built.rotation_weight == 0.5 and built.translation_weight == 1e-2
+    with pytest.raises(KeyError, match=r"pose_cycle_consistency: outputs has no key \('T', 1, 0\)"):
+        built({}, {("T", 0, 1): torch.eye(4)[None]})
+    with pytest.raises(ValueError, match=r"T_f_to_0 must have shape \(B, 4, 4\)"):
+        pose_cycle_errors(torch.eye(4)[None], torch.eye(3)[None])
+    with pytest.raises(ValueError, match="no source"):
+        PoseCycleConsistency(frame_ids=(0,))

@@ -1,0 +1,244 @@
+"""Tests of the Wasserstein consistency loss on hand-made depth maps, poses and intrinsics."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+import plgin_train.losses.wcl as wcl_module
+from plgin_train.geometry.camera import backproject
+from plgin_train.losses import LOSSES
+from plgin_train.losses.wasserstein import sinkhorn_cost
+from plgin_train.losses.wcl import WassersteinConsistencyLoss, draw_grid_offsets, sample_grid
+from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
+
+# Rotation by +90 degrees about the optical axis: (X, Y, Z) -> (-Y, X, Z).
+ROT_Z_90 = torch.tensor([[0.0, -1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+
+
+def intrinsics(batch: int, height: int, width: int, focal: float = 10.0) -> torch.Tensor:
+    """(B, 4, 4) intrinsics with a centred principal point ((W - 1) / 2, (H - 1) / 2)."""
+    K = torch.eye(4)
+    K[0, 0] = K[1, 1] = focal
+    K[0, 2], K[1, 2] = (width - 1) / 2, (height - 1) / 2
+    return K.expand(batch, 4, 4).clone()
+
+
+def make_inputs(depths: dict[int, torch.Tensor], poses: dict[tuple[int, int], torch.Tensor], scale: int = 0):
+    """Batch and outputs dicts following schema.py for one scale (depth maps share one size)."""
+    any_depth = next(iter(depths.values()))
+    batch_size, _, height, width = any_depth.shape
+    K = intrinsics(batch_size, height, width)
+    batch = {("K", scale): K, ("inv_K", scale): torch.linalg.inv(K)}
+    outputs = {("depth", f, scale): d for f, d in depths.items()}
+    outputs.update({("T", a, b): T for (a, b), T in poses.items()})
+    return batch, outputs
+
+
+def random_depth(batch: int, height: int, width: int, seed: int) -> torch.Tensor:
+    """Depth in [5, 10] m: with focal 10 px, neighbouring rays are >= 0.5 m apart, >> sqrt(1e-3) m."""
+    generator = torch.Generator().manual_seed(seed)
+    return 5.0 + 5.0 * torch.rand(batch, 1, height, width, generator=generator)
+
+
+def identity(batch: int) -> torch.Tensor:
+    return torch.eye(4).expand(batch, 4, 4).clone()
+
+
+def test_registered_with_needs() -> None:
+    assert LOSSES.get("wcl") is WassersteinConsistencyLoss
+    assert WassersteinConsistencyLoss.needs == {DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS}
+
+
+def test_paper_grid_has_832_points() -> None:
+    """At 128 x 416 with (n_c, n_r) = (16, 4): 128 / 16 = 8 rows and 416 / 4 = 104 columns for every offset."""
+    image = torch.zeros(1, 3, 128, 416)
+    for m_c, m_r in [(0, 0), (15, 3), (7, 2)]:
+        assert sample_grid(image, 16, 4, m_c, m_r).shape == (1, 3, 832)
+
+
+def test_loss_feeds_832_points_to_sinkhorn(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The loss hands Sinkhorn (2 terms x 2 sources x B, 832, 3) clouds at the paper's resolution and grid."""
+    shapes = []
+
+    def recording_sinkhorn(x, y, eps, n_iters, grad):
+        shapes.append((tuple(x.shape), tuple(y.shape), eps, n_iters, grad))
+        return x.new_zeros(x.shape[0])
+
+    monkeypatch.setattr(wcl_module, "sinkhorn_cost", recording_sinkhorn)
+    depth = torch.ones(2, 1, 128, 416)
+    batch, outputs = make_inputs(
+        {0: depth, -1: depth, 1: depth}, {(0, f): identity(2) for f in (-1, 1)} | {(f, 0): identity(2) for f in (-1, 1)}
+    )
+    WassersteinConsistencyLoss()(batch, outputs)
+    assert shapes == [((8, 832, 3), (8, 832, 3), 1e-3, 100, "unrolled")]
+
+
+def test_offsets_cover_every_pixel_and_follow_the_global_seed() -> None:
+    """Over 200 seeded draws every one of the 4 x 3 offset pairs occurs (missing one has probability
+    12 (11/12)^200 ~ 3e-7), so the union of the sampled pixels is the whole 8 x 12 image; the same seed
+    gives the same offsets, and offsets stay in [0, n) for each interval."""
+    index = torch.arange(96.0).reshape(1, 1, 8, 12)
+    torch.manual_seed(0)
+    seen = set()
+    offsets = []
+    for _ in range(200):
+        m_c, m_r = draw_grid_offsets(4, 3, 8, 12)
+        assert 0 <= m_c < 4 and 0 <= m_r < 3
+        offsets.append((m_c, m_r))
+        seen.update(int(v) for v in sample_grid(index, 4, 3, m_c, m_r).flatten())
+    assert seen == set(range(96))
+    torch.manual_seed(0)
+    assert [draw_grid_offsets(4, 3, 8, 12) for _ in range(200)] == offsets
+
+
+def test_offsets_on_an_image_smaller_than_the_interval() -> None:
+    """A coarse scale of height 4 with n_c = 16 still samples a row: offsets are drawn below min(n_c, H)."""
+    torch.manual_seed(1)
+    for _ in range(50):
+        m_c, m_r = draw_grid_offsets(16, 4, 4, 13)
+        assert 0 <= m_c < 4 and 0 <= m_r < 4
+    with pytest.raises(ValueError, match=r"offsets \(m_c, m_r\) = \(5, 0\)"):
+        sample_grid(torch.zeros(1, 3, 4, 13), 16, 4, 5, 0)
+
+
+def test_zero_for_identical_clouds() -> None:
+    """Identity poses and equal depth maps: every term is W(X, X) on the same sampled points. At convergence
+    the entropic plan P beats the identity coupling I/n on <P, C> - eps H(P), so
+    <P, C> <= eps (H(P) - H(I/n)) <= eps (2 log n + 1 - log n - 1) = eps log n. Here the points are >= 0.5 m
+    apart, so the plan is I/n up to exp(-0.25 / 1e-3) and the value is ~0, far below that bound."""
+    depth = random_depth(2, 32, 24, seed=0)
+    batch, outputs = make_inputs(
+        {0: depth, -1: depth.clone(), 1: depth.clone()},
+        {(0, f): identity(2) for f in (-1, 1)} | {(f, 0): identity(2) for f in (-1, 1)},
+    )
+    loss = WassersteinConsistencyLoss(weight=1.0)(batch, outputs)["wcl"]
+    points = math.ceil(32 / 16) * math.ceil(24 / 4)
+    assert 0.0 <= loss.item() <= 2 * 2 * 1e-3 * math.log(points)
+    assert loss.item() < 1e-9
+
+
+def test_zero_under_a_true_rotation_and_positive_with_swapped_directions() -> None:
+    """Camera B is camera A rotated by +90 degrees about the optical axis: ("T", 0, f) = R maps
+    (X, Y, Z) -> (-Y, X, Z). With a square 8 x 8 image, focal 10 and principal point 3.5, pixel (u, v) of A
+    lands exactly on pixel (7 - v, u) of B, so D_B[i, j] = D_A[7 - j, i] and, sampling every pixel, Q_A^B =
+    R^T Q_B^B is Q_A^A up to a permutation: the loss vanishes. Swapping the two transforms rotates B's cloud
+    by R instead of R^T, i.e. Q_A^A turned by 180 degrees, which a random depth map does not match."""
+    depth_a = random_depth(2, 8, 8, seed=1)
+    depth_b = depth_a.flip(-2).transpose(-2, -1)
+    rotation = ROT_Z_90.expand(2, 4, 4).clone()
+    loss = WassersteinConsistencyLoss(weight=1.0, n_c=1, n_r=1, frame_ids=(0, 1))
+    batch, outputs = make_inputs({0: depth_a, 1: depth_b}, {(0, 1): rotation, (1, 0): rotation.transpose(1, 2)})
+    assert loss(batch, outputs)["wcl"].item() < 1e-6
+    batch, outputs = make_inputs({0: depth_a, 1: depth_b}, {(0, 1): rotation.transpose(1, 2), (1, 0): rotation})
+    assert loss(batch, outputs)["wcl"].item() > 1.0
+
+
+def test_scaled_depth_gives_the_hand_computed_value() -> None:
+    """Identity poses, D_B = 1.01 D_A, every pixel sampled: Q_B = 1.01 Q_A point by point. The displacement
+    0.01 |q| <= 0.15 m is small against the >= 0.5 m spacing, so the optimal (and entropic, up to
+    exp(-~200)) plan is the identity coupling and each term is mean_i |0.01 q_i|^2; the loss is
+    weight * 2 terms * mean_b mean_i |0.01 q_i|^2 for one source."""
+    depth = random_depth(2, 6, 9, seed=2)
+    batch, outputs = make_inputs({0: depth, 1: 1.01 * depth}, {(0, 1): identity(2), (1, 0): identity(2)})
+    loss = WassersteinConsistencyLoss(weight=0.5, n_c=1, n_r=1, frame_ids=(0, 1))(batch, outputs)["wcl"]
+    points = backproject(depth, batch[("inv_K", 0)])
+    expected = 0.5 * 2 * (0.01 * points).square().sum(1).mean()
+    assert loss.item() == pytest.approx(expected.item(), rel=1e-4)
+    assert loss.item() > 1e-4
+
+
+def test_scales_are_averaged() -> None:
+    """scales = (0, 1) gives the mean of the single-scale losses (every pixel sampled: no random grid)."""
+    depths = {0: random_depth(1, 6, 9, seed=3), 1: random_depth(1, 6, 9, seed=4)}
+    batch, outputs = make_inputs(depths, {(0, 1): identity(1), (1, 0): identity(1)}, scale=0)
+    coarse_depths = {0: random_depth(1, 3, 5, seed=5), 1: 1.02 * random_depth(1, 3, 5, seed=5)}
+    coarse_batch, coarse_outputs = make_inputs(coarse_depths, {}, scale=1)
+    batch.update(coarse_batch)
+    outputs.update(coarse_outputs)
+    values = {
+        scales: WassersteinConsistencyLoss(weight=1.0, n_c=1, n_r=1, scales=scales, frame_ids=(0, 1))(batch, outputs)[
+            "wcl"
+        ].item()
+        for scales in [(0,), (1,), (0, 1)]
+    }
+    assert values[(0, 1)] == pytest.approx((values[(0,)] + values[(1,)]) / 2, rel=1e-6)
+    assert values[(0,)] != pytest.approx(values[(1,)], rel=1e-2)
+
+
+@pytest.mark.parametrize("grad", ["unrolled", "envelope"])
+def test_gradients_reach_both_depths_and_both_poses(grad: str) -> None:
+    """With a perturbed depth and a non-identity motion, every input of eq. (2) receives a finite, non-zero
+    gradient: D_A, D_B (through Q_A^A, Q_B^B and their transformed copies), T_{A->B} and T_{B->A}."""
+    torch.manual_seed(2)
+    depth_a = random_depth(2, 16, 24, seed=6).requires_grad_(True)
+    depth_b = (1.03 * random_depth(2, 16, 24, seed=6)).requires_grad_(True)
+    forward = identity(2)
+    forward[:, 0, 3] = 0.1
+    backward = torch.linalg.inv(forward)
+    forward.requires_grad_(True)
+    backward.requires_grad_(True)
+    batch, outputs = make_inputs({0: depth_a, 1: depth_b}, {(0, 1): forward, (1, 0): backward})
+    loss = WassersteinConsistencyLoss(n_c=4, n_r=4, frame_ids=(0, 1), grad=grad)(batch, outputs)["wcl"]
+    loss.backward()
+    for tensor in (depth_a, depth_b, forward, backward):
+        assert torch.isfinite(tensor.grad).all()
+        assert tensor.grad.abs().sum() > 0
+
+
+def test_value_matches_direct_sinkhorn_calls() -> None:
+    """The loss equals weight * sum_f mean_b [W(Q_A^A, T_{B->A} Q_B^B) + W(Q_B^B, T_{A->B} Q_A^A)] computed
+    directly with sinkhorn_cost on the full clouds (n_c = n_r = 1), for two sources and a non-trivial motion."""
+    depths = {f: random_depth(2, 5, 7, seed=10 + f) for f in (0, -1, 1)}
+    poses = {}
+    for f in (-1, 1):
+        T = identity(2)
+        T[:, :3, 3] = torch.tensor([0.05 * f, 0.0, 0.2 * f])
+        poses[(0, f)] = T
+        poses[(f, 0)] = torch.linalg.inv(T)
+    batch, outputs = make_inputs(depths, poses)
+    loss = WassersteinConsistencyLoss(weight=2.0, n_c=1, n_r=1)(batch, outputs)["wcl"]
+    inv_K = batch[("inv_K", 0)]
+
+    def cloud(f: int, T: torch.Tensor) -> torch.Tensor:
+        points = backproject(depths[f], inv_K).flatten(2)
+        return (T[:, :3, :3] @ points + T[:, :3, 3:]).transpose(1, 2)
+
+    expected = 0.0
+    for f in (-1, 1):
+        first = sinkhorn_cost(cloud(0, identity(2)), cloud(f, poses[(f, 0)]))
+        second = sinkhorn_cost(cloud(f, identity(2)), cloud(0, poses[(0, f)]))
+        expected += (first + second).mean()
+    assert loss.item() == pytest.approx(2.0 * expected.item(), rel=1e-5)
+
+
+def test_bad_configuration_and_missing_keys_are_reported() -> None:
+    with pytest.raises(ValueError, match="wcl: grad must be one of unrolled, envelope"):
+        WassersteinConsistencyLoss(grad="implicit")
+    with pytest.raises(ValueError, match="wcl: frame_ids must contain the target frame 0"):
+        WassersteinConsistencyLoss(frame_ids=(-1, 1))
+    with pytest.raises(ValueError, match="wcl: grid intervals n_c and n_r must be >= 1"):
+        WassersteinConsistencyLoss(n_c=0)
+    with pytest.raises(ValueError, match="wcl: scales must be a non-empty list"):
+        WassersteinConsistencyLoss(scales=())
+    depth = torch.ones(1, 1, 4, 4)
+    batch, outputs = make_inputs({0: depth, 1: depth}, {(0, 1): identity(1)})
+    with pytest.raises(KeyError, match=r"wcl: outputs has no key \('T', 1, 0\)"):
+        WassersteinConsistencyLoss(frame_ids=(0, 1))(batch, outputs)
+
+
+def test_half_precision_inputs_are_computed_in_float32() -> None:
+    """Under bfloat16 autocast with bfloat16 depths, poses and intrinsics, the loss runs in float32: it equals
+    the float32 loss of the same (bfloat16-rounded) values, instead of rounding 10 m coordinates to ~4 cm."""
+    depth = random_depth(1, 6, 9, seed=7)
+    batch, outputs = make_inputs({0: depth, 1: 1.01 * depth}, {(0, 1): identity(1), (1, 0): identity(1)})
+    batch16 = {k: v.bfloat16() for k, v in batch.items()}
+    outputs16 = {k: v.bfloat16() for k, v in outputs.items()}
+    loss = WassersteinConsistencyLoss(n_c=1, n_r=1, frame_ids=(0, 1))
+    with torch.autocast(device_type="cpu", dtype=torch.bfloat16):
+        value = loss(batch16, outputs16)["wcl"]
+    reference = loss({k: v.float() for k, v in batch16.items()}, {k: v.float() for k, v in outputs16.items()})["wcl"]
+    assert value.dtype == torch.float32
+    assert value.item() == pytest.approx(reference.item(), rel=1e-6)

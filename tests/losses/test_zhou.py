@@ -1,0 +1,151 @@
+"""Tests of Zhou et al.'s view-synthesis loss and explainability regulariser on hand-made inputs."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from plgin_train.losses import LOSSES
+from plgin_train.losses.zhou import ExplainabilityRegularizer, ViewSynthesisL1
+from plgin_train.schema import EXPLAINABILITY_MASK
+
+
+def intrinsics(focal: float, height: int, width: int, batch: int = 1) -> torch.Tensor:
+    """(B, 4, 4) intrinsics with a centred principal point."""
+    K = torch.eye(4, dtype=torch.float64).repeat(batch, 1, 1)
+    K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2] = focal, focal, (width - 1) / 2, (height - 1) / 2
+    return K
+
+
+def translation_x(tx: float, batch: int = 1) -> torch.Tensor:
+    T = torch.eye(4, dtype=torch.float64).repeat(batch, 1, 1)
+    T[:, 0, 3] = tx
+    return T
+
+
+def rows(values: list[float], height: int = 2) -> torch.Tensor:
+    """(1, 3, height, len(values)) image whose every row and channel is ``values``."""
+    return torch.tensor(values, dtype=torch.float64).expand(1, 3, height, len(values)).contiguous()
+
+
+def hand_example(scale: int = 0) -> tuple[dict, dict]:
+    """2x4 images at ``scale`` with f = 4 there, depth Z = 4: a translation tx = +-1 shifts samples by
+    f tx / Z = +-1 pixel.
+
+    target [3, 1, 4, 0.5]; source +1 [0, 1, 3, 6] sampled at u + 1 with border padding -> [1, 3, 6, 6];
+    source -1 constant 2 -> 2 everywhere. For scale > 0, ("K", 0) holds the finer intrinsics f = 4 * 2^scale,
+    which the loss must not use at this scale."""
+    K = intrinsics(4.0, 2, 4)
+    batch = {
+        ("color", 0, scale): rows([3, 1, 4, 0.5]),
+        ("color", 1, scale): rows([0, 1, 3, 6]),
+        ("color", -1, scale): rows([2, 2, 2, 2]),
+        ("K", scale): K,
+        ("inv_K", scale): torch.linalg.inv(K),
+    }
+    if scale > 0:
+        K0 = intrinsics(4.0 * 2**scale, 2 * 2**scale, 4 * 2**scale)
+        batch[("K", 0)], batch[("inv_K", 0)] = K0, torch.linalg.inv(K0)
+    outputs = {
+        ("depth", 0, scale): torch.full((1, 1, 2, 4), 4.0, dtype=torch.float64),
+        ("T", 0, 1): translation_x(1.0),
+        ("T", 0, -1): translation_x(-1.0),
+    }
+    return batch, outputs
+
+
+@pytest.mark.parametrize("scale", [0, 1])
+def test_one_pixel_shift_by_hand(scale: int):
+    """|[1, 3, 6, 6] - [3, 1, 4, 0.5]| = [2, 2, 2, 5.5], mean 2.875; |2 - [3, 1, 4, 0.5]| = [1, 1, 2, 1.5],
+    mean 1.375; the sum over sources is 4.25, times weight 2 = 8.5. The same at scale 1 with ("K", 1)."""
+    batch, outputs = hand_example(scale)
+    plain = ViewSynthesisL1(use_explainability=False, scales=(scale,))(batch, outputs)
+    assert torch.allclose(plain["view_synthesis"], torch.tensor(4.25, dtype=torch.float64), atol=1e-9)
+    assert torch.allclose(plain["_warped"], rows([2, 2, 2, 2]), atol=1e-9)  # source -1 comes first
+    weighted = ViewSynthesisL1(weight=2.0, use_explainability=False, scales=(scale,))(batch, outputs)
+    assert torch.allclose(weighted["view_synthesis"], torch.tensor(8.5, dtype=torch.float64), atol=1e-9)
+
+
+def test_explainability_mask_weights_pixels_by_hand():
+    """Mask 0.5 on source +1 halves its 2.875 -> 1.4375; mask [1, 0, 0, 1] on source -1 keeps errors 1 and 1.5
+    of [1, 1, 2, 1.5]: (1 + 1.5) / 4 = 0.625. Total 2.0625."""
+    batch, outputs = hand_example()
+    outputs[("exp_mask", 1, 0)] = torch.full((1, 1, 2, 4), 0.5, dtype=torch.float64)
+    outputs[("exp_mask", -1, 0)] = torch.tensor([1.0, 0, 0, 1], dtype=torch.float64).expand(1, 1, 2, 4)
+    masked = ViewSynthesisL1(scales=(0,))(batch, outputs)
+    assert torch.allclose(masked["view_synthesis"], torch.tensor(2.0625, dtype=torch.float64), atol=1e-9)
+
+
+def random_pyramid(seed: int = 0) -> tuple[dict, dict]:
+    """Two scales (8x12 and 4x6), K at scale 1 halved, random images, random depth and a small motion."""
+    generator = torch.Generator().manual_seed(seed)
+    batch, outputs = {}, {}
+    for scale, (height, width) in enumerate(((8, 12), (4, 6))):
+        K = intrinsics(10.0 / 2**scale, height, width, batch=2)
+        batch[("K", scale)], batch[("inv_K", scale)] = K, torch.linalg.inv(K)
+        for f in (0, -1, 1):
+            batch[("color", f, scale)] = torch.rand(2, 3, height, width, generator=generator, dtype=torch.float64)
+            if f != 0:
+                outputs[("exp_mask", f, scale)] = torch.ones(2, 1, height, width, dtype=torch.float64)
+        outputs[("depth", 0, scale)] = 5 + torch.rand(2, 1, height, width, generator=generator, dtype=torch.float64)
+    outputs[("T", 0, -1)] = translation_x(-0.3, batch=2)
+    outputs[("T", 0, 1)] = translation_x(0.4, batch=2)
+    return batch, outputs
+
+
+def test_mask_of_ones_equals_plain_loss_and_scales_sum():
+    """exp_mask = 1 multiplies nothing away: equal to use_explainability=False exactly. Scales are summed:
+    the two-scale loss is the scale-0 loss plus the scale-1 loss."""
+    batch, outputs = random_pyramid()
+    masked = ViewSynthesisL1(scales=(0, 1))(batch, outputs)["view_synthesis"]
+    plain = ViewSynthesisL1(use_explainability=False, scales=(0, 1))(batch, outputs)["view_synthesis"]
+    assert torch.equal(masked, plain)
+    per_scale = [ViewSynthesisL1(scales=(s,))(batch, outputs)["view_synthesis"] for s in (0, 1)]
+    assert torch.allclose(masked, per_scale[0] + per_scale[1], atol=1e-12)
+
+
+def test_view_synthesis_gradients_reach_depth_and_mask():
+    batch, outputs = random_pyramid()
+    depth = outputs[("depth", 0, 0)].clone().requires_grad_()
+    mask = torch.full((2, 1, 8, 12), 0.7, dtype=torch.float64, requires_grad=True)
+    outputs[("depth", 0, 0)], outputs[("exp_mask", 1, 0)] = depth, mask
+    ViewSynthesisL1(scales=(0,))(batch, outputs)["view_synthesis"].backward()
+    assert depth.grad.abs().sum() > 0 and mask.grad.abs().sum() > 0
+
+
+def test_explainability_regularizer_values():
+    """Cross-entropy against ones is mean(-log mask): 0 for mask 1; for mask 0.5 it is log 2 per (source, scale),
+    so 2 sources x 2 scales x 0.2 x log 2. A mask of 0 is clamped to 1e-7: -log(1e-7) = 7 log 10."""
+    reg = ExplainabilityRegularizer(scales=(0, 1))
+    masks = {("exp_mask", f, s): torch.full((1, 1, 4 // 2**s, 6 // 2**s), 0.5) for f in (-1, 1) for s in (0, 1)}
+    assert torch.allclose(reg({}, masks)["explainability"], torch.tensor(4 * 0.2 * math.log(2)))
+    ones = {key: torch.ones_like(value) for key, value in masks.items()}
+    assert reg({}, ones)["explainability"].item() == 0.0
+    zeros = {key: torch.zeros_like(value) for key, value in masks.items()}
+    assert torch.allclose(reg({}, zeros)["explainability"], torch.tensor(4 * 0.2 * 7 * math.log(10)), rtol=1e-5)
+
+
+def test_needs_and_registry():
+    assert ViewSynthesisL1().needs == frozenset({EXPLAINABILITY_MASK})
+    assert ViewSynthesisL1(use_explainability=False).needs == frozenset()
+    assert ExplainabilityRegularizer.needs == frozenset({EXPLAINABILITY_MASK})
+    params = {"use_explainability": False}
+    built = LOSSES.build("view_synthesis_l1", params, where="losses.0", frame_ids=(0, 1), scales=(0,))
+    assert isinstance(built, ViewSynthesisL1) and built.source_ids == [1] and built.needs == frozenset()
+    reg = LOSSES.build("explainability", {}, where="losses.1", frame_ids=(0, -1, 1), scales=(0, 1))
+    assert isinstance(reg, ExplainabilityRegularizer) and reg.weight == 0.2
+
+
+def test_zhou_errors():
+    with pytest.raises(ValueError, match="frame_ids .* no source"):
+        ViewSynthesisL1(frame_ids=(0,))
+    with pytest.raises(ValueError, match="scales must not be empty"):
+        ExplainabilityRegularizer(scales=())
+    batch, outputs = hand_example()
+    with pytest.raises(KeyError, match=r"outputs has no key \('exp_mask', -1, 0\)"):
+        ViewSynthesisL1(scales=(0,))(batch, outputs)
+    outputs[("exp_mask", -1, 0)] = torch.ones(1, 1, 1, 2, dtype=torch.float64)
+    with pytest.raises(ValueError, match=r"exp_mask', -1, 0\)\] has shape \(1, 1, 1, 2\), expected \(1, 1, 2, 4\)"):
+        ViewSynthesisL1(scales=(0,))(batch, outputs)
