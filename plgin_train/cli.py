@@ -63,6 +63,11 @@ def main(argv: list[str] | None = None) -> int:
     if "test" in results:
         from plgin_train.eval.depth import format_depth_row
 
-        print(f"\ntest split depth metrics (step {results['step']}):")
-        print(format_depth_row(results["test"]))
+        test = dict(results["test"])
+        baseline = test.pop("constant_baseline", None)
+        print(f"\ntest split depth metrics after {results['step']} steps ({test['n_images']} images, Eigen protocol):")
+        print(format_depth_row(test))
+        if baseline is not None:
+            print("constant depth, median-scaled (the floor to beat):")
+            print(format_depth_row(baseline))
     return 0

@@ -7,8 +7,9 @@ The trainer passes the union of the losses' ``needs``; the model computes exactl
 * ``FULL_RES_DEPTH``: ``("depth_full", f, s)``, each scale's disparity bilinearly upsampled to the input size
   before conversion (monodepth2's multi-scale rule);
 * ``POSE_BOTH_DIRECTIONS``: ``("T", f, 0)``, by default the exact inverse of ``("T", 0, f)``; with
-  ``reverse_pose="network"`` a second pose-network pass with the roles of the frames swapped (the paper
-  estimates each direction from its own image);
+  ``reverse_pose="network"`` a second pass of a pairwise pose network (``predict_pair(earlier, later)``,
+  the transform mapping the first image's camera points into the second's) on the pair in reverse
+  temporal order, so each direction is estimated from its own input (the paper, Gordon et al.);
 * ``EXPLAINABILITY_MASK``: ``("exp_mask", f, s)`` from a pose network that predicts them.
 """
 
@@ -73,10 +74,12 @@ class DepthPoseModel(nn.Module):
                 if self.reverse_pose == "invert":
                     outputs[("T", f, 0)] = invert_transform(outputs[("T", 0, f)])
                 else:
-                    # Second pass with frame f as the target and frame 0 as the source at offset -f:
-                    # the network's ("T", 0, -f) then maps camera-f points into camera 0.
-                    swapped = self.pose_net({0: frames[f], -f: frames[0]}, [0, -f])
-                    outputs[("T", f, 0)] = swapped[("T", 0, -f)]
+                    # Second pass on the pair in the opposite order to the one that gave ("T", 0, f): the
+                    # forward pass feeds pairs in temporal order, so here the later frame comes first.
+                    if f > 0:
+                        outputs[("T", f, 0)] = self.pose_net.predict_pair(frames[f], frames[0])
+                    else:
+                        outputs[("T", f, 0)] = invert_transform(self.pose_net.predict_pair(frames[0], frames[f]))
         if schema.EXPLAINABILITY_MASK in needs and not getattr(self.pose_net, "has_explainability", False):
             raise ValueError(
                 "a loss needs explainability masks but the pose network "
@@ -89,6 +92,9 @@ def build_model(cfg: Config) -> DepthPoseModel:
     """Build the model of a validated config (``model.depth``, ``model.pose``, ``model.scales``)."""
     depth_net = build_network(cfg.model.depth, "model.depth", scales=list(cfg.model.scales), frame_ids=cfg.data.frame_ids)
     pose_net = build_network(cfg.model.pose, "model.pose", scales=list(cfg.model.scales), frame_ids=cfg.data.frame_ids)
-    if cfg.model.reverse_pose == "network" and len(cfg.data.frame_ids) > 2 and getattr(pose_net, "num_input_frames", 2) != 2:
-        raise ValueError("model.reverse_pose: 'network' needs a pairwise pose network (e.g. resnet_pose)")
+    if cfg.model.reverse_pose == "network" and not hasattr(pose_net, "predict_pair"):
+        raise ValueError(
+            f"model.reverse_pose: 'network' needs a pairwise pose network with predict_pair (e.g. resnet_pose), "
+            f"not {cfg.model.pose['name']}"
+        )
     return DepthPoseModel(depth_net, pose_net, cfg.data.frame_ids, cfg.model.reverse_pose)

@@ -475,11 +475,20 @@ class Trainer:
         return results
 
     def evaluate_test(self) -> dict:
-        """Eigen-protocol depth evaluation of the current model on the split's test_files.txt."""
-        from plgin_train.eval.predict import evaluate_model_depth
+        """Eigen-protocol depth evaluation of the current model on the split's test_files.txt.
+
+        Also scores a constant prediction on the same ground truth (``constant_baseline``): after per-image
+        median scaling it is the best constant depth map, the floor a trained model must clearly beat.
+        """
+        from plgin_train.eval.depth import evaluate_depth_maps
+        from plgin_train.eval.predict import predict_split_disparities
 
         split = self.cfg.eval.split or self.cfg.data.split
-        metrics = evaluate_model_depth(self.model, self.cfg, split, self.device, self.cfg.eval.batch_size, self.progress)
+        disps, gts = predict_split_disparities(
+            self.model, self.cfg, split, self.device, self.cfg.eval.batch_size, progress=self.progress, load_depth=True
+        )
+        metrics = evaluate_depth_maps(gts, disps)
+        metrics["constant_baseline"] = evaluate_depth_maps(gts, np.ones_like(disps))
         return metrics
 
     # ------------------------------------------------------------------------------------------ checkpoints

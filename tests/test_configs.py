@@ -67,7 +67,8 @@ def test_every_table_row_has_a_config():
     table2 = {"zhou_odom", "zhou_odom_wcl", "monodepth2_odom_416x128", "monodepth2_odom_416x128_wcl",
               "monodepth2_odom", "monodepth2_odom_wcl"}
     table3 = {f"ablation/wcl_lambda{x}" for x in ("0.1", "0.3", "0.5", "0.7", "1.0", "2.0")}
-    table3 |= {f"ablation/wcl_nc{c}_nr{r}" for c, r in ((64, 16), (32, 16), (64, 8), (32, 8), (16, 8), (32, 4), (16, 4))}
+    grids = ((64, 16), (32, 16), (64, 8), (32, 8), (16, 8), (32, 4), (16, 4))
+    table3 |= {f"ablation/wcl_nc{c}_nr{r}" for c, r in grids}
     assert table1 | table2 | table3 <= names
 
 
@@ -132,12 +133,12 @@ def test_wcl_row_is_its_baseline_plus_one_loss(row: str, baseline: str):
 
 def test_ablation_rows_differ_from_the_416x128_wcl_row_only_in_wcl():
     reference = config_to_dict(load_config(CONFIGS / "monodepth2_416x128_wcl.yaml"))
+    reference_losses = reference.pop("losses")
+    del reference["output"]["dir"]
     for path in sorted((CONFIGS / "ablation").glob("*.yaml")):
         tree = config_to_dict(load_config(path))
-        assert tree["losses"][:-1] == reference["losses"][:-1], path.name
-        for item in (tree, reference):
-            item.pop("losses", None)
-            item["output"].pop("dir", None)
+        assert tree.pop("losses")[:-1] == reference_losses[:-1], path.name
+        del tree["output"]["dir"]
         assert tree == reference, path.name
 
 
@@ -180,3 +181,6 @@ def test_two_training_steps_on_synthetic_data(name: str, request: pytest.Fixture
         assert {key.split("/")[0] for key in step if key != "total"} == set(trainer.loss_names)
     assert not torch.equal(parameters(trainer.model.depth_net), depth_before)
     assert not torch.equal(parameters(trainer.model.pose_net), pose_before)
+    if name.startswith("gordon"):
+        # reverse_pose: network estimates T_{f->0} from the reversed pair, so the cycle is not trivially closed
+        assert all(step["pose_cycle_consistency/rotation_cycle"] > 1e-12 for step in recorded), recorded

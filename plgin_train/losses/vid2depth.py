@@ -49,7 +49,9 @@ def ssim_valid(x: Tensor, y: Tensor) -> Tensor:
         pixel ``(i + 1, j + 1)``. 0 for identical images.
     """
     if x.shape != y.shape or x.dim() != 4:
-        raise ValueError(f"ssim_valid: x and y must be (B, C, H, W) of one shape, got {tuple(x.shape)}, {tuple(y.shape)}")
+        raise ValueError(
+            f"ssim_valid: x and y must be (B, C, H, W) of one shape, got {tuple(x.shape)}, {tuple(y.shape)}"
+        )
     if x.shape[2] < 3 or x.shape[3] < 3:
         raise ValueError(f"ssim_valid: images must be at least 3x3, got {tuple(x.shape[2:])}")
     mu_x = F.avg_pool2d(x, 3, 1)
@@ -86,7 +88,9 @@ def masked_l1_ssim(
         ssim: scalar, reduced ``mean_c ssim_valid(warped, target) * erode_3x3(mask)``.
     """
     if mask.dim() != 4 or mask.shape[1] != 1 or mask.shape[0] != target.shape[0] or mask.shape[2:] != target.shape[2:]:
-        raise ValueError(f"masked_l1_ssim: mask must be (B, 1, H, W) matching {tuple(target.shape)}, got {tuple(mask.shape)}")
+        raise ValueError(
+            f"masked_l1_ssim: mask must be (B, 1, H, W) matching {tuple(target.shape)}, got {tuple(mask.shape)}"
+        )
     mask = mask.detach().to(target.dtype)
     l1 = _reduce((warped - target).abs().mean(1, keepdim=True), mask, normalize_by_valid)
     eroded = -F.max_pool2d(-mask, 3, 1)

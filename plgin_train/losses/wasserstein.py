@@ -22,8 +22,11 @@ Numerics (see REFERENCE.md section 5):
 
 Gradients (``grad``):
 
-* ``"unrolled"`` (the paper's method, default): autograd back-propagates through every iteration. Memory
-  grows linearly with ``n_iters`` (one ``(B, m, n)`` tensor saved per half-iteration).
+* ``"unrolled"`` (the paper's method, default): back-propagation through every iteration, exactly autograd's
+  gradient of the unrolled loop. Each half-iteration is a custom autograd function that recomputes its
+  ``(B, m, n)`` log-sum-exp argument in backward instead of storing it, so memory is a few ``(B, m, n)``
+  tensors plus ``O(B (m + n))`` per iteration (plain autograd keeps one ``(B, m, n)`` tensor per
+  half-iteration: 6.6 GB at B = 12, 832 points, 100 iterations); backward costs about as much as forward.
 * ``"envelope"``: the iterations run under ``no_grad``; the value ``<P, C>`` is recomputed with the final plan
   detached and ``C`` differentiable, so ``dL/dx_i = 2 sum_j P_ij (x_i - y_j)`` and
   ``dL/dy_j = 2 sum_i P_ij (y_j - x_i)``. Memory is constant in ``n_iters``. At convergence this is, by the
@@ -38,6 +41,7 @@ import math
 
 import torch
 from torch import Tensor
+from torch.autograd.function import FunctionCtx
 
 #: Gradient modes accepted by ``sinkhorn_cost``.
 GRAD_MODES = ("unrolled", "envelope")
@@ -77,8 +81,45 @@ def _check_inputs(x: Tensor, y: Tensor, eps: float, n_iters: int) -> None:
         raise ValueError(f"sinkhorn: n_iters must be at least 1, got {n_iters}")
 
 
+class _ScalingUpdate(torch.autograd.Function):
+    """One half-iteration ``out = log_w - logsumexp(potential - C / eps)`` over ``dim`` (1 or 2).
+
+    ``dim = 2``: ``f_i = log a - logsumexp_j(g_j - C_ij / eps)`` with ``potential = g`` (B, n);
+    ``dim = 1``: ``g_j = log b - logsumexp_i(f_i - C_ij / eps)`` with ``potential = f`` (B, m).
+
+    The gradient is autograd's, but the (B, m, n) argument of the log-sum-exp is recomputed in backward
+    instead of being stored: back-propagating through ``n_iters`` iterations then keeps only the potentials,
+    O(B (m + n)) per iteration, rather than one (B, m, n) tensor per half-iteration (6.6 GB at B = 12,
+    832 points, 100 iterations).
+    With ``P = exp(potential - C / eps - logsumexp)`` the softmax along ``dim``:
+    ``d out / d potential = -P`` summed over the kept axis and ``d out / d (C / eps) = +P``.
+    """
+
+    @staticmethod
+    def forward(ctx: FunctionCtx, potential: Tensor, scaled_cost: Tensor, log_weight: float, dim: int) -> Tensor:
+        argument = potential.unsqueeze(3 - dim) - scaled_cost
+        out = log_weight - torch.logsumexp(argument, dim=dim)
+        ctx.save_for_backward(potential, scaled_cost, out)
+        ctx.log_weight = log_weight
+        ctx.dim = dim
+        return out
+
+    @staticmethod
+    def backward(ctx: FunctionCtx, grad_out: Tensor) -> tuple[Tensor | None, Tensor | None, None, None]:
+        potential, scaled_cost, out = ctx.saved_tensors
+        dim = ctx.dim
+        # logsumexp = log_weight - out, so the softmax is exp(argument - log_weight + out).
+        plan = torch.exp(potential.unsqueeze(3 - dim) - scaled_cost + (out - ctx.log_weight).unsqueeze(dim))
+        weighted = plan * grad_out.unsqueeze(dim)
+        grad_potential = -weighted.sum(dim=3 - dim) if ctx.needs_input_grad[0] else None
+        grad_cost = weighted if ctx.needs_input_grad[1] else None
+        return grad_potential, grad_cost, None, None
+
+
 def sinkhorn_potentials(scaled_cost: Tensor, n_iters: int) -> tuple[Tensor, Tensor]:
     """Log-domain Sinkhorn iteration (Algorithm 1, lines 3-6) on a cost already divided by ``eps``.
+
+    Differentiable (unrolled) with respect to ``scaled_cost``; see ``_ScalingUpdate`` for the memory.
 
     Args:
         scaled_cost: (B, m, n) ``C / eps``.
@@ -96,9 +137,9 @@ def sinkhorn_potentials(scaled_cost: Tensor, n_iters: int) -> tuple[Tensor, Tens
     f = scaled_cost.new_zeros(batch, m)
     for _ in range(n_iters):
         # u = (1/m) / (G v)  ->  log u_i = log(1/m) - logsumexp_j(log v_j - C_ij / eps)
-        f = log_a - torch.logsumexp(g.unsqueeze(1) - scaled_cost, dim=2)
+        f = _ScalingUpdate.apply(g, scaled_cost, log_a, 2)
         # v = (1/n) / (G^T u)  ->  log v_j = log(1/n) - logsumexp_i(log u_i - C_ij / eps)
-        g = log_b - torch.logsumexp(f.unsqueeze(2) - scaled_cost, dim=1)
+        g = _ScalingUpdate.apply(f, scaled_cost, log_b, 1)
     return f, g
 
 

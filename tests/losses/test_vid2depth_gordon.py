@@ -48,7 +48,8 @@ def plain_ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
                     mx, my = wx.mean(), wy.mean()
                     vx, vy = ((wx - mx) ** 2).mean(), ((wy - my) ** 2).mean()
                     cxy = ((wx - mx) * (wy - my)).mean()
-                    s = ((2 * mx * my + SSIM_C1) * (2 * cxy + SSIM_C2)) / ((mx**2 + my**2 + SSIM_C1) * (vx + vy + SSIM_C2))
+                    numerator = (2 * mx * my + SSIM_C1) * (2 * cxy + SSIM_C2)
+                    s = numerator / ((mx**2 + my**2 + SSIM_C1) * (vx + vy + SSIM_C2))
                     out[b, c, i, j] = min(max((1 - s) / 2, 0.0), 1.0)
     return out
 
@@ -125,7 +126,8 @@ def test_vid2depth_shift_by_hand():
     assert math.isclose(terms["l1"].item(), 0.85 * 0.2, abs_tol=1e-7)
     assert math.isclose(terms["ssim"].item(), 0.15 * 2 * d / 3, abs_tol=1e-7)
     torch.testing.assert_close(terms["_warped"], columns([0.25] * 5))
-    normalised = Vid2DepthPhotometric(weight=2.0, scales=(0,), frame_ids=(0, 1), normalize_by_valid=True)(batch, outputs)
+    normalised_loss = Vid2DepthPhotometric(weight=2.0, scales=(0,), frame_ids=(0, 1), normalize_by_valid=True)
+    normalised = normalised_loss(batch, outputs)
     assert math.isclose(normalised["l1"].item(), 2 * 0.85 * 0.25, abs_tol=1e-7)
     assert math.isclose(normalised["ssim"].item(), 2 * 0.15 * d, abs_tol=1e-7)
 
@@ -218,7 +220,8 @@ def test_gordon_needs_errors_and_registry():
     assert GordonPhotometric(occlusion_aware=True).needs == frozenset({DEPTH_ALL_FRAMES})
     assert GordonPhotometric(both_directions=True).needs == frozenset({DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS})
     built = LOSSES.build("gordon_photometric", {}, where="losses.0", frame_ids=(0, -1, 1))
-    assert isinstance(built, GordonPhotometric) and (built.l1_weight, built.ssim_weight, built.scales) == (0.85, 3.0, [0])
+    assert isinstance(built, GordonPhotometric)
+    assert (built.l1_weight, built.ssim_weight, built.scales) == (0.85, 3.0, [0])
     with pytest.raises(ValueError, match="gordon_photometric: frame_ids .* no source"):
         GordonPhotometric(frame_ids=(0,))
     batch, outputs = occluder_example()

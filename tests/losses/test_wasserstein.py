@@ -27,7 +27,7 @@ def road_like_clouds(batch: int, points: int, generator: torch.Generator) -> tup
     return x, y
 
 
-def algorithm1_log_domain(x: torch.Tensor, y: torch.Tensor, eps: float, n_iters: int) -> float:
+def algorithm1_log_domain(x: torch.Tensor, y: torch.Tensor, eps: float, n_iters: int) -> torch.Tensor:
     """The paper's Algorithm 1 for one pair, float64, in the log domain, written out line by line.
 
     log u = log(1/m) - log(G v), log v = log(1/n) - log(G^T u) with log(G v)_i = logsumexp_j(-C_ij/eps + log v_j);
@@ -35,10 +35,7 @@ def algorithm1_log_domain(x: torch.Tensor, y: torch.Tensor, eps: float, n_iters:
     """
     x, y = x.double(), y.double()
     m, n = x.shape[0], y.shape[0]
-    C = torch.zeros(m, n, dtype=torch.float64)
-    for i in range(m):
-        for j in range(n):
-            C[i, j] = ((x[i] - y[j]) ** 2).sum()
+    C = torch.stack([torch.stack([((x[i] - y[j]) ** 2).sum() for j in range(n)]) for i in range(m)])
     log_G = -C / eps
     log_v = torch.zeros(n, dtype=torch.float64)
     log_u = torch.zeros(m, dtype=torch.float64)
@@ -46,7 +43,7 @@ def algorithm1_log_domain(x: torch.Tensor, y: torch.Tensor, eps: float, n_iters:
         log_u = math.log(1.0 / m) - torch.logsumexp(log_G + log_v[None, :], dim=1)
         log_v = math.log(1.0 / n) - torch.logsumexp(log_G + log_u[:, None], dim=0)
     P = torch.exp(log_u[:, None] + log_G + log_v[None, :])
-    return float((P * C).sum())
+    return (P * C).sum()
 
 
 def algorithm1_multiplicative(x: torch.Tensor, y: torch.Tensor, eps: float, n_iters: int) -> float:
@@ -72,8 +69,9 @@ def regularised_value(x: torch.Tensor, y: torch.Tensor, eps: float, n_iters: int
 
 def test_matches_pot_when_converged() -> None:
     """POT's sinkhorn2 (log-domain solver, cost ot.dist = squared euclidean) returns <P, C> without the entropy,
-    like the paper. At eps = 0.05 on unit-cube clouds both have converged after 2,000 iterations, so the two
-    independent solvers must agree to 1e-4 relative (float64 and float32), also for m != n."""
+    like the paper. At eps = 0.05 on unit-cube clouds both have converged (here the value changes by less than
+    1e-14 between 200 and 2,000 iterations; 500 are run), so the two independent solvers must agree to 1e-4
+    relative (float64 and float32), also for m != n."""
     generator = torch.Generator().manual_seed(0)
     x = torch.rand(3, 30, 3, generator=generator, dtype=torch.float64)
     y = torch.rand(3, 40, 3, generator=generator, dtype=torch.float64)
@@ -91,7 +89,7 @@ def test_matches_pot_when_converged() -> None:
     ]
     expected = torch.tensor(np.array(expected, dtype=np.float64))
     for dtype in (torch.float64, torch.float32):
-        value = sinkhorn_cost(x.to(dtype), y.to(dtype), eps=0.05, n_iters=2000)
+        value = sinkhorn_cost(x.to(dtype), y.to(dtype), eps=0.05, n_iters=500)
         assert value.dtype == dtype and value.shape == (3,)
         torch.testing.assert_close(value.double(), expected, rtol=1e-4, atol=0.0)
 
@@ -105,10 +103,23 @@ def test_paper_setting_matches_plain_algorithm1() -> None:
     sign, so the float32 value is checked to 1e-4."""
     generator = torch.Generator().manual_seed(1)
     x, y = road_like_clouds(2, 60, generator)
-    expected = torch.tensor([algorithm1_log_domain(x[b], y[b], 1e-3, 100) for b in range(2)], dtype=torch.float64)
+    expected = torch.stack([algorithm1_log_domain(x[b], y[b], 1e-3, 100) for b in range(2)])
     torch.testing.assert_close(sinkhorn_cost(x, y, eps=1e-3, n_iters=100), expected, rtol=1e-9, atol=0.0)
     float32_value = sinkhorn_cost(x.float(), y.float(), eps=1e-3, n_iters=100).double()
     torch.testing.assert_close(float32_value, expected, rtol=1e-4, atol=0.0)
+
+
+def test_paper_setting_gradient_matches_autograd_through_plain_algorithm1() -> None:
+    """grad="unrolled" recomputes the log-sum-exp arguments in backward instead of storing them; its gradient
+    must equal plain autograd through the written-out Algorithm 1 (eps = 1e-3, 100 iterations, float64)."""
+    generator = torch.Generator().manual_seed(11)
+    x, y = road_like_clouds(1, 25, generator)
+    x.requires_grad_(True)
+    y.requires_grad_(True)
+    expected = torch.autograd.grad(algorithm1_log_domain(x[0], y[0], 1e-3, 100), (x, y))
+    actual = torch.autograd.grad(sinkhorn_cost(x, y, eps=1e-3, n_iters=100).sum(), (x, y))
+    for a, e in zip(actual, expected):
+        torch.testing.assert_close(a, e, rtol=1e-8, atol=1e-12)
 
 
 def test_update_order_matches_multiplicative_algorithm1() -> None:
@@ -154,7 +165,7 @@ def test_symmetric_when_converged() -> None:
     x = torch.rand(2, 12, 3, generator=generator, dtype=torch.float64)
     y = torch.rand(2, 9, 3, generator=generator, dtype=torch.float64)
     torch.testing.assert_close(
-        sinkhorn_cost(x, y, eps=0.05, n_iters=2000), sinkhorn_cost(y, x, eps=0.05, n_iters=2000), rtol=1e-9, atol=0.0
+        sinkhorn_cost(x, y, eps=0.05, n_iters=500), sinkhorn_cost(y, x, eps=0.05, n_iters=500), rtol=1e-9, atol=0.0
     )
 
 
@@ -165,7 +176,7 @@ def test_plan_marginals() -> None:
     y = torch.rand(2, 11, 3, generator=generator, dtype=torch.float64)
     short = sinkhorn_plan(x, y, eps=0.01, n_iters=3)
     torch.testing.assert_close(short.sum(1), torch.full((2, 11), 1 / 11, dtype=torch.float64), rtol=1e-12, atol=0.0)
-    converged = sinkhorn_plan(x, y, eps=0.05, n_iters=2000)
+    converged = sinkhorn_plan(x, y, eps=0.05, n_iters=500)
     torch.testing.assert_close(converged.sum(2), torch.full((2, 8), 1 / 8, dtype=torch.float64), rtol=1e-9, atol=0.0)
 
 
@@ -205,15 +216,11 @@ def test_unrolled_gradient_passes_gradcheck() -> None:
 
 
 def central_difference(function, x: torch.Tensor, step: float = 1e-6) -> torch.Tensor:
-    """Central finite-difference gradient of a scalar function of x."""
-    gradient = torch.zeros_like(x)
-    flat, out = x.reshape(-1), gradient.reshape(-1)
-    for k in range(flat.numel()):
-        plus, minus = flat.clone(), flat.clone()
-        plus[k] += step
-        minus[k] -= step
-        out[k] = (function(plus.reshape(x.shape)) - function(minus.reshape(x.shape))) / (2 * step)
-    return gradient
+    """Central finite-difference gradient of a batched function (B,) of x (1, m, 3): every perturbed copy of
+    x is one batch item of a single call."""
+    count = x.numel()
+    offsets = step * torch.eye(count, dtype=x.dtype).reshape(count, *x.shape[1:])
+    return ((function(x + offsets) - function(x - offsets)) / (2 * step)).reshape(x.shape)
 
 
 def test_envelope_gradient_is_that_of_the_regularised_cost() -> None:
@@ -223,8 +230,8 @@ def test_envelope_gradient_is_that_of_the_regularised_cost() -> None:
     generator = torch.Generator().manual_seed(8)
     x = torch.rand(1, 5, 3, generator=generator, dtype=torch.float64, requires_grad=True)
     y = torch.rand(1, 6, 3, generator=generator, dtype=torch.float64)
-    sinkhorn_cost(x, y, eps=0.05, n_iters=3000, grad="envelope").sum().backward()
-    expected = central_difference(lambda a: regularised_value(a, y, 0.05, 3000).sum().item(), x.detach())
+    sinkhorn_cost(x, y, eps=0.05, n_iters=1000, grad="envelope").sum().backward()
+    expected = central_difference(lambda a: regularised_value(a, y.expand(a.shape[0], -1, -1), 0.05, 1000), x.detach())
     torch.testing.assert_close(x.grad, expected, rtol=1e-5, atol=1e-8)
 
 
@@ -243,7 +250,7 @@ def test_envelope_equals_unrolled_and_finite_differences_on_an_easy_pair() -> No
         gradients[grad] = x.grad
     torch.testing.assert_close(gradients["envelope"], gradients["unrolled"], rtol=1e-8, atol=1e-12)
     torch.testing.assert_close(gradients["envelope"], 2.0 * (x0 - y) / 8, rtol=1e-8, atol=1e-12)
-    expected = central_difference(lambda a: sinkhorn_cost(a, y, eps=0.01, n_iters=200).item(), x0)
+    expected = central_difference(lambda a: sinkhorn_cost(a, y.expand(a.shape[0], -1, -1), 0.01, 200), x0)
     torch.testing.assert_close(gradients["envelope"], expected, rtol=1e-6, atol=1e-9)
 
 

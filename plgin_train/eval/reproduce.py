@@ -1,0 +1,553 @@
+"""Reproduce rows of the paper's tables: train (or reuse) each row's config, evaluate it, compare with the paper.
+
+``python scripts/reproduce.py --rows monodepth2_416x128,monodepth2_416x128_wcl --kitti_raw DIR --kitti_odom DIR
+[--steps N] [--out reproduction] [--synthetic] [--device auto] [key=value ...]``
+
+A *row* is a config name: the path under ``configs/`` without ``.yaml`` (``monodepth2_416x128_wcl``,
+``ablation/wcl_lambda0.1``); the paper's numbers for it are in ``paper_results.yaml`` (Tables 1-3). Per row:
+
+1. **Train** with :class:`plgin_train.trainer.Trainer`: the row's config, ``data.path`` set to the dataset
+   (``kitti_raw`` rows: ``--kitti_raw``, ``kitti_odom`` rows: ``--kitti_odom``), ``output.dir = <out>/<row>``,
+   ``train.max_steps = N`` with ``--steps``, then the trailing ``key=value`` overrides. A run folder that
+   already has a checkpoint is reused: as it is when it holds ``N`` steps (or, without ``--steps``, when its
+   ``metrics.json`` says training finished), otherwise training resumes from it (``train.resume=auto``).
+2. **Evaluate** the newest checkpoint. Depth rows (``kitti_raw``): the Eigen protocol
+   (:func:`plgin_train.eval.depth.evaluate_depth_maps`) on the config's ``eval.split`` (``eigen``) against the
+   exported legacy ground truth ``gt_depths.npz`` (LiDAR x, monodepth2 rounding: the numbers published tables
+   use; exported on first use by :mod:`plgin_train.eval.gt_export`). Pose rows (``kitti_odom``): ATE over
+   5-frame snippets on sequences 09 and 10 (:func:`snippet_ate`; Zhou et al.'s 5-frame network predicts each
+   snippet directly, pairwise networks chain their 4 pair predictions).
+3. **Report** ``<out>/results.md`` (our numbers next to the paper's), ``<out>/results.json`` and
+   ``<out>/figure1.png`` (Sq Rel against RMSE log, as the paper's Figure 1; needs matplotlib).
+
+``--synthetic`` runs the same pipeline on small synthetic KITTI-format data generated into
+``<out>/data/synthetic_{raw,odom}`` (or the folders given with ``--kitti_raw`` / ``--kitti_odom``), on the CPU
+in minutes: images are PNG, training at 96x320 with batch 4 and a constant learning rate, depth evaluated
+against the synthetic Velodyne scans projected with camera z and plain rounding, pose on the synthetic test
+sequence. Its numbers show that the pipeline works end to end; they are not comparable with the paper's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import yaml
+
+from plgin_train.config import DataConfig, SyntheticConfig, load_config, load_yaml_chain
+from plgin_train.eval.depth import METRIC_NAMES
+from plgin_train.eval.pose import compute_ate, load_gt_poses, relative_poses
+from plgin_train.registry import ConfigError
+
+#: The project's config folder; row names are paths under it without ``.yaml``.
+CONFIGS_DIR = Path(__file__).resolve().parents[2] / "configs"
+#: The paper's Tables 1-3.
+PAPER_RESULTS = Path(__file__).with_name("paper_results.yaml")
+#: KITTI odometry sequences of Table 2.
+KITTI_POSE_SEQUENCES = ("09", "10")
+#: Table columns of the depth metrics.
+METRIC_HEADERS = {
+    "abs_rel": "Abs Rel", "sq_rel": "Sq Rel", "rmse": "RMSE", "rmse_log": "RMSE log",
+    "a1": "δ<1.25", "a2": "δ<1.25²", "a3": "δ<1.25³",
+}
+#: Which paper table a row's numbers are taken from, in this order of preference.
+DEPTH_TABLES = ("table1", "table3")
+#: Training settings of ``--synthetic`` (before the user's overrides).
+SYNTHETIC_TRAINING = ("data.height=96", "data.width=320", "train.batch_size=4", "train.scheduler_step=0",
+                      "val.max_batches=2")
+
+
+# ------------------------------------------------------------------------------------------ paper numbers
+def load_paper_results(path: str | Path = PAPER_RESULTS) -> dict:
+    """The transcribed tables (see the comments at the top of ``paper_results.yaml``)."""
+    with open(path) as handle:
+        return yaml.safe_load(handle)
+
+
+def paper_row(paper: dict, row: str, kind: str) -> tuple[str, dict] | None:
+    """``(table name, entry)`` of a row in the paper, or None; depth rows prefer Table 1 over Table 3."""
+    tables = DEPTH_TABLES if kind == "depth" else ("table2",)
+    for table in tables:
+        entry = paper.get(table, {}).get("rows", {}).get(row)
+        if entry is not None:
+            return table, entry
+    return None
+
+
+# ------------------------------------------------------------------------------------------------- rows
+def available_rows(configs_dir: str | Path = CONFIGS_DIR) -> list[str]:
+    """Every config name under ``configs_dir`` (``ablation/wcl_lambda0.1`` for sub-folders)."""
+    root = Path(configs_dir)
+    return sorted(p.relative_to(root).with_suffix("").as_posix() for p in root.rglob("*.yaml"))
+
+
+def config_path(row: str, configs_dir: str | Path = CONFIGS_DIR) -> Path:
+    """``<configs_dir>/<row>.yaml``.
+
+    Raises:
+        FileNotFoundError: no such config; the message lists the available rows.
+    """
+    path = Path(configs_dir) / f"{row}.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(f"no config for row '{row}' ({path}); available rows: {', '.join(available_rows(configs_dir))}")
+    return path
+
+
+def row_kind(row: str, configs_dir: str | Path = CONFIGS_DIR) -> str:
+    """``depth`` for ``kitti_raw`` configs, ``pose`` for ``kitti_odom`` ones (read without building anything)."""
+    dataset = load_yaml_chain(config_path(row, configs_dir)).get("data", {}).get("dataset", DataConfig.dataset)
+    if dataset == "kitti_raw":
+        return "depth"
+    if dataset == "kitti_odom":
+        return "pose"
+    raise ValueError(f"row '{row}': data.dataset '{dataset}' is neither kitti_raw (depth) nor kitti_odom (pose)")
+
+
+# ------------------------------------------------------------------------------------------ pose metric
+def snippet_ate(gt_poses: np.ndarray, snippet_poses: np.ndarray) -> dict[str, float]:
+    """ATE of predicted snippets, each against the ground truth of the same frames.
+
+    Snippet ``i`` covers frames ``i .. i + L - 1`` (one starting at every frame); its ground-truth positions
+    are the translations of ``inv(P_i) @ P_{i+k}`` and its predicted ones those of ``snippet_poses[i, k]``;
+    :func:`plgin_train.eval.pose.compute_ate` aligns and scores each. For snippets chained from relative
+    poses this equals :func:`plgin_train.eval.pose.evaluate_pose`.
+
+    Args:
+        gt_poses: (N, 4, 4) absolute poses (``poses/NN.txt``).
+        snippet_poses: (N - L + 1, L, 4, 4) poses in each snippet's first frame
+            (:func:`plgin_train.eval.predict.predict_snippet_poses`).
+
+    Returns:
+        ``ate_mean``, ``ate_std`` (population std over snippets) and ``n_snippets``.
+    """
+    gt_poses = np.asarray(gt_poses, dtype=np.float64)
+    snippet_poses = np.asarray(snippet_poses, dtype=np.float64)
+    if snippet_poses.ndim != 4 or snippet_poses.shape[2:] != (4, 4):
+        raise ValueError(f"snippet_poses must be (S, L, 4, 4), got shape {snippet_poses.shape}")
+    count, length = snippet_poses.shape[:2]
+    if count != len(gt_poses) - length + 1:
+        raise ValueError(
+            f"{count} snippets of {length} frames for {len(gt_poses)} ground-truth frames: "
+            f"expected {len(gt_poses) - length + 1} (one starting at every frame)"
+        )
+    steps = relative_poses(gt_poses)
+    errors = []
+    for start in range(count):
+        gt = [np.eye(4)]
+        for step in steps[start : start + length - 1]:
+            gt.append(gt[-1] @ step)
+        errors.append(compute_ate(np.stack(gt)[:, :3, 3], snippet_poses[start, :, :3, 3]))
+    return {"ate_mean": float(np.mean(errors)), "ate_std": float(np.std(errors)), "n_snippets": int(count)}
+
+
+# ------------------------------------------------------------------------------------------- a reproduction
+@dataclass
+class Reproduction:
+    """What to run and where; see the module docstring.
+
+    Attributes:
+        out: output folder (run folders ``<out>/<row>``, ``results.md``, ``results.json``, ``figure1.png``).
+        kitti_raw: KITTI raw root for depth rows (``--synthetic``: the synthetic raw folder).
+        kitti_odom: KITTI odometry root for pose rows (``--synthetic``: the synthetic odometry folder).
+        steps: ``train.max_steps`` of every row; None = the config's full schedule.
+        synthetic: synthetic mode (module docstring).
+        device: ``auto``, ``cpu``, ``cuda``, ``cuda:N`` for training and evaluation.
+        overrides: ``key=value`` config overrides applied after everything else.
+        configs_dir: where row configs live.
+        eval_batch_size: images per evaluation batch.
+        progress: show progress bars.
+        synthetic_data: generator settings of ``--synthetic`` (kind is set per dataset).
+    """
+
+    out: Path
+    kitti_raw: Path | None = None
+    kitti_odom: Path | None = None
+    steps: int | None = None
+    synthetic: bool = False
+    device: str = "auto"
+    overrides: list[str] = field(default_factory=list)
+    configs_dir: Path = CONFIGS_DIR
+    eval_batch_size: int = 8
+    progress: bool = True
+    synthetic_data: SyntheticConfig = field(default_factory=SyntheticConfig)
+
+    def data_root(self, kind: str) -> Path:
+        """The dataset of a depth or pose row; raises ValueError naming the missing option."""
+        root = self.kitti_raw if kind == "depth" else self.kitti_odom
+        if root is None:
+            option = "--kitti_raw" if kind == "depth" else "--kitti_odom"
+            raise ValueError(f"{kind} rows need {option} (or --synthetic)")
+        return Path(root).expanduser()
+
+    def run_dir(self, row: str) -> Path:
+        return Path(self.out) / row
+
+    def row_overrides(self, row: str, kind: str) -> list[str]:
+        """Overrides of a row's config: data, synthetic settings, the user's, then output and length."""
+        root = self.data_root(kind)
+        overrides = [f"data.path={root}", f"train.device={self.device}"]
+        if self.synthetic:
+            overrides += [f"data.split={root / 'splits'}", f"eval.split={root / 'splits'}", "data.png=true",
+                          "data.gt_depth_source=camera_z", "data.gt_rounding=round", *SYNTHETIC_TRAINING]
+            if self.steps is not None:
+                overrides.append("train.epochs=1000000")  # synthetic epochs are tiny: let --steps decide
+        overrides += list(self.overrides)
+        overrides.append(f"output.dir={self.run_dir(row)}")
+        if self.steps is not None:
+            overrides.append(f"train.max_steps={self.steps}")
+        return overrides
+
+    def prepare_synthetic(self, kinds: set[str]) -> None:
+        """Default the dataset folders to ``<out>/data/synthetic_*`` and generate what is absent."""
+        from plgin_train.data.build import ensure_synthetic
+
+        for kind in sorted(kinds):
+            name = "raw" if kind == "depth" else "odom"
+            attribute = "kitti_raw" if kind == "depth" else "kitti_odom"
+            if getattr(self, attribute) is None:
+                setattr(self, attribute, Path(self.out) / "data" / f"synthetic_{name}")
+            data = DataConfig(path=str(getattr(self, attribute)), synthetic=replace(self.synthetic_data, kind=name))
+            ensure_synthetic(data, progress=self.progress)
+
+
+def newest_checkpoint(run_dir: Path) -> Path | None:
+    found = sorted((run_dir / "checkpoints").glob("step_*.pt"))
+    return found[-1] if found else None
+
+
+def checkpoint_step(path: Path) -> int:
+    return int(torch.load(path, map_location="cpu", weights_only=False)["step"])
+
+
+def train_row(row: str, kind: str, settings: Reproduction) -> Path:
+    """Train a row (or reuse / resume its run folder, module docstring); returns the newest checkpoint."""
+    from plgin_train.trainer import Trainer
+
+    run_dir = settings.run_dir(row)
+    existing = newest_checkpoint(run_dir)
+    if existing is not None:
+        finished = (run_dir / "metrics.json").is_file() if settings.steps is None else checkpoint_step(existing) >= settings.steps
+        if finished:
+            print(f"[{row}] reusing {existing}", flush=True)
+            return existing
+    overrides = settings.row_overrides(row, kind) + (["train.resume=auto"] if existing is not None else [])
+    cfg = load_config(config_path(row, settings.configs_dir), overrides)
+    print(f"[{row}] training into {run_dir}" + (f" (resuming {existing.name})" if existing else ""), flush=True)
+    Trainer(cfg, progress=settings.progress).train()
+    checkpoint = newest_checkpoint(run_dir)
+    if checkpoint is None:
+        raise RuntimeError(f"[{row}] training wrote no checkpoint under {run_dir / 'checkpoints'}")
+    return checkpoint
+
+
+def evaluate_depth_row(model: Any, cfg: Any, settings: Reproduction, device: torch.device) -> dict[str, Any]:
+    """Eigen-protocol metrics of a depth row (module docstring).
+
+    ``constant_baseline`` holds the metrics of a constant prediction on the same ground truth: after
+    per-image median scaling it is the best constant depth map, the floor a trained model must beat (what
+    short synthetic runs should be read against).
+    """
+    from plgin_train.eval.depth import evaluate_depth_maps
+    from plgin_train.eval.gt_export import default_gt_path, export_gt_depths, load_gt_depths
+    from plgin_train.eval.predict import predict_split_disparities
+
+    root = settings.data_root("depth")
+    cfg.data.path = str(root)
+    if settings.synthetic:
+        cfg.data.gt_depth_source, cfg.data.gt_rounding = "camera_z", "round"
+        disps, gts = predict_split_disparities(model, cfg, str(root / "splits"), device, settings.eval_batch_size,
+                                               progress=settings.progress, load_depth=True)
+    else:
+        split = cfg.eval.split or "eigen"
+        gt_path = default_gt_path(split)
+        if not gt_path.is_file():
+            print(f"exporting the legacy ground truth of split '{split}' to {gt_path}", flush=True)
+            export_gt_depths(root, split, gt_path, progress=settings.progress)
+        disps, _ = predict_split_disparities(model, cfg, split, device, settings.eval_batch_size, progress=settings.progress)
+        gts = load_gt_depths(gt_path)
+    metrics: dict[str, Any] = evaluate_depth_maps(gts, disps)
+    metrics["constant_baseline"] = evaluate_depth_maps(gts, np.ones_like(disps))
+    return metrics
+
+
+def pose_sequences(settings: Reproduction) -> list[str]:
+    """09 and 10 on KITTI; on synthetic data the sequences that have a ``splits/test_files_NN.txt``."""
+    if not settings.synthetic:
+        return list(KITTI_POSE_SEQUENCES)
+    root = settings.data_root("pose")
+    names = sorted(p.stem.rsplit("_", 1)[-1] for p in (root / "splits").glob("test_files_*.txt"))
+    if not names:
+        raise FileNotFoundError(f"no splits/test_files_NN.txt under {root} (which sequence is the test sequence?)")
+    return names
+
+
+def evaluate_pose_row(model: Any, cfg: Any, settings: Reproduction, device: torch.device) -> dict[str, dict]:
+    """Snippet ATE of a pose row on each evaluation sequence: ``{sequence: {ate_mean, ate_std, n_snippets}}``."""
+    from plgin_train.eval.predict import model_snippet_poses
+
+    root = settings.data_root("pose")
+    results = {}
+    for sequence in pose_sequences(settings):
+        snippets = model_snippet_poses(model, cfg, root, sequence, device, batch_size=settings.eval_batch_size,
+                                       progress=settings.progress)
+        results[sequence] = snippet_ate(load_gt_poses(root, sequence), snippets)
+    return results
+
+
+def run_row(row: str, settings: Reproduction) -> dict[str, Any]:
+    """Train (or reuse) and evaluate one row; returns its entry of ``results.json``."""
+    from plgin_train.eval.predict import load_checkpoint_model, resolve_device
+
+    kind = row_kind(row, settings.configs_dir)
+    checkpoint = train_row(row, kind, settings)
+    device = resolve_device(settings.device)
+    model, cfg = load_checkpoint_model(checkpoint, device)
+    print(f"[{row}] evaluating {checkpoint}", flush=True)
+    if kind == "depth":
+        metrics: dict = evaluate_depth_row(model, cfg, settings, device)
+    else:
+        metrics = evaluate_pose_row(model, cfg, settings, device)
+    return {
+        "row": row,
+        "kind": kind,
+        "steps": checkpoint_step(checkpoint),
+        "resolution": f"{cfg.data.width}x{cfg.data.height}",
+        "checkpoint": str(checkpoint),
+        "metrics": metrics,
+    }
+
+
+# ------------------------------------------------------------------------------------------------ report
+def _wcl_mark(entry: dict | None) -> str:
+    if entry is None:
+        return ""
+    return "yes" if entry.get("wcl") else "no"
+
+
+def _ate_cell(value: dict | None, mean_key: str, std_key: str) -> str:
+    if value is None:
+        return "–"
+    return f"{value[mean_key]:.4f} ± {value[std_key]:.4f}"
+
+
+def format_results_markdown(results: Sequence[dict], paper: dict, synthetic: bool) -> str:
+    """The markdown report: a depth table and a pose table, each row's numbers next to the paper's.
+
+    The depth table ends with the constant-depth floor of the first depth row that has one (the rows of a run
+    share their ground truth).
+
+    Args:
+        results: entries of :func:`run_row` (``row``, ``kind``, ``steps``, ``resolution``, ``metrics``).
+        paper: :func:`load_paper_results`.
+        synthetic: label the numbers as synthetic-data results.
+    """
+    lines = ["# PLG-IN reproduction", ""]
+    if synthetic:
+        lines += ["**Synthetic data** (`plgin_train.data.synthetic`), small scale on the CPU: these numbers show "
+                  "the pipeline end to end and are **not comparable** with the paper's KITTI numbers.", ""]
+    else:
+        lines += ["KITTI: depth on the Eigen test split against the legacy LiDAR ground truth, pose on odometry "
+                  "sequences 09 and 10.", ""]
+    depth = [r for r in results if r["kind"] == "depth"]
+    pose = [r for r in results if r["kind"] == "pose"]
+    if depth:
+        lines += ["## Depth (Eigen protocol, median scaling, depth < 80 m)", ""]
+        header = ["row", "method", "size", "WCL", "source", "steps", *(METRIC_HEADERS[m] for m in METRIC_NAMES)]
+        lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        for result in depth:
+            found = paper_row(paper, result["row"], "depth")
+            entry = found[1] if found else None
+            method = method_label(entry) if entry else ""
+            ours = [f"{result['metrics'][m]:.3f}" for m in METRIC_NAMES]
+            lines.append("| " + " | ".join([result["row"], method, result["resolution"], _wcl_mark(entry), "ours",
+                                            str(result["steps"]), *ours]) + " |")
+            if found:
+                table, entry = found
+                theirs = [f"{entry['metrics'][m]:.3f}" for m in METRIC_NAMES]
+                lines.append("| " + " | ".join(["", "", entry["resolution"], "", f"paper ({_table_label(table)})", "",
+                                                *theirs]) + " |")
+        floor = next((r["metrics"]["constant_baseline"] for r in depth if "constant_baseline" in r["metrics"]), None)
+        if floor is not None:
+            values = [f"{floor[m]:.3f}" for m in METRIC_NAMES]
+            lines.append("| " + " | ".join(["constant depth", "floor: the best constant map", "", "", "ours", "",
+                                            *values]) + " |")
+        lines.append("")
+    if pose:
+        sequences = list(KITTI_POSE_SEQUENCES)
+        for result in pose:
+            sequences += [s for s in result["metrics"] if s not in sequences]
+        lines += ["## Pose (ATE in metres over 5-frame snippets, mean ± std)", ""]
+        header = ["row", "method", "size", "WCL", "source", "steps", *(f"seq {s}" for s in sequences)]
+        lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        for result in pose:
+            found = paper_row(paper, result["row"], "pose")
+            entry = found[1] if found else None
+            ours = [_ate_cell(result["metrics"].get(s), "ate_mean", "ate_std") for s in sequences]
+            lines.append("| " + " | ".join([result["row"], entry["method"] if entry else "", result["resolution"],
+                                            _wcl_mark(entry), "ours", str(result["steps"]), *ours]) + " |")
+            if entry:
+                theirs = [_ate_cell(entry["ate"].get(s), "mean", "std") for s in sequences]
+                lines.append("| " + " | ".join(["", "", entry["resolution"], "", "paper (Table 2)", "", *theirs]) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _table_label(table: str) -> str:
+    return f"Table {table.removeprefix('table')}"
+
+
+def method_label(entry: dict) -> str:
+    """The paper's method name, with lambda_w and the grid for the ablation rows (Table 3)."""
+    if entry.get("lambda") is None:
+        return entry["method"]
+    return f"{entry['method']} (λ {entry['lambda']}, n_c {entry['n_c']}, n_r {entry['n_r']})"
+
+
+def plot_figure1(results: Sequence[dict], paper: dict, path: str | Path, synthetic: bool = False) -> bool:
+    """Sq Rel against RMSE log of the depth rows, ours and the paper's side by side (the paper's Figure 1).
+
+    WCL rows are red, baselines grey; an arrow joins a WCL row to its baseline when both are present.
+
+    Returns:
+        False (and writes nothing) when matplotlib is missing or there is no depth row.
+    """
+    depth = [r for r in results if r["kind"] == "depth"]
+    if not depth:
+        return False
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError:
+        return False
+    figure = Figure(figsize=(11, 4.5))
+    FigureCanvasAgg(figure)
+    panels = [("ours, synthetic data" if synthetic else "ours", {r["row"]: r["metrics"] for r in depth})]
+    theirs = {}
+    for result in depth:
+        found = paper_row(paper, result["row"], "depth")
+        if found:
+            theirs[result["row"]] = found[1]["metrics"]
+    panels.append(("paper", theirs))
+    for index, (title, points) in enumerate(panels):
+        axes = figure.add_subplot(1, 2, index + 1)
+        for row, metrics in points.items():
+            found = paper_row(paper, row, "depth")
+            entry = found[1] if found else {}
+            colour = "tab:red" if entry.get("wcl") else "tab:gray"
+            axes.scatter(metrics["sq_rel"], metrics["rmse_log"], color=colour, s=40, zorder=3)
+            axes.annotate(row, (metrics["sq_rel"], metrics["rmse_log"]), textcoords="offset points", xytext=(4, 4), fontsize=7)
+            baseline = entry.get("baseline")
+            if baseline in points:
+                start = points[baseline]
+                axes.annotate("", xy=(metrics["sq_rel"], metrics["rmse_log"]), xytext=(start["sq_rel"], start["rmse_log"]),
+                              arrowprops={"arrowstyle": "->", "color": "tab:red", "alpha": 0.6})
+        axes.set_xlabel("Sq Rel (lower is better)")
+        axes.set_ylabel("RMSE log (lower is better)")
+        axes.set_title(f"{title} (red: + WCL, grey: baseline)")
+        axes.grid(alpha=0.3)
+        if not points:
+            axes.text(0.5, 0.5, "no paper numbers for these rows", ha="center", va="center", transform=axes.transAxes)
+    figure.tight_layout()
+    figure.savefig(str(path), dpi=120)
+    return True
+
+
+def write_report(results: Sequence[dict], paper: dict, out: str | Path, synthetic: bool) -> list[Path]:
+    """Write ``results.md``, ``results.json`` and (with depth rows and matplotlib) ``figure1.png`` into ``out``.
+
+    Returns:
+        The written paths.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = [out / "results.md", out / "results.json"]
+    written[0].write_text(format_results_markdown(results, paper, synthetic))
+    written[1].write_text(json.dumps({"synthetic": synthetic, "rows": list(results)}, indent=2) + "\n")
+    if any(r["kind"] == "depth" for r in results):
+        if plot_figure1(results, paper, out / "figure1.png", synthetic):
+            written.append(out / "figure1.png")
+        else:
+            print("matplotlib is not installed: figure1.png skipped (pip install matplotlib)", flush=True)
+    return written
+
+
+# ------------------------------------------------------------------------------------------ command line
+def _parse_size(text: str) -> tuple[int, int]:
+    try:
+        height, width = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected HEIGHTxWIDTH such as 192x640, got {text!r}") from None
+    return height, width
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Arguments of ``scripts/reproduce.py``."""
+    parser = argparse.ArgumentParser(
+        description="Train and evaluate rows of the PLG-IN tables and compare them with the paper "
+        "(writes results.md, results.json and figure1.png).",
+        epilog="Rows are config names under configs/ (e.g. monodepth2_416x128_wcl, zhou_odom, ablation/wcl_lambda0.1). "
+        "Trailing key=value pairs override every row's config (e.g. data.png=true train.batch_size=8).",
+    )
+    parser.add_argument("--rows", help="comma-separated config names")
+    parser.add_argument("--list", action="store_true", help="list the rows (configs) and exit")
+    parser.add_argument("--kitti_raw", type=Path, help="KITTI raw root (depth rows)")
+    parser.add_argument("--kitti_odom", type=Path, help="KITTI odometry root (pose rows)")
+    parser.add_argument("--steps", type=int, help="train.max_steps of every row (default: the config's schedule)")
+    parser.add_argument("--out", type=Path, default=Path("reproduction"), help="output folder")
+    parser.add_argument("--synthetic", action="store_true", help="small synthetic data on the CPU (not comparable)")
+    parser.add_argument("--synthetic_size", type=_parse_size, default=(192, 640), help="rendered HEIGHTxWIDTH")
+    parser.add_argument("--synthetic_frames", type=int, default=60, help="frames per synthetic drive / sequence")
+    parser.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
+    parser.add_argument("--eval_batch_size", type=int, default=8, help="images per evaluation batch")
+    parser.add_argument("--no_progress", action="store_true", help="no progress bars")
+    parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides for every row")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``scripts/reproduce.py``; returns the exit status (errors print one line and return 1)."""
+    args = build_parser().parse_args(argv)
+    if args.list:
+        paper = load_paper_results()
+        for row in available_rows():
+            kind = row_kind(row)
+            found = paper_row(paper, row, kind)
+            label = f"{method_label(found[1])} {found[1]['resolution']} ({_table_label(found[0])})" if found else "(not in the paper)"
+            print(f"{row:32s} {kind:5s} {label}")
+        return 0
+    if not args.rows:
+        print("error: --rows is required (see --list)", file=sys.stderr)
+        return 1
+    if args.steps is not None and args.steps < 1:
+        print(f"error: --steps must be at least 1, got {args.steps}", file=sys.stderr)
+        return 1
+    rows = [r.strip() for r in args.rows.split(",") if r.strip()]
+    height, width = args.synthetic_size
+    settings = Reproduction(
+        out=args.out, kitti_raw=args.kitti_raw, kitti_odom=args.kitti_odom, steps=args.steps,
+        synthetic=args.synthetic, device=args.device, overrides=list(args.overrides),
+        eval_batch_size=args.eval_batch_size, progress=not args.no_progress,
+        synthetic_data=SyntheticConfig(height=height, width=width, frames=args.synthetic_frames),
+    )
+    try:
+        kinds = {row: row_kind(row) for row in rows}
+        if settings.synthetic:
+            settings.prepare_synthetic(set(kinds.values()))
+        for kind in set(kinds.values()):
+            settings.data_root(kind)
+        paper = load_paper_results()
+        results = [run_row(row, settings) for row in rows]
+    except (ConfigError, FileNotFoundError, ValueError, OSError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 1
+    written = write_report(results, paper, settings.out, settings.synthetic)
+    print(written[0].read_text())
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0

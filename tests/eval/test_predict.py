@@ -1,0 +1,284 @@
+"""Checkpoint inference: disparities of a split, any images, and ego-motion in the poses/NN.txt convention."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from plgin_train.config import config_to_dict, load_config
+from plgin_train.data.augment import resize_image
+from plgin_train.data.kitti import read_image
+from plgin_train.data.splits import read_split
+from plgin_train.eval.pose import evaluate_pose, load_gt_poses
+from plgin_train.eval.predict import (
+    load_checkpoint_model,
+    main,
+    predict_disparities,
+    predict_images,
+    predict_relative_poses,
+    predict_snippet_poses,
+)
+from plgin_train.model import build_model
+from plgin_train.trainer import Trainer
+
+HEIGHT, WIDTH = 64, 192
+SEQUENCE = "02"  # the synthetic odometry fixture's test sequence
+
+
+def _overrides(root: Path, out: Path, *extra: str) -> list[str]:
+    return [
+        f"data.path={root}",
+        f"data.split={root / 'splits'}",
+        "data.png=true",
+        f"data.height={HEIGHT}",
+        f"data.width={WIDTH}",
+        "train.batch_size=2",
+        "train.num_workers=0",
+        "train.max_steps=1",
+        "output.tensorboard=false",
+        "output.log_every=1000",
+        "output.image_every=0",
+        f"output.dir={out}",
+        *extra,
+    ]
+
+
+def _save_checkpoint(model: torch.nn.Module, cfg, path: Path) -> Path:
+    """A checkpoint in the trainer's format (the keys inference reads: model and config)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"model": model.state_dict(), "config": config_to_dict(cfg), "step": 0}, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def trained_run(synthetic_raw_root: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A run folder with a checkpoint written by the trainer itself (the default monodepth2 model at 64x192;
+    its initial weights, since inference does not care whether steps were taken)."""
+    out = tmp_path_factory.mktemp("predict_run")
+    Trainer(load_config(None, _overrides(synthetic_raw_root, out)), progress=False).save_checkpoint()
+    return out
+
+
+def _sequence_images(odom_root: Path) -> list[torch.Tensor]:
+    """The test sequence's frames read and resized here, independently of the dataset class."""
+    folder = odom_root / "sequences" / SEQUENCE / "image_2"
+    return [resize_image(read_image(p), HEIGHT, WIDTH) for p in sorted(folder.glob("*.png"))]
+
+
+def _assert_rigid(transforms: np.ndarray) -> None:
+    rotations = transforms[:, :3, :3]
+    np.testing.assert_allclose(rotations @ np.swapaxes(rotations, 1, 2), np.broadcast_to(np.eye(3), rotations.shape), atol=1e-6)
+    np.testing.assert_allclose(np.linalg.det(rotations), 1.0, atol=1e-6)
+    np.testing.assert_array_equal(transforms[:, 3], np.broadcast_to([0.0, 0.0, 0.0, 1.0], (len(transforms), 4)))
+
+
+def _amplified_pose_checkpoint(trained_run: Path, path: Path, factor: float) -> Path:
+    """The trained run with the pose decoder's last layer scaled, so that motions are large enough for the
+    direction of a transform (inverse or not) to matter at test tolerances; factor 0 gives identity motion."""
+    model, cfg = load_checkpoint_model(trained_run)
+    layer = model.pose_net.decoder.last_layer
+    with torch.no_grad():
+        layer.weight.mul_(factor)
+        layer.bias.mul_(factor)
+    return _save_checkpoint(model, cfg, path)
+
+
+def test_predict_disparities_shape_and_values(trained_run, synthetic_raw_root):
+    """One disparity per test line at the model's 64x192, sigmoid range, and the first equals the network
+    run here on the first test image (read and resized independently)."""
+    split = synthetic_raw_root / "splits"
+    disps = predict_disparities(trained_run, str(synthetic_raw_root), str(split), "cpu", batch_size=4)
+    lines = read_split(split, "test")
+    assert disps.shape == (len(lines), HEIGHT, WIDTH)
+    assert np.all(np.isfinite(disps)) and disps.min() > 0 and disps.max() < 1
+    folder, frame, _ = lines[0].split()
+    image = read_image(synthetic_raw_root / folder / "image_02" / "data" / f"{int(frame):010d}.png")
+    model, _ = load_checkpoint_model(trained_run)
+    with torch.no_grad():
+        expected = model.predict_depth(resize_image(image, HEIGHT, WIDTH)[None])[0][0, 0].numpy()
+    np.testing.assert_allclose(disps[0], expected, atol=1e-5)
+
+
+def test_load_checkpoint_model_rebuilds_architecture_and_weights(trained_run):
+    """The run folder resolves to its newest checkpoint; every tensor equals the saved one; the networks are
+    the configured ones; the model is in eval mode."""
+    files = sorted((trained_run / "checkpoints").glob("step_*.pt"))
+    assert [f.name for f in files] == ["step_00000000.pt"]
+    saved = torch.load(files[-1], map_location="cpu", weights_only=False)["model"]
+    model, cfg = load_checkpoint_model(trained_run)
+    assert type(model.depth_net).__name__ == "ResnetDepthNet" and type(model.pose_net).__name__ == "ResnetPoseNet"
+    assert (cfg.data.height, cfg.data.width) == (HEIGHT, WIDTH)
+    assert not model.training
+    state = model.state_dict()
+    assert state.keys() == saved.keys()
+    for key, value in saved.items():
+        torch.testing.assert_close(state[key], value, rtol=0, atol=0)
+    # and the comparison is not between two default initialisations: another seed gives other weights
+    torch.manual_seed(123)
+    fresh = build_model(cfg).state_dict()
+    assert any(not torch.equal(fresh[k], saved[k]) for k in saved if saved[k].is_floating_point())
+
+
+def test_relative_poses_are_inverses_of_predict_pair(trained_run, synthetic_odom_root, tmp_path):
+    """predict_pair(I_t, I_t+1) maps camera-t points into camera t+1 = ("T", t, t+1); the poses/NN.txt
+    delta inv(P_t) P_t+1 maps camera-t+1 points into camera t, so it is the matrix inverse (np.linalg.inv
+    here, an exact rigid inverse in the code)."""
+    checkpoint = _amplified_pose_checkpoint(trained_run, tmp_path / "amplified.pt", 50.0)
+    relatives = predict_relative_poses(checkpoint, synthetic_odom_root, SEQUENCE, "cpu", batch_size=3, progress=False)
+    images = _sequence_images(synthetic_odom_root)
+    assert relatives.shape == (len(images) - 1, 4, 4)
+    _assert_rigid(relatives)
+    model, _ = load_checkpoint_model(checkpoint)
+    with torch.no_grad():
+        pairs = np.stack(
+            [model.pose_net.predict_pair(a[None], b[None])[0].double().numpy() for a, b in zip(images[:-1], images[1:])]
+        )
+    np.testing.assert_allclose(relatives, np.linalg.inv(pairs), atol=1e-5)
+    # the motions are large enough that the direction is tested
+    assert np.abs(relatives - pairs).max() > 1e-2
+
+
+def test_identity_pose_network_scores_the_no_motion_ate(trained_run, synthetic_odom_root, tmp_path):
+    """A zeroed last layer predicts axis-angle 0 and translation 0: every relative pose is I. With no
+    predicted motion each snippet's aligned prediction sits at the first GT position, so its ATE is
+    sqrt(sum_k ||p_k - p_0||^2) / 5 with p_k the positions of inv(P_i) P_{i+k} (p_0 = 0); the sequence's
+    value is the mean over the N - 4 snippets, computed here from poses/NN.txt."""
+    checkpoint = _amplified_pose_checkpoint(trained_run, tmp_path / "identity.pt", 0.0)
+    relatives = predict_relative_poses(checkpoint, synthetic_odom_root, SEQUENCE, progress=False)
+    np.testing.assert_allclose(relatives, np.broadcast_to(np.eye(4), relatives.shape), atol=1e-12)
+    gt = load_gt_poses(synthetic_odom_root, SEQUENCE)
+    errors = []
+    for start in range(len(gt) - 4):
+        positions = np.array([np.linalg.inv(gt[start]) @ gt[start + k] for k in range(5)])[:, :3, 3]
+        errors.append(np.sqrt(np.sum(positions**2)) / 5)
+    result = evaluate_pose(gt, relatives)
+    assert result["n_snippets"] == len(errors) == len(gt) - 4
+    assert result["ate_mean"] == pytest.approx(np.mean(errors), rel=1e-9)
+    assert result["ate_mean"] > 0.05  # the synthetic car moves ~1 m per frame
+
+
+def _multi_frame_checkpoint(raw_root: Path, path: Path, pose: dict, frame_ids: list[int], factor: float) -> Path:
+    cfg = load_config(None, _overrides(raw_root, path.parent, f"data.frame_ids={frame_ids}"))
+    cfg.model.pose = pose
+    cfg.model.depth = {"name": "resnet_depth", "num_layers": 18}
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    with torch.no_grad():
+        for parameter in model.pose_net.parameters():
+            parameter.mul_(factor)  # larger motions than the 0.01-scaled initialisation
+    return _save_checkpoint(model, cfg, path)
+
+
+def test_posexpnet_snippets_and_relative_poses(synthetic_raw_root, synthetic_odom_root, tmp_path):
+    """Zhou's 5-frame protocol: the snippet starting at frame i is predicted from [I_i .. I_i+4] with target
+    I_i+2. predict_snippet gives T_k = ("T", 0, f_k) for f = -2, -1, 1, 2; the pose of frame f in the target's
+    coordinates is A_f = inv(T_f), and in the first frame's coordinates inv(A_-2) A_f = T_-2 inv(T_f).
+    Relative poses: pair (t, t+1) for 2 <= t <= N-3 comes from the window of target t, A_1 = inv(T_1); pair 0
+    from the window of target 2, inv(A_-2) A_-1 = T_-2 inv(T_-1); pair N-2 from the window of target N-3,
+    inv(A_1) A_2 = T_1 inv(T_2)."""
+    checkpoint = _multi_frame_checkpoint(
+        synthetic_raw_root, tmp_path / "zhou.pt", {"name": "posexpnet", "explainability": False}, [0, -2, -1, 1, 2], 1.6
+    )
+    snippets = predict_snippet_poses(checkpoint, synthetic_odom_root, SEQUENCE, "cpu", batch_size=4, progress=False)
+    relatives = predict_relative_poses(checkpoint, synthetic_odom_root, SEQUENCE, "cpu", batch_size=4, progress=False)
+    images = _sequence_images(synthetic_odom_root)
+    n = len(images)
+    assert snippets.shape == (n - 4, 5, 4, 4) and relatives.shape == (n - 1, 4, 4)
+    _assert_rigid(relatives)
+    model, _ = load_checkpoint_model(checkpoint)
+    with torch.no_grad():
+        T = [model.pose_net.predict_snippet([im[None] for im in images[i : i + 5]])[0].double().numpy() for i in range(n - 4)]
+    inv = np.linalg.inv
+    for i in range(n - 4):
+        to_source = {-2: T[i][0], -1: T[i][1], 0: np.eye(4), 1: T[i][2], 2: T[i][3]}
+        expected = np.stack([to_source[-2] @ inv(to_source[f]) for f in (-2, -1, 0, 1, 2)])
+        np.testing.assert_allclose(snippets[i], expected, atol=1e-5)
+    np.testing.assert_allclose(snippets[:, 0], np.broadcast_to(np.eye(4), (n - 4, 4, 4)), atol=1e-6)
+    for t in range(2, n - 2):
+        np.testing.assert_allclose(relatives[t], inv(T[t - 2][2]), atol=1e-5)
+    np.testing.assert_allclose(relatives[0], T[0][0] @ inv(T[0][1]), atol=1e-5)
+    np.testing.assert_allclose(relatives[n - 2], T[n - 5][2] @ inv(T[n - 5][3]), atol=1e-5)
+    assert np.abs(relatives[2] - T[0][2]).max() > 1e-2  # not the un-inverted transform
+
+
+def test_posecnn_relative_poses_use_the_forward_pass(synthetic_raw_root, synthetic_odom_root, tmp_path):
+    """A multi-frame network without predict_snippet (posecnn, frames [0, -1, 1]) goes through forward:
+    for 1 <= t <= N-2 the pair (t, t+1) is inv(("T", 0, 1)) of the window [I_t-1, I_t, I_t+1]."""
+    checkpoint = _multi_frame_checkpoint(synthetic_raw_root, tmp_path / "posecnn.pt", {"name": "posecnn"}, [0, -1, 1], 3.0)
+    relatives = predict_relative_poses(checkpoint, synthetic_odom_root, SEQUENCE, progress=False)
+    images = _sequence_images(synthetic_odom_root)
+    model, _ = load_checkpoint_model(checkpoint)
+    t = 5
+    with torch.no_grad():
+        out = model.pose_net({-1: images[t - 1][None], 0: images[t][None], 1: images[t + 1][None]}, [0, -1, 1])
+    np.testing.assert_allclose(relatives[t], np.linalg.inv(out[("T", 0, 1)][0].double().numpy()), atol=1e-5)
+    assert relatives.shape == (len(images) - 1, 4, 4)
+
+
+def test_checkpoint_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no checkpoint at .*missing"):
+        load_checkpoint_model(tmp_path / "missing")
+    with pytest.raises(FileNotFoundError, match="no checkpoint at"):
+        load_checkpoint_model(tmp_path)  # a folder without checkpoints/
+    text = tmp_path / "notes.pt"
+    text.write_text("not a checkpoint")
+    with pytest.raises(ValueError, match="notes.pt is not a plgin-train checkpoint"):
+        load_checkpoint_model(text)
+    weights_only = tmp_path / "weights.pt"
+    torch.save({"model": {}}, weights_only)
+    with pytest.raises(ValueError, match="weights.pt is not a plgin-train checkpoint .*missing 'config'"):
+        predict_relative_poses(weights_only, tmp_path, "09")
+
+
+def _write_png(path: Path, height: int, width: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    Image.fromarray(rng.integers(0, 256, (height, width, 3), dtype=np.uint8)).save(path)
+
+
+def test_predict_images_any_size(trained_run, tmp_path):
+    """Outputs per image at the image's own size: depth (H, W) float32, colour map W x H, pair 2W x H. For an
+    image already at the model's 64x192 nothing is resized, so depth = disp_to_depth(network disparity)."""
+    inputs = tmp_path / "in"
+    inputs.mkdir()
+    _write_png(inputs / "small.png", 50, 70, 0)
+    _write_png(inputs / "wide.png", 120, 400, 1)
+    _write_png(inputs / "native.png", HEIGHT, WIDTH, 2)
+    written = predict_images(trained_run, inputs, tmp_path / "out", device="cpu", batch_size=2, progress=False)
+    assert [w["image"].name for w in written] == ["native.png", "small.png", "wide.png"]
+    for name, (h, w) in {"small": (50, 70), "wide": (120, 400), "native": (HEIGHT, WIDTH)}.items():
+        depth = np.load(tmp_path / "out" / f"{name}_depth.npy")
+        assert depth.shape == (h, w) and depth.dtype == np.float32
+        assert np.all(np.isfinite(depth)) and depth.min() > 0
+        with Image.open(tmp_path / "out" / f"{name}_disp.png") as disp, Image.open(tmp_path / "out" / f"{name}_pair.png") as pair:
+            assert disp.size == (w, h) and disp.mode == "RGB"
+            assert pair.size == (2 * w, h)
+            left = np.asarray(pair)[:, :w]
+    np.testing.assert_array_equal(left, np.asarray(Image.open(inputs / "native.png")))
+    model, _ = load_checkpoint_model(trained_run)
+    with torch.no_grad():
+        image = read_image(inputs / "native.png")[None]
+        expected = model.depth_net.disp_to_depth(model.predict_depth(image)[0])[0, 0].numpy()
+    np.testing.assert_allclose(np.load(tmp_path / "out" / "native_depth.npy"), expected, rtol=1e-5)
+
+
+def test_predict_script_main_and_input_errors(trained_run, tmp_path, capsys):
+    image = tmp_path / "one.png"
+    _write_png(image, 40, 60, 3)
+    assert main(["--checkpoint", str(trained_run), "--input", str(image), "--out", str(tmp_path / "o"), "--device", "cpu"]) == 0
+    assert np.load(tmp_path / "o" / "one_depth.npy").shape == (40, 60)
+    assert "relative" in capsys.readouterr().out
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(FileNotFoundError, match=r"no images \(\*\.png, \*\.jpg, \*\.jpeg\) found in .*empty"):
+        predict_images(trained_run, empty, tmp_path / "o2", device="cpu", progress=False)
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "bad.png").write_bytes(b"not a png")
+    with pytest.raises(OSError, match="cannot read image .*bad.png"):
+        predict_images(trained_run, broken, tmp_path / "o3", device="cpu", progress=False)
+    with pytest.raises(SystemExit, match="no images"):
+        main(["--checkpoint", str(trained_run), "--input", str(empty), "--out", str(tmp_path / "o4")])
