@@ -41,7 +41,7 @@ import math
 
 import torch
 from torch import Tensor
-from torch.autograd.function import FunctionCtx
+from torch.autograd.function import FunctionCtx, once_differentiable
 
 #: Gradient modes accepted by ``sinkhorn_cost``.
 GRAD_MODES = ("unrolled", "envelope")
@@ -92,25 +92,31 @@ class _ScalingUpdate(torch.autograd.Function):
     O(B (m + n)) per iteration, rather than one (B, m, n) tensor per half-iteration (6.6 GB at B = 12,
     832 points, 100 iterations).
     With ``P = exp(potential - C / eps - logsumexp)`` the softmax along ``dim``:
-    ``d out / d potential = -P`` summed over the kept axis and ``d out / d (C / eps) = +P``.
+    ``d out / d potential = -P`` summed over the kept axis and ``d out / d (C / eps) = +P``. First derivatives
+    only (double backward raises).
     """
 
     @staticmethod
     def forward(ctx: FunctionCtx, potential: Tensor, scaled_cost: Tensor, log_weight: float, dim: int) -> Tensor:
+        # Log-sum-exp in place on the argument: one (B, m, n) allocation per half-iteration instead of two
+        # (torch.logsumexp allocates its own shifted copy), which also keeps the CPU heap from fragmenting.
         argument = potential.unsqueeze(3 - dim) - scaled_cost
-        out = log_weight - torch.logsumexp(argument, dim=dim)
+        shift = argument.amax(dim=dim, keepdim=True)
+        lse = argument.sub_(shift).exp_().sum(dim=dim).log_() + shift.squeeze(dim)
+        out = log_weight - lse
         ctx.save_for_backward(potential, scaled_cost, out)
         ctx.log_weight = log_weight
         ctx.dim = dim
         return out
 
     @staticmethod
+    @once_differentiable
     def backward(ctx: FunctionCtx, grad_out: Tensor) -> tuple[Tensor | None, Tensor | None, None, None]:
         potential, scaled_cost, out = ctx.saved_tensors
         dim = ctx.dim
         # logsumexp = log_weight - out, so the softmax is exp(argument - log_weight + out).
-        plan = torch.exp(potential.unsqueeze(3 - dim) - scaled_cost + (out - ctx.log_weight).unsqueeze(dim))
-        weighted = plan * grad_out.unsqueeze(dim)
+        weighted = potential.unsqueeze(3 - dim) - scaled_cost
+        weighted.add_((out - ctx.log_weight).unsqueeze(dim)).exp_().mul_(grad_out.unsqueeze(dim))
         grad_potential = -weighted.sum(dim=3 - dim) if ctx.needs_input_grad[0] else None
         grad_cost = weighted if ctx.needs_input_grad[1] else None
         return grad_potential, grad_cost, None, None
