@@ -63,20 +63,21 @@ def mix_seed(*values: int) -> int:
 class SeededAugmentation(Dataset):
     """Wraps a dataset so that item ``i`` of epoch ``e`` is drawn with RNGs seeded by ``(seed, e, i)``.
 
-    The global torch / numpy / ``random`` states are restored afterwards, so with ``num_workers=0`` the
-    main process's RNG stream is not disturbed by data loading.
+    Keys are ``(epoch, index)`` pairs (what ``ResumableSampler`` yields), so the epoch reaches persistent
+    worker processes too; a plain index means epoch 0. The global torch / numpy / ``random`` states are restored afterwards, so with
+    ``num_workers=0`` the main process's RNG stream is not disturbed by data loading.
     """
 
     def __init__(self, dataset: Dataset, seed: int):
         self.dataset = dataset
         self.seed = seed
-        self.epoch = 0
 
     def __len__(self) -> int:
         return len(self.dataset)  # type: ignore[arg-type]
 
-    def __getitem__(self, index: int) -> dict:
-        item_seed = mix_seed(self.seed, self.epoch, index)
+    def __getitem__(self, key: tuple[int, int] | int) -> dict:
+        epoch, index = key if isinstance(key, tuple) else (0, key)
+        item_seed = mix_seed(self.seed, epoch, index)
         np_state, py_state = np.random.get_state(), random.getstate()
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(item_seed)
@@ -89,8 +90,8 @@ class SeededAugmentation(Dataset):
                 random.setstate(py_state)
 
 
-class ResumableSampler(Sampler[int]):
-    """Shuffled (or ordered) indices for one epoch, split across ranks, starting at any batch.
+class ResumableSampler(Sampler[tuple[int, int]]):
+    """Shuffled (or ordered) ``(epoch, index)`` keys for one epoch, split across ranks, starting at any batch.
 
     Args:
         size: dataset length.
@@ -111,14 +112,14 @@ class ResumableSampler(Sampler[int]):
     def set_epoch(self, epoch: int, start_batch: int = 0) -> None:
         self.epoch, self.start_batch = epoch, start_batch
 
-    def __iter__(self) -> Iterator[int]:
+    def __iter__(self) -> Iterator[tuple[int, int]]:
         if self.shuffle:
             generator = torch.Generator().manual_seed(mix_seed(self.seed, self.epoch))
             order = torch.randperm(self.size, generator=generator).tolist()
         else:
             order = list(range(self.size))
         mine = order[self.rank : self.batches_per_epoch() * self.batch_size * self.world_size : self.world_size]
-        return iter(mine[self.start_batch * self.batch_size :])
+        return iter([(self.epoch, index) for index in mine[self.start_batch * self.batch_size :]])
 
     def __len__(self) -> int:
         return (self.batches_per_epoch() - self.start_batch) * self.batch_size
@@ -200,6 +201,7 @@ class Trainer:
                 f"train.batch_size={cfg.train.batch_size} per process"
             )
         self.val_set = self._build_val_set()
+        self.train_loader = self._loader(self.train_set, self.sampler, cfg.train.batch_size, persistent=True)
 
         params = [p for p in self.model.parameters() if p.requires_grad]
         self.optimizer = torch.optim.Adam(
@@ -254,7 +256,8 @@ class Trainer:
         ]
         return "\n".join(lines)
 
-    def _loader(self, dataset: Dataset, sampler: Sampler | None, batch_size: int, shuffle_seed: int) -> DataLoader:
+    def _loader(self, dataset: Dataset, sampler: Sampler | None, batch_size: int, persistent: bool = False) -> DataLoader:
+        """A loader; ``persistent`` keeps the workers across epochs (the sampler carries the epoch)."""
         return DataLoader(
             dataset,
             batch_size=batch_size,
@@ -263,8 +266,10 @@ class Trainer:
             num_workers=self.cfg.train.num_workers,
             pin_memory=self.device.type == "cuda",
             drop_last=sampler is not None,
-            # An explicit generator keeps worker seeding from consuming the global RNG (exact resume).
-            generator=torch.Generator().manual_seed(shuffle_seed),
+            persistent_workers=persistent and self.cfg.train.num_workers > 0,
+            # An explicit generator keeps worker seeding from consuming the global RNG (exact resume);
+            # augmentation does not depend on worker seeds (SeededAugmentation).
+            generator=torch.Generator().manual_seed(self.cfg.train.seed),
         )
 
     # ------------------------------------------------------------------------------------------- losses
@@ -348,9 +353,7 @@ class Trainer:
         last_val: dict = {}
         done = self.step >= total_steps
         while not done and self.epoch < cfg.train.epochs:
-            self.train_set.epoch = self.epoch
             self.sampler.set_epoch(self.epoch, self.batch_in_epoch)
-            loader = self._loader(self.train_set, self.sampler, cfg.train.batch_size, mix_seed(cfg.train.seed, self.epoch, 1))
             bar = tqdm(
                 total=self.sampler.batches_per_epoch(),
                 initial=self.batch_in_epoch,
@@ -359,7 +362,7 @@ class Trainer:
                 dynamic_ncols=True,
             )
             tick, images = time.perf_counter(), 0
-            for batch in loader:
+            for batch in self.train_loader:
                 batch = to_device(batch, self.device)
                 applied, total, terms, outputs, aux = self.train_step(batch)
                 self.batch_in_epoch += 1
@@ -440,7 +443,7 @@ class Trainer:
 
         self.model.eval()
         batch_size = self.cfg.val.batch_size or self.cfg.train.batch_size
-        loader = self._loader(self.val_set, None, batch_size, self.cfg.train.seed)
+        loader = self._loader(self.val_set, None, batch_size)
         sums: dict[str, float] = {}
         count, n_images = 0, 0
         rng_state = torch.get_rng_state()  # validation must not perturb the training RNG stream

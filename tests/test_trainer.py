@@ -94,10 +94,11 @@ def test_sampler_shards_and_resumes():
     b = ResumableSampler(20, batch_size=3, seed=1, rank=1, world_size=2)
     ia, ib = list(a), list(b)
     assert len(ia) == len(ib) == 9 and not set(ia) & set(ib)
+    assert all(epoch == 0 for epoch, _ in ia)
     a.set_epoch(0, start_batch=2)
     assert list(a) == ia[6:]
     a.set_epoch(1)
-    assert list(a) != ia
+    assert [i for _, i in a] != [i for _, i in ia] and all(epoch == 1 for epoch, _ in a)
 
 
 def _ddp_worker(rank: int, world: int, port: int, overrides: list[str], out: str) -> None:

@@ -44,7 +44,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from PIL import Image
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from plgin_train.config import Config, config_from_dict
@@ -305,7 +305,7 @@ def _sequence_name(sequence: str | int) -> str:
         raise ValueError(f"sequence must be a number such as 09, got {sequence!r}") from None
 
 
-def odometry_frames(data_path: str | Path, sequence: str | int, height: int, width: int) -> Dataset:
+def odometry_frames(data_path: str | Path, sequence: str | int, height: int, width: int) -> KittiOdomDataset:
     """Every frame of ``<data_path>/sequences/<NN>/image_2`` in order, resized to ``height x width``.
 
     Frames are ``%06d.png`` (or ``.jpg``, monodepth2's converted copies, when there is no PNG) and must be
@@ -344,7 +344,9 @@ def odometry_frames(data_path: str | Path, sequence: str | int, height: int, wid
     )
 
 
-def _windows(dataset: Dataset, length: int, batch_size: int, device: torch.device, progress: bool) -> Iterator[torch.Tensor]:
+def _windows(
+    dataset: KittiOdomDataset, length: int, batch_size: int, device: torch.device, progress: bool
+) -> Iterator[torch.Tensor]:
     """Every run of ``length`` consecutive frames, in order, in batches: (B, length, 3, H, W).
 
     Each frame is read once; the last ``length - 1`` frames of a batch are carried into the next.
@@ -387,9 +389,11 @@ def pose_window(model: DepthPoseModel) -> tuple[int, int]:
 
 
 @torch.no_grad()
-def _target_frame_poses(model: DepthPoseModel, dataset: Dataset, device: torch.device, batch_size: int, progress: bool) -> np.ndarray:
+def _target_frame_poses(
+    model: DepthPoseModel, dataset: KittiOdomDataset, device: torch.device, batch_size: int, progress: bool
+) -> np.ndarray:
     """Multi-frame networks: (C, L, 4, 4) poses of frames ``c + a .. c + b`` in target ``c``'s coordinates,
-    for every target ``c = -a .. N - 1 - b`` (entry ``-a`` of each window is the identity)."""
+    for every target ``c = -a .. N - 1 - b`` (the target's own entry, index ``-a``, is the identity)."""
     first, last = pose_window(model)
     offsets = list(range(first, last + 1))
     pose_net = model.pose_net
@@ -408,9 +412,9 @@ def _target_frame_poses(model: DepthPoseModel, dataset: Dataset, device: torch.d
     return np.concatenate(windows)
 
 
-def _check_length(dataset: Dataset, needed: int, what: str) -> None:
-    if len(dataset) < needed:  # type: ignore[arg-type]
-        raise ValueError(f"the sequence has {len(dataset)} frames, fewer than the {needed} that {what} needs")  # type: ignore[arg-type]
+def _check_length(dataset: KittiOdomDataset, needed: int, what: str) -> None:
+    if len(dataset) < needed:
+        raise ValueError(f"the sequence has {len(dataset)} frames, fewer than the {needed} that {what} needs")
 
 
 @torch.no_grad()
@@ -558,7 +562,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``scripts/predict.py``; input errors exit with their message (``SystemExit``) instead of a traceback."""
     args = build_parser().parse_args(argv)
     try:
-        written = predict_images(args.checkpoint, args.input, args.out, args.device, args.batch_size, not args.no_progress)
+        written = predict_images(
+            args.checkpoint, args.input, args.out, args.device, args.batch_size, progress=not args.no_progress
+        )
     except (FileNotFoundError, OSError, ValueError) as exc:
         raise SystemExit(f"error: {exc}") from exc
     print(f"wrote depth, colour map and side-by-side image of {len(written)} image(s) to {args.out}")

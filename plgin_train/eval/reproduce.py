@@ -8,9 +8,10 @@ A *row* is a config name: the path under ``configs/`` without ``.yaml`` (``monod
 
 1. **Train** with :class:`plgin_train.trainer.Trainer`: the row's config, ``data.path`` set to the dataset
    (``kitti_raw`` rows: ``--kitti_raw``, ``kitti_odom`` rows: ``--kitti_odom``), ``output.dir = <out>/<row>``,
-   ``train.max_steps = N`` with ``--steps``, then the trailing ``key=value`` overrides. A run folder that
-   already has a checkpoint is reused: as it is when it holds ``N`` steps (or, without ``--steps``, when its
-   ``metrics.json`` says training finished), otherwise training resumes from it (``train.resume=auto``).
+   ``train.max_steps = N`` with ``--steps``, ``output.keep_checkpoints = 1``, then the trailing ``key=value``
+   overrides. A run folder that already has a checkpoint is reused: as it is when it holds ``N`` steps (or,
+   without ``--steps``, when its ``metrics.json`` says training finished), otherwise training resumes from it
+   (``train.resume=auto``).
 2. **Evaluate** the newest checkpoint. Depth rows (``kitti_raw``): the Eigen protocol
    (:func:`plgin_train.eval.depth.evaluate_depth_maps`) on the config's ``eval.split`` (``eigen``) against the
    exported legacy ground truth ``gt_depths.npz`` (LiDAR x, monodepth2 rounding: the numbers published tables
@@ -41,9 +42,10 @@ import numpy as np
 import torch
 import yaml
 
-from plgin_train.config import DataConfig, SyntheticConfig, load_config, load_yaml_chain
+from plgin_train.config import Config, DataConfig, SyntheticConfig, load_config, load_yaml_chain
 from plgin_train.eval.depth import METRIC_NAMES
 from plgin_train.eval.pose import compute_ate, load_gt_poses, relative_poses
+from plgin_train.model import DepthPoseModel
 from plgin_train.registry import ConfigError
 
 #: The project's config folder; row names are paths under it without ``.yaml``.
@@ -96,7 +98,8 @@ def config_path(row: str, configs_dir: str | Path = CONFIGS_DIR) -> Path:
     """
     path = Path(configs_dir) / f"{row}.yaml"
     if not path.is_file():
-        raise FileNotFoundError(f"no config for row '{row}' ({path}); available rows: {', '.join(available_rows(configs_dir))}")
+        rows = ", ".join(available_rows(configs_dir))
+        raise FileNotFoundError(f"no config for row '{row}' ({path}); available rows: {rows}")
     return path
 
 
@@ -187,12 +190,14 @@ class Reproduction:
         return Path(root).expanduser()
 
     def run_dir(self, row: str) -> Path:
+        """``<out>/<row>``."""
         return Path(self.out) / row
 
     def row_overrides(self, row: str, kind: str) -> list[str]:
         """Overrides of a row's config: data, synthetic settings, the user's, then output and length."""
         root = self.data_root(kind)
-        overrides = [f"data.path={root}", f"train.device={self.device}"]
+        # Only the newest checkpoint is evaluated or resumed from (each holds the Adam state: ~320 MB for monodepth2).
+        overrides = [f"data.path={root}", f"train.device={self.device}", "output.keep_checkpoints=1"]
         if self.synthetic:
             overrides += [f"data.split={root / 'splits'}", f"eval.split={root / 'splits'}", "data.png=true",
                           "data.gt_depth_source=camera_z", "data.gt_rounding=round", *SYNTHETIC_TRAINING]
@@ -218,11 +223,13 @@ class Reproduction:
 
 
 def newest_checkpoint(run_dir: Path) -> Path | None:
+    """The newest ``checkpoints/step_*.pt`` of a run folder, or None."""
     found = sorted((run_dir / "checkpoints").glob("step_*.pt"))
     return found[-1] if found else None
 
 
 def checkpoint_step(path: Path) -> int:
+    """The optimiser steps a checkpoint was saved after."""
     return int(torch.load(path, map_location="cpu", weights_only=False)["step"])
 
 
@@ -233,7 +240,10 @@ def train_row(row: str, kind: str, settings: Reproduction) -> Path:
     run_dir = settings.run_dir(row)
     existing = newest_checkpoint(run_dir)
     if existing is not None:
-        finished = (run_dir / "metrics.json").is_file() if settings.steps is None else checkpoint_step(existing) >= settings.steps
+        if settings.steps is None:
+            finished = (run_dir / "metrics.json").is_file()
+        else:
+            finished = checkpoint_step(existing) >= settings.steps
         if finished:
             print(f"[{row}] reusing {existing}", flush=True)
             return existing
@@ -247,7 +257,9 @@ def train_row(row: str, kind: str, settings: Reproduction) -> Path:
     return checkpoint
 
 
-def evaluate_depth_row(model: Any, cfg: Any, settings: Reproduction, device: torch.device) -> dict[str, Any]:
+def evaluate_depth_row(
+    model: DepthPoseModel, cfg: Config, settings: Reproduction, device: torch.device
+) -> dict[str, Any]:
     """Eigen-protocol metrics of a depth row (module docstring).
 
     ``constant_baseline`` holds the metrics of a constant prediction on the same ground truth: after
@@ -259,18 +271,19 @@ def evaluate_depth_row(model: Any, cfg: Any, settings: Reproduction, device: tor
     from plgin_train.eval.predict import predict_split_disparities
 
     root = settings.data_root("depth")
-    cfg.data.path = str(root)
     if settings.synthetic:
-        cfg.data.gt_depth_source, cfg.data.gt_rounding = "camera_z", "round"
+        cfg = replace(cfg, data=replace(cfg.data, path=str(root), gt_depth_source="camera_z", gt_rounding="round"))
         disps, gts = predict_split_disparities(model, cfg, str(root / "splits"), device, settings.eval_batch_size,
                                                progress=settings.progress, load_depth=True)
     else:
+        cfg = replace(cfg, data=replace(cfg.data, path=str(root)))
         split = cfg.eval.split or "eigen"
         gt_path = default_gt_path(split)
         if not gt_path.is_file():
             print(f"exporting the legacy ground truth of split '{split}' to {gt_path}", flush=True)
             export_gt_depths(root, split, gt_path, progress=settings.progress)
-        disps, _ = predict_split_disparities(model, cfg, split, device, settings.eval_batch_size, progress=settings.progress)
+        disps, _ = predict_split_disparities(model, cfg, split, device, settings.eval_batch_size,
+                                             progress=settings.progress)
         gts = load_gt_depths(gt_path)
     metrics: dict[str, Any] = evaluate_depth_maps(gts, disps)
     metrics["constant_baseline"] = evaluate_depth_maps(gts, np.ones_like(disps))
@@ -288,7 +301,9 @@ def pose_sequences(settings: Reproduction) -> list[str]:
     return names
 
 
-def evaluate_pose_row(model: Any, cfg: Any, settings: Reproduction, device: torch.device) -> dict[str, dict]:
+def evaluate_pose_row(
+    model: DepthPoseModel, cfg: Config, settings: Reproduction, device: torch.device
+) -> dict[str, dict]:
     """Snippet ATE of a pose row on each evaluation sequence: ``{sequence: {ate_mean, ate_std, n_snippets}}``."""
     from plgin_train.eval.predict import model_snippet_poses
 
@@ -337,6 +352,14 @@ def _ate_cell(value: dict | None, mean_key: str, std_key: str) -> str:
     return f"{value[mean_key]:.4f} ± {value[std_key]:.4f}"
 
 
+def _md_row(cells: Sequence[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def _md_header(cells: Sequence[str]) -> list[str]:
+    return [_md_row(cells), "|" + "---|" * len(cells)]
+
+
 def format_results_markdown(results: Sequence[dict], paper: dict, synthetic: bool) -> str:
     """The markdown report: a depth table and a pose table, each row's numbers next to the paper's.
 
@@ -359,42 +382,36 @@ def format_results_markdown(results: Sequence[dict], paper: dict, synthetic: boo
     pose = [r for r in results if r["kind"] == "pose"]
     if depth:
         lines += ["## Depth (Eigen protocol, median scaling, depth < 80 m)", ""]
-        header = ["row", "method", "size", "WCL", "source", "steps", *(METRIC_HEADERS[m] for m in METRIC_NAMES)]
-        lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        lines += _md_header(["row", "method", "size", "WCL", "source", "steps", *(METRIC_HEADERS[m] for m in METRIC_NAMES)])
         for result in depth:
             found = paper_row(paper, result["row"], "depth")
             entry = found[1] if found else None
-            method = method_label(entry) if entry else ""
             ours = [f"{result['metrics'][m]:.3f}" for m in METRIC_NAMES]
-            lines.append("| " + " | ".join([result["row"], method, result["resolution"], _wcl_mark(entry), "ours",
-                                            str(result["steps"]), *ours]) + " |")
+            lines.append(_md_row([result["row"], method_label(entry) if entry else "", result["resolution"],
+                                  _wcl_mark(entry), "ours", str(result["steps"]), *ours]))
             if found:
-                table, entry = found
-                theirs = [f"{entry['metrics'][m]:.3f}" for m in METRIC_NAMES]
-                lines.append("| " + " | ".join(["", "", entry["resolution"], "", f"paper ({_table_label(table)})", "",
-                                                *theirs]) + " |")
+                theirs = [f"{found[1]['metrics'][m]:.3f}" for m in METRIC_NAMES]
+                lines.append(_md_row(["", "", found[1]["resolution"], "", f"paper ({_table_label(found[0])})", "", *theirs]))
         floor = next((r["metrics"]["constant_baseline"] for r in depth if "constant_baseline" in r["metrics"]), None)
         if floor is not None:
             values = [f"{floor[m]:.3f}" for m in METRIC_NAMES]
-            lines.append("| " + " | ".join(["constant depth", "floor: the best constant map", "", "", "ours", "",
-                                            *values]) + " |")
+            lines.append(_md_row(["constant depth", "floor: the best constant map", "", "", "ours", "", *values]))
         lines.append("")
     if pose:
         sequences = list(KITTI_POSE_SEQUENCES)
         for result in pose:
             sequences += [s for s in result["metrics"] if s not in sequences]
         lines += ["## Pose (ATE in metres over 5-frame snippets, mean ± std)", ""]
-        header = ["row", "method", "size", "WCL", "source", "steps", *(f"seq {s}" for s in sequences)]
-        lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        lines += _md_header(["row", "method", "size", "WCL", "source", "steps", *(f"seq {s}" for s in sequences)])
         for result in pose:
             found = paper_row(paper, result["row"], "pose")
             entry = found[1] if found else None
             ours = [_ate_cell(result["metrics"].get(s), "ate_mean", "ate_std") for s in sequences]
-            lines.append("| " + " | ".join([result["row"], entry["method"] if entry else "", result["resolution"],
-                                            _wcl_mark(entry), "ours", str(result["steps"]), *ours]) + " |")
+            lines.append(_md_row([result["row"], entry["method"] if entry else "", result["resolution"],
+                                  _wcl_mark(entry), "ours", str(result["steps"]), *ours]))
             if entry:
                 theirs = [_ate_cell(entry["ate"].get(s), "mean", "std") for s in sequences]
-                lines.append("| " + " | ".join(["", "", entry["resolution"], "", "paper (Table 2)", "", *theirs]) + " |")
+                lines.append(_md_row(["", "", entry["resolution"], "", "paper (Table 2)", "", *theirs]))
         lines.append("")
     return "\n".join(lines)
 
@@ -441,12 +458,13 @@ def plot_figure1(results: Sequence[dict], paper: dict, path: str | Path, synthet
             found = paper_row(paper, row, "depth")
             entry = found[1] if found else {}
             colour = "tab:red" if entry.get("wcl") else "tab:gray"
-            axes.scatter(metrics["sq_rel"], metrics["rmse_log"], color=colour, s=40, zorder=3)
-            axes.annotate(row, (metrics["sq_rel"], metrics["rmse_log"]), textcoords="offset points", xytext=(4, 4), fontsize=7)
+            point = (metrics["sq_rel"], metrics["rmse_log"])
+            axes.scatter(*point, color=colour, s=40, zorder=3)
+            axes.annotate(row, point, textcoords="offset points", xytext=(4, 4), fontsize=7)
             baseline = entry.get("baseline")
             if baseline in points:
                 start = points[baseline]
-                axes.annotate("", xy=(metrics["sq_rel"], metrics["rmse_log"]), xytext=(start["sq_rel"], start["rmse_log"]),
+                axes.annotate("", xy=point, xytext=(start["sq_rel"], start["rmse_log"]),
                               arrowprops={"arrowstyle": "->", "color": "tab:red", "alpha": 0.6})
         axes.set_xlabel("Sq Rel (lower is better)")
         axes.set_ylabel("RMSE log (lower is better)")
@@ -519,7 +537,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         for row in available_rows():
             kind = row_kind(row)
             found = paper_row(paper, row, kind)
-            label = f"{method_label(found[1])} {found[1]['resolution']} ({_table_label(found[0])})" if found else "(not in the paper)"
+            label = "(not in the paper)"
+            if found:
+                label = f"{method_label(found[1])} {found[1]['resolution']} ({_table_label(found[0])})"
             print(f"{row:32s} {kind:5s} {label}")
         return 0
     if not args.rows:

@@ -6,45 +6,90 @@ Pure functions, batched over a leading dimension B; device and dtype follow the 
 ``1/m`` and ``1/n``, and ``P = diag(u) G diag(v)`` with ``G = exp(-C / eps)`` after ``n_iters`` alternating
 scaling updates (``v = 1`` initially; each iteration updates ``u`` first, then ``v``). The value is the
 transport cost of the entropic plan, **without** the entropy term (as in the paper and POT's ``sinkhorn2``).
+The defaults (``eps = 1e-3``, 100 iterations, ``backend = "unrolled"``) are the paper's.
 
 Numerics (see REFERENCE.md section 5):
 
-* The iteration runs in the log domain on the scaled potentials ``f_i = log u_i`` and ``g_j = log v_j``
-  (the paper's ``eps log u`` and ``eps log v`` divided by ``eps``): at ``eps = 1e-3`` on metre-scale clouds
-  almost every entry of ``G`` underflows in float32, so the multiplicative form cannot be used.
+* The iteration runs in the log domain on ``f_i = log u_i`` and ``g_j = log v_j`` (the paper's ``eps log u``
+  and ``eps log v`` divided by ``eps``): at ``eps = 1e-3`` on metre-scale clouds almost every entry of ``G``
+  underflows in float32, so the multiplicative form cannot be used. Each half-iteration is a log-sum-exp,
+  e.g. ``f_i = log(1/m) - logsumexp_j(g_j - C_ij / eps)``.
 * The cost is computed in difference form ``sum_k (x_ik - y_jk)^2``. The expanded form
   ``|x|^2 + |y|^2 - 2 x.y`` loses up to ~1e-3 m^2 to cancellation on 80 m coordinates in float32, more than
-  ``eps``. Centring the clouds first is not done: in difference form the subtraction of two nearby floats is
-  exact (Sterbenz), and the near pairs are the only ones that carry mass, so centring would only add the
-  rounding of the centring itself.
+  ``eps``. In difference form the subtraction of two nearby floats is exact (Sterbenz), and the near pairs are
+  the only ones that carry mass. The envelope gradients ``sum_j P_ij (x_i - y_j)`` are likewise reduced in
+  difference form rather than as ``x_i sum_j P_ij - sum_j P_ij y_j``.
+* Inside a log-sum-exp, terms more than ``log(tiny) + 1`` (about -86 in float32) below the row maximum are
+  raised to that floor before ``exp``: they are below ``3e-38`` relative to the largest term, so the sum is
+  unchanged at any precision, and CPU ``exp`` is ~10x slower on arguments that underflow — which at
+  ``eps = 1e-3`` is 99.9 % of them.
 * With ``eps = 1e-3`` and 100 iterations the iteration is far from converged on realistic clouds
   (REFERENCE.md section 5): the value and the unrolled gradient are the paper's, not those of exact OT.
 
-Gradients (``grad``):
+Backends (``backend``; the legacy ``grad`` argument names the first two):
 
-* ``"unrolled"`` (the paper's method, default): back-propagation through every iteration, exactly autograd's
-  gradient of the unrolled loop. Each half-iteration is a custom autograd function that recomputes its
-  ``(B, m, n)`` log-sum-exp argument in backward instead of storing it, so memory is a few ``(B, m, n)``
-  tensors plus ``O(B (m + n))`` per iteration (plain autograd keeps one ``(B, m, n)`` tensor per
-  half-iteration: 6.6 GB at B = 12, 832 points, 100 iterations); backward costs about as much as forward.
-* ``"envelope"``: the iterations run under ``no_grad``; the value ``<P, C>`` is recomputed with the final plan
-  detached and ``C`` differentiable, so ``dL/dx_i = 2 sum_j P_ij (x_i - y_j)`` and
-  ``dL/dy_j = 2 sum_i P_ij (y_j - x_i)``. Memory is constant in ``n_iters``. At convergence this is, by the
-  envelope theorem, the exact gradient of the *regularised* cost ``<P, C> - eps H(P)``; it differs from the
-  exact gradient of ``<P, C>`` by ``eps`` times the gradient of the plan's entropy, which vanishes when the plan
-  is nearly a permutation (well-separated points) and as ``eps -> 0``.
+* ``"unrolled"`` (the paper's method, default): the ``(B, m, n)`` cost is materialised and autograd
+  back-propagates through every iteration. Each half-iteration is a custom autograd function that recomputes
+  its log-sum-exp argument in backward instead of storing it, so memory is a few ``(B, m, n)`` tensors plus
+  ``O(B (m + n))`` per iteration; backward costs about twice the forward.
+* ``"envelope"``: the same dense iteration under ``no_grad``; the gradient comes from the final plan with
+  ``C`` differentiable, ``dL/dx_i = 2 sum_j P_ij (x_i - y_j)`` and ``dL/dy_j = 2 sum_i P_ij (y_j - x_i)``.
+  Memory is constant in ``n_iters``. At convergence this is, by the envelope theorem, the exact gradient of the
+  *regularised* cost ``<P, C> - eps H(P)``; it differs from the gradient of ``<P, C>`` by ``eps`` times the
+  gradient of the plan's entropy, which vanishes when the plan is nearly a permutation and as ``eps -> 0``.
+  Where the plan has not converged the unrolled and envelope gradients legitimately differ.
+* ``"online"``: the envelope gradient without ever materialising the ``(B, m, n)`` cost: every reduction
+  streams over blocks of ``tile`` points and recomputes the costs of a block from the coordinates, forward and
+  backward (a custom autograd function whose backward recomputes the plan block by block). Memory is
+  ``O(B (m + n))`` plus one block. The log-sum-exp of a block is fused into one loop by ``torch.compile``
+  (``fuse``): C++ on CPU, Triton on GPU, two passes (maximum, then the sum of exponentials), no temporary.
+  Without a working compiler it falls back to eager blocks (a warning says so), ~2-4x slower on CPU.
+* ``"keops"``: like ``"online"`` with the reductions done by KeOps' lazy tensors (``pip install pykeops``;
+  it compiles each formula with a C++ compiler, or nvcc on GPU, on first use).
+
+All backends run the same iteration, so at the same ``n_iters`` they return the same value up to rounding;
+``envelope``, ``online`` and ``keops`` also return the same gradient.
+
+Options, all off by default so that the paper's setting is reproduced exactly:
+
+* ``anneal``: eps-scaling. The iteration starts from zero dual potentials at ``eps_0 =`` the squared diameter
+  of the two clouds and decreases eps geometrically to ``eps`` over ``anneal_iters`` iterations (default all
+  but the last), then runs at ``eps``. The potentials are kept in cost units (GeomLoss' ``F = eps (f - log a)``)
+  across eps changes, and every annealed iteration updates ``f`` and ``g`` from the *same* previous potentials
+  and averages each with its old value (symmetric updates); the last iteration is one full alternating
+  update at ``eps``. With alternating updates an annealed iteration diverges (REFERENCE.md section 5).
+* ``tol``: stop early once the marginal error ``|P 1 - a|_1 (+ |P^T 1 - b|_1)`` of the current plan is below
+  ``tol`` for every batch item; it is measured for free from two successive log-sum-exps and checked at every
+  iteration at the target eps (with annealing: after the schedule). The iteration that detects it is finished.
+* ``tau``: unbalanced transport: the marginal constraints are relaxed to ``tau KL(P 1 | a) + tau KL(P^T 1 | b)``
+  (GeomLoss / Sejourne et al.: entropy ``eps KL(P | a b^T)``), so a point without a counterpart keeps most of
+  its mass instead of being matched far away; every update is damped by ``tau / (tau + eps)``. ``tau -> inf``
+  is the balanced problem. The value is still the transport cost ``<P, C>`` of the (now lighter) plan; the
+  envelope gradient is that of the whole unbalanced objective, which charges the mass left unmatched.
+* ``x_mask``, ``y_mask``: points with ``False`` get zero weight (the others share the mass uniformly), i.e.
+  they are dropped; an item with no valid point on either side costs 0.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
+from typing import Callable, NamedTuple
 
 import torch
 from torch import Tensor
 from torch.autograd.function import FunctionCtx, once_differentiable
 
-#: Gradient modes accepted by ``sinkhorn_cost``.
+#: Values of the legacy ``grad`` argument.
 GRAD_MODES = ("unrolled", "envelope")
+#: Values of ``backend``.
+BACKENDS = ("unrolled", "envelope", "online", "keops")
+#: What ``backend="keops"`` needs.
+KEOPS_INSTALL = "pip install pykeops"
+#: Default points per block of the online backend: fused blocks never materialise, so they can be large;
+#: an eager block materialises a few (B, tile, tile) temporaries, so it is kept within the CPU's L2 cache.
+FUSED_TILE = 4096
+EAGER_TILE = 256
 
 
 def squared_distances(x: Tensor, y: Tensor) -> Tensor:
@@ -64,7 +109,78 @@ def squared_distances(x: Tensor, y: Tensor) -> Tensor:
     return cost
 
 
-def _check_inputs(x: Tensor, y: Tensor, eps: float, n_iters: int) -> None:
+def exp_floor(dtype: torch.dtype) -> float:
+    """``log(tiny) + 1``: exponents below it are raised to it before ``exp`` (see the module docstring)."""
+    return math.log(torch.finfo(dtype).tiny) + 1.0
+
+
+class SinkhornPotentials(NamedTuple):
+    """The result of the iteration.
+
+    Attributes:
+        f: (B, m) ``log u`` (``-inf`` for masked points); the plan is ``P_ij = exp(f_i + g_j - C_ij / eps)``.
+        g: (B, n) ``log v``.
+        iterations: iterations run (``n_iters`` unless ``tol`` stopped earlier).
+        error: (B,) the last marginal error measured (see ``tol``), or None when none was measured.
+    """
+
+    f: Tensor
+    g: Tensor
+    iterations: int
+    error: Tensor | None
+
+
+# ----------------------------------------------------------------------------------------------- checks
+
+
+def resolve_backend(grad: str, backend: str | None, owner: str = "sinkhorn") -> str:
+    """The backend to use: ``backend``, or the legacy ``grad`` ("unrolled" / "envelope") when it is None.
+
+    Raises:
+        ValueError: unknown names, or ``grad="envelope"`` together with ``backend="unrolled"``.
+    """
+    if grad not in GRAD_MODES:
+        raise ValueError(f"{owner}: grad must be one of {', '.join(GRAD_MODES)}, got '{grad}'")
+    if backend is None:
+        return grad
+    if backend not in BACKENDS:
+        raise ValueError(f"{owner}: backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
+    if grad == "envelope" and backend == "unrolled":
+        raise ValueError(f"{owner}: grad='envelope' contradicts backend='unrolled' (which back-propagates)")
+    return backend
+
+
+def check_options(
+    eps: float,
+    n_iters: int,
+    anneal: bool,
+    anneal_iters: int | None,
+    tol: float | None,
+    tau: float | None,
+    tile: int | None,
+    owner: str = "sinkhorn",
+) -> None:
+    """ValueErrors naming ``owner`` for out-of-range Sinkhorn options (shared with the WCL loss)."""
+    if not eps > 0:
+        raise ValueError(f"{owner}: eps must be positive, got {eps}")
+    if n_iters < 1:
+        raise ValueError(f"{owner}: n_iters must be at least 1, got {n_iters}")
+    if anneal and n_iters < 2:
+        raise ValueError(f"{owner}: anneal needs n_iters >= 2 (schedule + final update), got {n_iters}")
+    if anneal_iters is not None and not (anneal and 1 <= anneal_iters <= n_iters - 1):
+        raise ValueError(
+            f"{owner}: anneal_iters needs anneal=True and 1 <= anneal_iters <= n_iters - 1 = {n_iters - 1}, "
+            f"got {anneal_iters} (anneal={anneal})"
+        )
+    if tol is not None and not tol > 0:
+        raise ValueError(f"{owner}: tol must be positive or None, got {tol}")
+    if tau is not None and not tau > 0:
+        raise ValueError(f"{owner}: tau must be positive or None (balanced), got {tau}")
+    if tile is not None and tile < 1:
+        raise ValueError(f"{owner}: tile must be a positive number of points, got {tile}")
+
+
+def _check_inputs(x: Tensor, y: Tensor, x_mask: Tensor | None, y_mask: Tensor | None) -> None:
     if x.dim() != 3 or y.dim() != 3:
         raise ValueError(
             f"sinkhorn: x and y must have shape (B, m, D) and (B, n, D), got {tuple(x.shape)} and {tuple(y.shape)}"
@@ -75,102 +191,547 @@ def _check_inputs(x: Tensor, y: Tensor, eps: float, n_iters: int) -> None:
         )
     if x.shape[1] == 0 or y.shape[1] == 0 or x.shape[2] == 0:
         raise ValueError(f"sinkhorn: point clouds must not be empty, got {tuple(x.shape)} and {tuple(y.shape)}")
-    if not eps > 0:
-        raise ValueError(f"sinkhorn: eps must be positive, got {eps}")
-    if n_iters < 1:
-        raise ValueError(f"sinkhorn: n_iters must be at least 1, got {n_iters}")
+    for name, mask, points in (("x_mask", x_mask, x), ("y_mask", y_mask, y)):
+        if mask is not None and (mask.dtype != torch.bool or tuple(mask.shape) != tuple(points.shape[:2])):
+            raise ValueError(
+                f"sinkhorn: {name} must be a bool tensor of shape {tuple(points.shape[:2])}, "
+                f"got {mask.dtype} {tuple(mask.shape)}"
+            )
 
 
-class _ScalingUpdate(torch.autograd.Function):
-    """One half-iteration ``out = log_w - logsumexp(potential - C / eps)`` over ``dim`` (1 or 2).
+def _log_weights(mask: Tensor | None, points: Tensor) -> tuple[Tensor, Tensor | None]:
+    """(B, N) log of the uniform weights over the valid points (``-inf`` elsewhere) and the (B,) items that have
+    none; such an item is solved unmasked so that nothing is NaN, and its value is zeroed by the caller."""
+    batch, size = points.shape[:2]
+    if mask is None:
+        return points.new_full((batch, size), -math.log(size)), None
+    empty = ~mask.any(dim=1)
+    mask = mask | empty.unsqueeze(1)
+    count = mask.sum(dim=1, keepdim=True).to(points.dtype)
+    log_w = torch.where(mask, -torch.log(count), torch.full_like(count, -math.inf))
+    return log_w, empty
 
-    ``dim = 2``: ``f_i = log a - logsumexp_j(g_j - C_ij / eps)`` with ``potential = g`` (B, n);
-    ``dim = 1``: ``g_j = log b - logsumexp_i(f_i - C_ij / eps)`` with ``potential = f`` (B, m).
 
-    The gradient is autograd's, but the (B, m, n) argument of the log-sum-exp is recomputed in backward
-    instead of being stored: back-propagating through ``n_iters`` iterations then keeps only the potentials,
-    O(B (m + n)) per iteration, rather than one (B, m, n) tensor per half-iteration (6.6 GB at B = 12,
-    832 points, 100 iterations).
-    With ``P = exp(potential - C / eps - logsumexp)`` the softmax along ``dim``:
-    ``d out / d potential = -P`` summed over the kept axis and ``d out / d (C / eps) = +P``. First derivatives
-    only (double backward raises).
+# ------------------------------------------------------------------------------------ dense reductions
+
+
+class _DenseLogSumExp(torch.autograd.Function):
+    """``logsumexp(potential - inv_eps C)`` over ``dim`` of a materialised (B, m, n) cost.
+
+    ``dim = 2``: ``lse_i = logsumexp_j(h_j - C_ij / eps)`` with ``potential = h`` (B, n);
+    ``dim = 1``: ``lse_j = logsumexp_i(h_i - C_ij / eps)`` with ``potential = h`` (B, m).
+
+    The gradient is autograd's, but the (B, m, n) argument is recomputed in backward instead of being stored:
+    back-propagating through ``n_iters`` iterations then keeps only the potentials, O(B (m + n)) per
+    half-iteration, rather than one (B, m, n) tensor each (6.6 GB at B = 12, 832 points, 100 iterations).
+    With ``S`` the softmax along ``dim``: ``d lse / d potential = S`` (summed over the kept axis) and
+    ``d lse / d C = -S / eps``. First derivatives only (double backward raises).
     """
 
     @staticmethod
-    def forward(ctx: FunctionCtx, potential: Tensor, scaled_cost: Tensor, log_weight: float, dim: int) -> Tensor:
-        # Log-sum-exp in place on the argument: one (B, m, n) allocation per half-iteration instead of two
-        # (torch.logsumexp allocates its own shifted copy), which also keeps the CPU heap from fragmenting.
-        argument = potential.unsqueeze(3 - dim) - scaled_cost
+    def forward(ctx: FunctionCtx, potential: Tensor, cost: Tensor, inv_eps: float, dim: int) -> Tensor:
+        # In place on the argument: one (B, m, n) allocation per half-iteration (torch.logsumexp makes its own
+        # shifted copy), which also keeps the CPU heap from fragmenting.
+        argument = torch.sub(potential.unsqueeze(3 - dim), cost, alpha=inv_eps)
         shift = argument.amax(dim=dim, keepdim=True)
-        lse = argument.sub_(shift).exp_().sum(dim=dim).log_() + shift.squeeze(dim)
-        out = log_weight - lse
-        ctx.save_for_backward(potential, scaled_cost, out)
-        ctx.log_weight = log_weight
+        floor = exp_floor(cost.dtype)
+        lse = argument.sub_(shift).clamp_(min=floor).exp_().sum(dim=dim).log_() + shift.squeeze(dim)
+        ctx.save_for_backward(potential, cost, lse)
+        ctx.inv_eps = inv_eps
         ctx.dim = dim
-        return out
+        return lse
 
     @staticmethod
     @once_differentiable
-    def backward(ctx: FunctionCtx, grad_out: Tensor) -> tuple[Tensor | None, Tensor | None, None, None]:
-        potential, scaled_cost, out = ctx.saved_tensors
-        dim = ctx.dim
-        # logsumexp = log_weight - out, so the softmax is exp(argument - log_weight + out).
-        weighted = potential.unsqueeze(3 - dim) - scaled_cost
-        weighted.add_((out - ctx.log_weight).unsqueeze(dim)).exp_().mul_(grad_out.unsqueeze(dim))
-        grad_potential = -weighted.sum(dim=3 - dim) if ctx.needs_input_grad[0] else None
-        grad_cost = weighted if ctx.needs_input_grad[1] else None
+    def backward(ctx: FunctionCtx, grad_lse: Tensor) -> tuple[Tensor | None, Tensor | None, None, None]:
+        potential, cost, lse = ctx.saved_tensors
+        dim, inv_eps = ctx.dim, ctx.inv_eps
+        weighted = torch.sub(potential.unsqueeze(3 - dim), cost, alpha=inv_eps).sub_(lse.unsqueeze(dim))
+        weighted.clamp_(min=exp_floor(cost.dtype)).exp_().mul_(grad_lse.unsqueeze(dim))
+        grad_potential = weighted.sum(dim=3 - dim) if ctx.needs_input_grad[0] else None
+        grad_cost = weighted.mul_(-inv_eps) if ctx.needs_input_grad[1] else None
         return grad_potential, grad_cost, None, None
 
 
-def sinkhorn_potentials(scaled_cost: Tensor, n_iters: int) -> tuple[Tensor, Tensor]:
-    """Log-domain Sinkhorn iteration (Algorithm 1, lines 3-6) on a cost already divided by ``eps``.
+class _DenseReductions:
+    """The Sinkhorn reductions on a materialised (B, m, n) cost (backends "unrolled" and "envelope")."""
 
-    Differentiable (unrolled) with respect to ``scaled_cost``; see ``_ScalingUpdate`` for the memory.
+    def __init__(self, x: Tensor, y: Tensor) -> None:
+        self.cost = squared_distances(x, y)
+
+    def row_lse(self, h: Tensor, inv_eps: float) -> Tensor:
+        """(B, m) ``logsumexp_j(h_j - C_ij inv_eps)`` for ``h`` (B, n)."""
+        return _DenseLogSumExp.apply(h, self.cost, inv_eps, 2)
+
+    def col_lse(self, h: Tensor, inv_eps: float) -> Tensor:
+        """(B, n) ``logsumexp_i(h_i - C_ij inv_eps)`` for ``h`` (B, m)."""
+        return _DenseLogSumExp.apply(h, self.cost, inv_eps, 1)
+
+    def plan(self, f: Tensor, g: Tensor, inv_eps: float) -> Tensor:
+        """(B, m, n) ``exp(f_i + g_j - C_ij inv_eps)``, differentiable."""
+        return torch.exp(torch.sub(f.unsqueeze(2) + g.unsqueeze(1), self.cost, alpha=inv_eps))
+
+
+# ---------------------------------------------------------------------------------- streamed reductions
+
+
+def _block_cost(xt: Tensor, yt: Tensor) -> Tensor:
+    """(B, p, q) squared distances in difference form between (B, D, p) and (B, D, q) coordinate blocks."""
+    cost = (xt[:, 0, :, None] - yt[:, 0, None, :]).square_()
+    for k in range(1, xt.shape[1]):
+        cost.add_((xt[:, k, :, None] - yt[:, k, None, :]).square_())
+    return cost
+
+
+def _block_max(xt: Tensor, yt: Tensor, h: Tensor, inv_eps: Tensor) -> Tensor:
+    """(B, p) ``max_j(h_j - C_ij inv_eps)`` over one block; ``inv_eps`` is a 0-d tensor so that a compiled
+    kernel serves every eps of an annealing schedule."""
+    return _block_cost(xt, yt).mul_(-inv_eps).add_(h.unsqueeze(1)).amax(dim=2)
+
+
+def _block_sumexp(xt: Tensor, yt: Tensor, h: Tensor, shift: Tensor, inv_eps: Tensor, floor: float) -> Tensor:
+    """(B, p) ``sum_j exp(max(h_j - C_ij inv_eps - shift_i, floor))`` over one block.
+
+    A single reduction of a pointwise expression, so ``torch.compile`` fuses it into one loop that keeps
+    nothing but the (B, p) sums."""
+    argument = _block_cost(xt, yt).mul_(-inv_eps).add_(h.unsqueeze(1)).sub_(shift.unsqueeze(2))
+    return argument.clamp_(min=floor).exp_().sum(dim=2)
+
+
+_COMPILED: dict[str, Callable[..., Tensor]] = {}
+_FUSION_WORKS: dict[tuple[str, torch.dtype], bool] = {}
+
+
+def _compiled(name: str) -> Callable[..., Tensor]:
+    if name not in _COMPILED:
+        function = {"max": _block_max, "sumexp": _block_sumexp}[name]
+        # dynamic: one kernel for every batch size, cloud size and block size.
+        _COMPILED[name] = torch.compile(function, dynamic=True)
+    return _COMPILED[name]
+
+
+def fusion_available(device: torch.device, dtype: torch.dtype) -> bool:
+    """Whether ``torch.compile`` builds the fused block kernels here (probed once per device type and dtype).
+
+    A failure (no C++ compiler on CPU, no Triton on GPU, an unsupported device) warns once; the online backend
+    then runs eager blocks.
+    """
+    key = (device.type, dtype)
+    if key not in _FUSION_WORKS:
+        xt = torch.zeros(2, 3, 4, device=device, dtype=dtype)
+        h = torch.zeros(2, 4, device=device, dtype=dtype)
+        inv_eps = torch.ones((), device=device, dtype=dtype)
+        try:
+            shift = _compiled("max")(xt, xt, h, inv_eps)
+            _compiled("sumexp")(xt, xt, h, shift, inv_eps, exp_floor(dtype))
+            _FUSION_WORKS[key] = True
+        except Exception as error:  # any compiler failure means: use the eager blocks
+            warnings.warn(
+                f"sinkhorn: torch.compile cannot fuse the online log-sum-exp on {device.type} / {dtype} "
+                f"({type(error).__name__}: {error}); using eager blocks, which are ~2-4x slower on CPU",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            _FUSION_WORKS[key] = False
+    return _FUSION_WORKS[key]
+
+
+def _blocks(size: int, tile: int) -> list[slice]:
+    return [slice(start, min(start + tile, size)) for start in range(0, size, tile)]
+
+
+def streamed_logsumexp(xt: Tensor, yt: Tensor, h: Tensor, inv_eps: float, tile: int, fused: bool) -> Tensor:
+    """``logsumexp_j(h_j - |x_i - y_j|^2 inv_eps)`` without materialising the (B, m, n) argument.
+
+    Two passes over blocks of ``tile`` columns (and, eager, ``tile`` rows): the exact row maximum, then the sum
+    of shifted exponentials. Fused blocks keep only (B, m) partial results; an eager block materialises a few
+    (B, tile, tile) temporaries.
 
     Args:
-        scaled_cost: (B, m, n) ``C / eps``.
-        n_iters: number of iterations, each updating ``f`` then ``g``.
+        xt: (B, D, m) coordinates of the points reduced for (transposed, contiguous).
+        yt: (B, D, n) coordinates of the points reduced over.
+        h: (B, n) potentials (``-inf`` for masked points, not all of them).
+        inv_eps: ``1 / eps``.
+        tile: points per block.
+        fused: use the ``torch.compile`` kernels (see ``fusion_available``).
 
     Returns:
-        f: (B, m) ``log u``.
-        g: (B, n) ``log v``; the plan is ``P_ij = exp(f_i + g_j - C_ij / eps)``.
+        (B, m) the log-sum-exps.
     """
-    batch, m, n = scaled_cost.shape
-    log_a = -math.log(m)
-    log_b = -math.log(n)
-    # v = 1 initially, i.e. g = log v = 0.
-    g = scaled_cost.new_zeros(batch, n)
-    f = scaled_cost.new_zeros(batch, m)
-    for _ in range(n_iters):
-        # u = (1/m) / (G v)  ->  log u_i = log(1/m) - logsumexp_j(log v_j - C_ij / eps)
-        f = _ScalingUpdate.apply(g, scaled_cost, log_a, 2)
-        # v = (1/n) / (G^T u)  ->  log v_j = log(1/n) - logsumexp_i(log u_i - C_ij / eps)
-        g = _ScalingUpdate.apply(f, scaled_cost, log_b, 1)
-    return f, g
+    block_max = _compiled("max") if fused else _block_max
+    block_sumexp = _compiled("sumexp") if fused else _block_sumexp
+    inv = torch.tensor(inv_eps, dtype=xt.dtype, device=xt.device)
+    floor = exp_floor(xt.dtype)
+    columns = _blocks(yt.shape[2], tile)
+    results = []
+    for rows in [slice(0, xt.shape[2])] if fused else _blocks(xt.shape[2], tile):
+        x_block = xt[:, :, rows]
+        shift = block_max(x_block, yt[:, :, columns[0]], h[:, columns[0]], inv)
+        for cols in columns[1:]:
+            shift = torch.maximum(shift, block_max(x_block, yt[:, :, cols], h[:, cols], inv))
+        total = block_sumexp(x_block, yt[:, :, columns[0]], h[:, columns[0]], shift, inv, floor)
+        for cols in columns[1:]:
+            total = total + block_sumexp(x_block, yt[:, :, cols], h[:, cols], shift, inv, floor)
+        results.append(total.log_().add_(shift))
+    return torch.cat(results, dim=1)
 
 
-def sinkhorn_plan(x: Tensor, y: Tensor, eps: float = 1e-3, n_iters: int = 100) -> Tensor:
-    """The Sinkhorn plan ``P = diag(u) G diag(v)`` of Algorithm 1 (differentiable, unrolled).
+def streamed_moments(
+    xt: Tensor, yt: Tensor, f: Tensor, g: Tensor, inv_eps: float, tile: int | None
+) -> tuple[Tensor, Tensor]:
+    """Row moments of the plan ``P_ij = exp(f_i + g_j - C_ij inv_eps)``, block by block.
 
-    After the last ``v`` update the column sums are exactly ``1/n``; the row sums approach ``1/m`` as the
-    iteration converges.
+    Args:
+        xt: (B, D, m) coordinates of the rows' points.
+        yt: (B, D, n) coordinates of the columns' points.
+        f: (B, m) row potentials.
+        g: (B, n) column potentials.
+        inv_eps: ``1 / eps``.
+        tile: points per block along each axis; None: one block (materialises (B, m, n) temporaries).
+
+    Returns:
+        value: (B,) ``sum_ij P_ij C_ij``.
+        moment: (B, D, m) ``sum_j P_ij (x_i - y_j)`` (difference form: no cancellation on far coordinates).
+    """
+    batch, dims, m = xt.shape
+    n = yt.shape[2]
+    floor = exp_floor(xt.dtype)
+    value = xt.new_zeros(batch)
+    moment = xt.new_zeros(batch, dims, m)
+    for rows in _blocks(m, tile or m):
+        for cols in _blocks(n, tile or n):
+            x_block, y_block = xt[:, :, rows], yt[:, :, cols]
+            cost = _block_cost(x_block, y_block)
+            plan = torch.sub(f[:, rows, None] + g[:, None, cols], cost, alpha=inv_eps).clamp_(min=floor).exp_()
+            value += (plan * cost).sum(dim=(1, 2))
+            for k in range(dims):
+                difference = x_block[:, k, :, None] - y_block[:, k, None, :]
+                moment[:, k, rows] += difference.mul_(plan).sum(dim=2)
+    return value, moment
+
+
+class _OnlineReductions:
+    """The Sinkhorn reductions streamed over blocks of the cost (backend "online")."""
+
+    def __init__(self, x: Tensor, y: Tensor, tile: int | None, fuse: bool | None) -> None:
+        self.xt = x.detach().transpose(1, 2).contiguous()
+        self.yt = y.detach().transpose(1, 2).contiguous()
+        self.fused = fusion_available(x.device, x.dtype) if fuse is None else fuse
+        self.tile = tile or (FUSED_TILE if self.fused else EAGER_TILE)
+
+    def row_lse(self, h: Tensor, inv_eps: float) -> Tensor:
+        return streamed_logsumexp(self.xt, self.yt, h, inv_eps, self.tile, self.fused)
+
+    def col_lse(self, h: Tensor, inv_eps: float) -> Tensor:
+        return streamed_logsumexp(self.yt, self.xt, h, inv_eps, self.tile, self.fused)
+
+    def moments(self, rows_first: bool, f: Tensor, g: Tensor, inv_eps: float) -> tuple[Tensor, Tensor]:
+        """``streamed_moments`` of the rows (``rows_first``) or of the columns (then ``P`` is transposed)."""
+        tile = min(self.tile, EAGER_TILE)
+        if rows_first:
+            value, moment = streamed_moments(self.xt, self.yt, f, g, inv_eps, tile)
+        else:
+            value, moment = streamed_moments(self.yt, self.xt, g, f, inv_eps, tile)
+        return value, moment.transpose(1, 2)
+
+
+def _keops_lazy_tensor() -> type:
+    try:
+        from pykeops.torch import LazyTensor
+    except ImportError as error:
+        raise ImportError(
+            f"sinkhorn: backend 'keops' needs the optional package pykeops ({KEOPS_INSTALL}, or "
+            f"pip install 'plgin-train[keops]'); it compiles each formula with a C++ compiler on first use. "
+            f"Use backend 'online' for the same result without it."
+        ) from error
+    return LazyTensor
+
+
+def keops_available() -> bool:
+    """Whether ``pykeops`` can be imported."""
+    try:
+        _keops_lazy_tensor()
+    except ImportError:
+        return False
+    return True
+
+
+class _KeOpsReductions:
+    """The Sinkhorn reductions as KeOps lazy-tensor reductions (backend "keops")."""
+
+    def __init__(self, x: Tensor, y: Tensor) -> None:
+        self.lazy = _keops_lazy_tensor()
+        self.x = x.detach().contiguous()
+        self.y = y.detach().contiguous()
+
+    def _pair(self, a: Tensor, b: Tensor, inv_eps: float):
+        lazy = self.lazy
+        a_i, b_j = lazy(a[:, :, None, :]), lazy(b[:, None, :, :])
+        # A parameter rather than a constant: one compiled formula serves every eps of a schedule.
+        inv = lazy(torch.tensor([inv_eps], dtype=a.dtype, device=a.device))
+        return a_i, b_j, inv
+
+    def _lse(self, a: Tensor, b: Tensor, h: Tensor, inv_eps: float) -> Tensor:
+        a_i, b_j, inv = self._pair(a, b, inv_eps)
+        h_j = self.lazy(h[:, None, :, None])
+        return (h_j - ((a_i - b_j) ** 2).sum(-1) * inv).logsumexp(dim=2).squeeze(-1)
+
+    def row_lse(self, h: Tensor, inv_eps: float) -> Tensor:
+        return self._lse(self.x, self.y, h, inv_eps)
+
+    def col_lse(self, h: Tensor, inv_eps: float) -> Tensor:
+        return self._lse(self.y, self.x, h, inv_eps)
+
+    def moments(self, rows_first: bool, f: Tensor, g: Tensor, inv_eps: float) -> tuple[Tensor, Tensor]:
+        a, b, h_a, h_b = (self.x, self.y, f, g) if rows_first else (self.y, self.x, g, f)
+        a_i, b_j, inv = self._pair(a, b, inv_eps)
+        difference = a_i - b_j
+        cost = (difference**2).sum(-1)
+        plan = (self.lazy(h_a[:, :, None, None]) + self.lazy(h_b[:, None, :, None]) - cost * inv).exp()
+        value = (plan * cost).sum(dim=2).squeeze(-1).sum(dim=1)
+        return value, (plan * difference).sum(dim=2)
+
+
+class _EnvelopeCost(torch.autograd.Function):
+    """``<P, C>`` of a fixed plan with ``C`` differentiable, from streamed moments.
+
+    Forward reduces the rows: the value and ``sum_j P_ij (x_i - y_j)`` (kept, (B, m, D)); backward reduces the
+    columns for ``sum_i P_ij (y_j - x_i)`` only when ``y`` needs a gradient. ``dC_ij / dx_i = 2 (x_i - y_j)``.
+    """
+
+    @staticmethod
+    def forward(ctx: FunctionCtx, x: Tensor, y: Tensor, f: Tensor, g: Tensor, inv_eps: float, reductions) -> Tensor:
+        value, x_moment = reductions.moments(True, f, g, inv_eps)
+        ctx.save_for_backward(f, g, x_moment)
+        ctx.reductions = reductions
+        ctx.inv_eps = inv_eps
+        return value
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx: FunctionCtx, grad_value: Tensor):
+        f, g, x_moment = ctx.saved_tensors
+        scale = 2.0 * grad_value[:, None, None]
+        grad_x = scale * x_moment if ctx.needs_input_grad[0] else None
+        grad_y = None
+        if ctx.needs_input_grad[1]:
+            grad_y = scale * ctx.reductions.moments(False, f, g, ctx.inv_eps)[1]
+        return grad_x, grad_y, None, None, None, None
+
+
+class _DenseEnvelope:
+    """``moments`` of the dense backend: the streamed code with a single block."""
+
+    def __init__(self, x: Tensor, y: Tensor) -> None:
+        self.xt = x.detach().transpose(1, 2)
+        self.yt = y.detach().transpose(1, 2)
+
+    def moments(self, rows_first: bool, f: Tensor, g: Tensor, inv_eps: float) -> tuple[Tensor, Tensor]:
+        if rows_first:
+            value, moment = streamed_moments(self.xt, self.yt, f, g, inv_eps, None)
+        else:
+            value, moment = streamed_moments(self.yt, self.xt, g, f, inv_eps, None)
+        return value, moment.transpose(1, 2)
+
+
+# --------------------------------------------------------------------------------------------- the loop
+
+
+def _residual(log_w: Tensor, old: Tensor, new: Tensor) -> Tensor:
+    """(B,) ``sum_i w_i |exp(old_i - new_i) - 1|``: for a balanced update ``new = log w - lse`` this is
+    ``|P 1 - w|_1`` of the plan built with ``old``, since its row sums are ``exp(old_i + lse_i)``."""
+    valid = torch.isfinite(log_w)
+    terms = torch.exp(log_w) * torch.expm1(torch.where(valid, old - new, 0.0)).abs()
+    return terms.sum(dim=1)
+
+
+def _iterate(
+    reductions,
+    log_a: Tensor,
+    log_b: Tensor,
+    eps: float,
+    n_iters: int,
+    anneal: bool,
+    anneal_iters: int | None,
+    tol: float | None,
+    tau: float | None,
+    diameter2: Callable[[], float],
+) -> SinkhornPotentials:
+    """The Sinkhorn iteration on potentials ``phi = f - log a`` and ``psi = g - log b`` (finite even where a
+    weight is 0, so that averaging and rescaling never meet ``inf - inf``); differentiable if the reductions are.
+
+    A balanced update is ``f = log a - logsumexp_j(g_j - C_ij / eps)``; an unbalanced one multiplies the
+    log-sum-exp by ``kappa = tau / (tau + eps)``.
+    """
+
+    def kappa(e: float) -> float:
+        return 1.0 if tau is None else tau / (tau + e)
+
+    def row(psi: Tensor, e: float) -> Tensor:
+        lse = reductions.row_lse(log_b + psi, 1.0 / e)
+        return -lse if tau is None else -kappa(e) * lse
+
+    def col(phi: Tensor, e: float) -> Tensor:
+        lse = reductions.col_lse(log_a + phi, 1.0 / e)
+        return -lse if tau is None else -kappa(e) * lse
+
+    def alternate(phi: Tensor | None, psi: Tensor, count: int) -> SinkhornPotentials:
+        # Algorithm 1's loop at the target eps: u, then v, every iteration.
+        error = None
+        for iteration in range(1, count + 1):
+            new_phi = row(psi, eps)
+            converged = False
+            if tol is not None and phi is not None:
+                with torch.no_grad():
+                    error = _residual(log_a, phi, new_phi)
+                converged = bool(error.max() < tol)
+            phi = new_phi
+            psi = col(phi, eps)
+            if converged:
+                break
+        return SinkhornPotentials(log_a + phi, log_b + psi, iteration, error)
+
+    if not anneal:
+        # v = 1 initially: g = 0 on the valid points.
+        return alternate(None, torch.where(torch.isfinite(log_b), -log_b, 0.0), n_iters)
+
+    steps = n_iters - 1 if anneal_iters is None else anneal_iters
+    start = max(diameter2(), eps)
+    schedule = [start * (eps / start) ** (k / (steps - 1)) for k in range(steps)] if steps > 1 else [eps]
+    # From zero potentials at the largest eps, both halves from the same (zero) potentials.
+    phi = row(torch.zeros_like(log_b), schedule[0])
+    psi = col(torch.zeros_like(log_a), schedule[0])
+    for previous, e in zip(schedule, schedule[1:]):
+        # The dual potentials in cost units, eps * phi, carry over to the next eps.
+        phi, psi = phi * (previous / e), psi * (previous / e)
+        new_phi, new_psi = row(psi, e), col(phi, e)
+        phi, psi = 0.5 * (phi + new_phi), 0.5 * (psi + new_psi)
+    if schedule[-1] != eps:
+        phi, psi = phi * (schedule[-1] / eps), psi * (schedule[-1] / eps)
+    # At the target eps alternating updates are safe again and converge twice as fast as averaged ones.
+    result = alternate(phi, psi, n_iters - steps)
+    return result._replace(iterations=steps + result.iterations)
+
+
+def _squared_diameter(x: Tensor, y: Tensor) -> Callable[[], float]:
+    def compute() -> float:
+        points = torch.cat([x.detach(), y.detach()], dim=1)
+        extent = points.amax(dim=1) - points.amin(dim=1)
+        return float(extent.square().sum(dim=1).max())
+
+    return compute
+
+
+def _reductions(backend: str, x: Tensor, y: Tensor, tile: int | None, fuse: bool | None):
+    if backend in ("unrolled", "envelope"):
+        return _DenseReductions(x, y)
+    if backend == "online":
+        return _OnlineReductions(x, y, tile, fuse)
+    return _KeOpsReductions(x, y)
+
+
+def sinkhorn_potentials(
+    x: Tensor,
+    y: Tensor,
+    eps: float = 1e-3,
+    n_iters: int = 100,
+    *,
+    backend: str = "unrolled",
+    anneal: bool = False,
+    anneal_iters: int | None = None,
+    tol: float | None = None,
+    tau: float | None = None,
+    x_mask: Tensor | None = None,
+    y_mask: Tensor | None = None,
+    tile: int | None = None,
+    fuse: bool | None = None,
+) -> SinkhornPotentials:
+    """The log-domain Sinkhorn iteration (Algorithm 1, lines 3-6, and the options of the module docstring).
+
+    Differentiable (unrolled) with backend "unrolled"; the other backends run under ``no_grad``.
+
+    Args:
+        x: (B, m, D) first cloud.
+        y: (B, n, D) second cloud.
+        eps: entropic regularisation ``eps > 0`` (squared distance units).
+        n_iters: iterations, each one update of ``f`` and one of ``g``.
+        backend: "unrolled", "envelope" (both dense), "online" or "keops".
+        anneal, anneal_iters, tol, tau, x_mask, y_mask: see the module docstring.
+        tile: points per block of the online backend (default 4096 fused, 256 eager).
+        fuse: online backend only: fuse blocks with ``torch.compile`` (None: where it works).
+
+    Returns:
+        The potentials, the number of iterations and the last marginal error.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"sinkhorn: backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
+    check_options(eps, n_iters, anneal, anneal_iters, tol, tau, tile)
+    _check_inputs(x, y, x_mask, y_mask)
+    log_a, _ = _log_weights(x_mask, x)
+    log_b, _ = _log_weights(y_mask, y)
+    with torch.set_grad_enabled(torch.is_grad_enabled() and backend == "unrolled"):
+        reductions = _reductions(backend, x, y, tile, fuse)
+        return _iterate(
+            reductions, log_a, log_b, eps, n_iters, anneal, anneal_iters, tol, tau, _squared_diameter(x, y)
+        )
+
+
+def sinkhorn_plan(
+    x: Tensor,
+    y: Tensor,
+    eps: float = 1e-3,
+    n_iters: int = 100,
+    *,
+    anneal: bool = False,
+    anneal_iters: int | None = None,
+    tol: float | None = None,
+    tau: float | None = None,
+    x_mask: Tensor | None = None,
+    y_mask: Tensor | None = None,
+) -> Tensor:
+    """The Sinkhorn plan ``P = diag(u) G diag(v)`` of Algorithm 1 (dense, differentiable, unrolled).
+
+    After the last ``v`` update of a balanced iteration the column sums are exactly ``1/n``; the row sums
+    approach ``1/m`` as the iteration converges.
 
     Args:
         x: (B, m, D) first cloud.
         y: (B, n, D) second cloud.
         eps: entropic regularisation ``eps > 0`` (squared distance units).
         n_iters: number of iterations.
+        anneal, anneal_iters, tol, tau, x_mask, y_mask: see the module docstring.
 
     Returns:
         (B, m, n) the plan.
     """
-    _check_inputs(x, y, eps, n_iters)
-    scaled_cost = squared_distances(x, y) / eps
-    f, g = sinkhorn_potentials(scaled_cost, n_iters)
-    return torch.exp(f.unsqueeze(2) + g.unsqueeze(1) - scaled_cost)
+    check_options(eps, n_iters, anneal, anneal_iters, tol, tau, None)
+    _check_inputs(x, y, x_mask, y_mask)
+    log_a, _ = _log_weights(x_mask, x)
+    log_b, _ = _log_weights(y_mask, y)
+    reductions = _DenseReductions(x, y)
+    result = _iterate(
+        reductions, log_a, log_b, eps, n_iters, anneal, anneal_iters, tol, tau, _squared_diameter(x, y)
+    )
+    return reductions.plan(result.f, result.g, 1.0 / eps)
 
 
-def sinkhorn_cost(x: Tensor, y: Tensor, eps: float = 1e-3, n_iters: int = 100, grad: str = "unrolled") -> Tensor:
+def sinkhorn_cost(
+    x: Tensor,
+    y: Tensor,
+    eps: float = 1e-3,
+    n_iters: int = 100,
+    grad: str = "unrolled",
+    *,
+    backend: str | None = None,
+    anneal: bool = False,
+    anneal_iters: int | None = None,
+    tol: float | None = None,
+    tau: float | None = None,
+    x_mask: Tensor | None = None,
+    y_mask: Tensor | None = None,
+    tile: int | None = None,
+    fuse: bool | None = None,
+) -> Tensor:
     """The paper's regularised Wasserstein distance ``W~^2(X, Y) = <P, C>`` (Algorithm 1).
 
     Args:
@@ -178,21 +739,38 @@ def sinkhorn_cost(x: Tensor, y: Tensor, eps: float = 1e-3, n_iters: int = 100, g
         y: (B, n, D) second cloud, uniform weights ``1/n``; ``m != n`` is allowed.
         eps: entropic regularisation ``eps > 0`` in squared distance units (the paper: 1e-3 m^2).
         n_iters: number of iterations (the paper: 100).
-        grad: "unrolled" (back-propagate through the iterations, the paper's method) or "envelope" (final plan
-            detached, constant memory); see the module docstring.
+        grad: legacy name of the dense backends, "unrolled" (the paper's) or "envelope"; ``backend`` wins.
+        backend: "unrolled", "envelope", "online" or "keops" (module docstring); None: ``grad``.
+        anneal: eps-scaling with symmetric averaged updates.
+        anneal_iters: iterations of the eps schedule (default ``n_iters - 1``); the rest run at ``eps``.
+        tol: stop once the marginal L1 error is below ``tol`` (checked at the target eps).
+        tau: unbalanced transport with KL-relaxed marginals of strength ``tau`` (m^2); None: balanced.
+        x_mask: (B, m) bool, False drops the point.
+        y_mask: (B, n) bool.
+        tile: points per block of the online backend.
+        fuse: online backend: fuse the blocks with ``torch.compile`` (None: where it works).
 
     Returns:
-        (B,) ``sum_ij P_ij C_ij`` per batch item.
+        (B,) ``sum_ij P_ij C_ij`` per batch item (0 for an item whose mask leaves no point on a side).
     """
-    if grad not in GRAD_MODES:
-        raise ValueError(f"sinkhorn_cost: grad must be one of {', '.join(GRAD_MODES)}, got '{grad}'")
-    _check_inputs(x, y, eps, n_iters)
-    if grad == "unrolled":
-        cost = squared_distances(x, y)
-        scaled_cost = cost / eps
-        f, g = sinkhorn_potentials(scaled_cost, n_iters)
-        plan = torch.exp(f.unsqueeze(2) + g.unsqueeze(1) - scaled_cost)
-        return (plan * cost).sum(dim=(1, 2))
-    with torch.no_grad():
-        plan = sinkhorn_plan(x, y, eps, n_iters)
-    return (plan * squared_distances(x, y)).sum(dim=(1, 2))
+    backend = resolve_backend(grad, backend)
+    check_options(eps, n_iters, anneal, anneal_iters, tol, tau, tile)
+    _check_inputs(x, y, x_mask, y_mask)
+    log_a, empty_x = _log_weights(x_mask, x)
+    log_b, empty_y = _log_weights(y_mask, y)
+    diameter2 = _squared_diameter(x, y)
+    if backend == "unrolled":
+        reductions = _DenseReductions(x, y)
+        result = _iterate(reductions, log_a, log_b, eps, n_iters, anneal, anneal_iters, tol, tau, diameter2)
+        value = (reductions.plan(result.f, result.g, 1.0 / eps) * reductions.cost).sum(dim=(1, 2))
+    else:
+        with torch.no_grad():
+            reductions = _reductions(backend, x, y, tile, fuse)
+            result = _iterate(reductions, log_a, log_b, eps, n_iters, anneal, anneal_iters, tol, tau, diameter2)
+        moments = _DenseEnvelope(x, y) if backend == "envelope" else reductions
+        del reductions
+        value = _EnvelopeCost.apply(x, y, result.f, result.g, 1.0 / eps, moments)
+    for empty in (empty_x, empty_y):
+        if empty is not None:
+            value = torch.where(empty, torch.zeros_like(value), value)
+    return value

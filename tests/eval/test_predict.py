@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from plgin_train.data.kitti import read_image
 from plgin_train.data.splits import read_split
 from plgin_train.eval.pose import evaluate_pose, load_gt_poses
 from plgin_train.eval.predict import (
+    colorize_disparity,
     load_checkpoint_model,
     main,
     predict_disparities,
@@ -282,3 +284,17 @@ def test_predict_script_main_and_input_errors(trained_run, tmp_path, capsys):
         predict_images(trained_run, broken, tmp_path / "o3", device="cpu", progress=False)
     with pytest.raises(SystemExit, match="no images"):
         main(["--checkpoint", str(trained_run), "--input", str(empty), "--out", str(tmp_path / "o4")])
+
+
+@pytest.mark.parametrize("matplotlib_installed", [True, False])
+def test_colour_map_brightens_with_disparity(monkeypatch, matplotlib_installed):
+    """magma (matplotlib) or the built-in fallback: uint8 RGB, a ramp of disparity gets brighter from far
+    (small disparity) to near, and values above the 95th percentile saturate at the top colour."""
+    if not matplotlib_installed:
+        monkeypatch.setitem(sys.modules, "matplotlib", None)  # makes "import matplotlib" raise ImportError
+    disp = np.tile(np.linspace(0.01, 1.0, 100), (4, 1))
+    colour = colorize_disparity(disp)
+    assert colour.shape == (4, 100, 3) and colour.dtype == np.uint8
+    brightness = colour[0].astype(int).sum(axis=1)
+    assert brightness[0] < brightness[50] < brightness[94]
+    np.testing.assert_array_equal(colour[0, 96], colour[0, 99])

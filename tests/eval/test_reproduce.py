@@ -4,17 +4,23 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
+import shutil
+import sys
 
 import numpy as np
 import pytest
+import torch
 from PIL import Image
 
-from plgin_train.config import DataConfig, load_yaml_chain
-from plgin_train.eval.pose import evaluate_pose, relative_poses
+from plgin_train.config import DataConfig, load_config, load_yaml_chain
+from plgin_train.eval.gt_export import load_gt_depths
+from plgin_train.eval.pose import evaluate_pose, load_gt_poses, relative_poses
+from plgin_train.eval.predict import model_relative_poses
 from plgin_train.eval.reproduce import (
     CONFIGS_DIR,
     Reproduction,
+    evaluate_depth_row,
+    evaluate_pose_row,
     format_results_markdown,
     load_paper_results,
     main,
@@ -22,7 +28,9 @@ from plgin_train.eval.reproduce import (
     row_kind,
     snippet_ate,
     train_row,
+    write_report,
 )
+from plgin_train.model import build_model
 
 METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
 PAPER = load_paper_results()
@@ -182,6 +190,19 @@ def test_markdown_table_for_pose_and_ablation_rows():
     ]
 
 
+def test_report_files_and_missing_matplotlib(tmp_path, monkeypatch, capsys):
+    """write_report writes the markdown and JSON always, and without matplotlib skips the figure saying so."""
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    monkeypatch.setitem(sys.modules, "matplotlib.figure", None)
+    monkeypatch.setitem(sys.modules, "matplotlib.backends.backend_agg", None)
+    written = write_report(FAKE_RESULTS, PAPER, tmp_path, synthetic=True)
+    assert written == [tmp_path / "results.md", tmp_path / "results.json"]
+    assert not (tmp_path / "figure1.png").exists()
+    assert "matplotlib is not installed: figure1.png skipped" in capsys.readouterr().out
+    assert json.loads((tmp_path / "results.json").read_text()) == {"synthetic": True, "rows": FAKE_RESULTS}
+    assert (tmp_path / "results.md").read_text() == format_results_markdown(FAKE_RESULTS, PAPER, synthetic=True)
+
+
 def test_figure1_is_written(tmp_path):
     path = tmp_path / "figure1.png"
     assert plot_figure1(FAKE_RESULTS, PAPER, path)
@@ -227,3 +248,34 @@ def test_reproduce_input_errors(tmp_path, capsys):
     assert "pose rows need --kitti_odom" in capsys.readouterr().err
     assert main(["--out", str(tmp_path)]) == 1
     assert "--rows is required" in capsys.readouterr().err
+
+
+def test_kitti_mode_evaluation(synthetic_raw_root, synthetic_odom_root, tmp_path):
+    """Without --synthetic: depth against the exported legacy GT of the config's eval.split (written next to
+    the split's test_files.txt on first use: LiDAR x, monodepth2 rounding, so it differs from the camera-z
+    maps the dataset projects), pose on sequences 09 and 10 (here links to the synthetic test sequence),
+    where a pairwise network's snippet ATE equals evaluate_pose of its relative poses."""
+    split = tmp_path / "split"
+    shutil.copytree(synthetic_raw_root / "splits", split)
+    odom = tmp_path / "odom"
+    for name in ("09", "10"):
+        (odom / "sequences").mkdir(parents=True, exist_ok=True)
+        (odom / "poses").mkdir(exist_ok=True)
+        (odom / "sequences" / name).symlink_to(synthetic_odom_root / "sequences" / "02")
+        shutil.copy(synthetic_odom_root / "poses" / "02.txt", odom / "poses" / f"{name}.txt")
+    cfg = load_config(None, [f"data.path={synthetic_raw_root}", f"data.split={split}", f"eval.split={split}",
+                             "data.png=true", "data.height=64", "data.width=192"])
+    torch.manual_seed(0)
+    model = build_model(cfg).eval()
+    settings = Reproduction(out=tmp_path, kitti_raw=synthetic_raw_root, kitti_odom=odom, progress=False)
+    metrics = evaluate_depth_row(model, cfg, settings, torch.device("cpu"))
+    legacy = load_gt_depths(split / "gt_depths.npz")
+    assert len(legacy) == metrics["n_images"] == 10
+    synthetic = evaluate_depth_row(model, cfg, Reproduction(out=tmp_path, kitti_raw=synthetic_raw_root, synthetic=True,
+                                                            progress=False), torch.device("cpu"))
+    assert metrics["abs_rel"] != pytest.approx(synthetic["abs_rel"], rel=1e-3)
+    pose = evaluate_pose_row(model, cfg, settings, torch.device("cpu"))
+    assert sorted(pose) == ["09", "10"] and pose["09"] == pose["10"]
+    reference = evaluate_pose(load_gt_poses(odom, "09"), model_relative_poses(model, cfg, odom, "09", progress=False))
+    assert pose["09"]["n_snippets"] == reference["n_snippets"] == 10
+    assert pose["09"]["ate_mean"] == pytest.approx(reference["ate_mean"], rel=1e-9)
