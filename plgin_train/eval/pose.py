@@ -147,20 +147,57 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def evaluate_pose_snippets(gt_poses: np.ndarray, snippet_poses: np.ndarray) -> dict[str, float]:
+    """ATE of predicted snippets, each against the ground truth of the same frames.
+
+    Snippet ``i`` covers frames ``i .. i + L - 1`` (one starting at every frame); its ground-truth positions
+    are the translations of ``inv(P_i) @ P_{i+k}`` and its predicted ones those of ``snippet_poses[i, k]``;
+    :func:`compute_ate` aligns and scores each. For snippets chained from relative
+    poses this equals :func:`evaluate_pose`.
+
+    Args:
+        gt_poses: (N, 4, 4) absolute poses (``poses/NN.txt``).
+        snippet_poses: (N - L + 1, L, 4, 4) poses in each snippet's first frame
+            (:func:`plgin_train.eval.predict.predict_snippet_poses`).
+
+    Returns:
+        ``ate_mean``, ``ate_std`` (population std over snippets) and ``n_snippets``.
+    """
+    gt_poses = np.asarray(gt_poses, dtype=np.float64)
+    snippet_poses = np.asarray(snippet_poses, dtype=np.float64)
+    if snippet_poses.ndim != 4 or snippet_poses.shape[2:] != (4, 4):
+        raise ValueError(f"snippet_poses must be (S, L, 4, 4), got shape {snippet_poses.shape}")
+    count, length = snippet_poses.shape[:2]
+    if count != len(gt_poses) - length + 1:
+        raise ValueError(
+            f"{count} snippets of {length} frames for {len(gt_poses)} ground-truth frames: "
+            f"expected {len(gt_poses) - length + 1} (one starting at every frame)"
+        )
+    steps = relative_poses(gt_poses)
+    errors = []
+    for start in range(count):
+        gt = [np.eye(4)]
+        for step in steps[start : start + length - 1]:
+            gt.append(gt[-1] @ step)
+        errors.append(compute_ate(np.stack(gt)[:, :3, 3], snippet_poses[start, :, :3, 3]))
+    return {"ate_mean": float(np.mean(errors)), "ate_std": float(np.std(errors)), "n_snippets": int(count)}
+
+
 def run_pose_evaluation(args: argparse.Namespace) -> dict:
     """Load GT, obtain the relative poses, evaluate; returns the JSON payload."""
     gt_poses = load_gt_poses(args.data_path, args.sequence)
     if args.checkpoint is not None:
-        predict_relative_poses = checkpoint_predictor("predict_relative_poses")
-        pred = predict_relative_poses(
-            args.checkpoint, str(args.data_path), args.sequence, resolve_device(args.device)
-        )
+        # Snippets: a 5-frame network (Zhou et al.) predicts each snippet directly; pairwise networks are
+        # chained inside the predictor, which then scores exactly like evaluate_pose on relative poses.
+        predict_snippet_poses = checkpoint_predictor("predict_snippet_poses")
+        pred = predict_snippet_poses(args.checkpoint, str(args.data_path), args.sequence, resolve_device(args.device))
     else:
         if not args.pred_poses.is_file():
             raise FileNotFoundError(f"--pred_poses file not found: {args.pred_poses}")
         pred = np.load(args.pred_poses, allow_pickle=False)
+    metrics = evaluate_pose_snippets(gt_poses, pred) if np.ndim(pred) == 4 else evaluate_pose(gt_poses, pred)
     return {
-        "metrics": evaluate_pose(gt_poses, pred),
+        "metrics": metrics,
         "sequence": _sequence_name(args.sequence),
         "prediction": str(args.checkpoint if args.checkpoint is not None else args.pred_poses),
     }

@@ -30,7 +30,7 @@ Ego-motion on a KITTI odometry sequence (``<root>/sequences/NN/image_2/%06d.png`
       windows without a ``+1`` source, from the nearest window holding both frames, as
       ``inv(A_{t-c}) @ A_{t+1-c}`` with ``A_f`` the window's poses in its target ``c``'s coordinates. Chaining
       these relative poses is therefore *not* Zhou's protocol (it mixes windows); use
-      :func:`predict_snippet_poses` with a snippet ATE for that (``plgin_train.eval.reproduce.snippet_ate``).
+      :func:`predict_snippet_poses` with a snippet ATE for that (``plgin_train.eval.pose.evaluate_pose_snippets``).
 """
 
 from __future__ import annotations

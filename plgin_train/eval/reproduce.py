@@ -16,7 +16,7 @@ A *row* is a config name: the path under ``configs/`` without ``.yaml`` (``monod
    (:func:`plgin_train.eval.depth.evaluate_depth_maps`) on the config's ``eval.split`` (``eigen``) against the
    exported legacy ground truth ``gt_depths.npz`` (LiDAR x, monodepth2 rounding: the numbers published tables
    use; exported on first use by :mod:`plgin_train.eval.gt_export`). Pose rows (``kitti_odom``): ATE over
-   5-frame snippets on sequences 09 and 10 (:func:`snippet_ate`; Zhou et al.'s 5-frame network predicts each
+   5-frame snippets on sequences 09 and 10 (:func:`plgin_train.eval.pose.evaluate_pose_snippets`; Zhou et al.'s 5-frame network predicts each
    snippet directly, pairwise networks chain their 4 pair predictions).
 3. **Report** ``<out>/results.md`` (our numbers next to the paper's), ``<out>/results.json`` and
    ``<out>/figure1.png`` (Sq Rel against RMSE log, as the paper's Figure 1; needs matplotlib).
@@ -44,7 +44,7 @@ import yaml
 
 from plgin_train.config import Config, DataConfig, SyntheticConfig, load_config, load_yaml_chain
 from plgin_train.eval.depth import METRIC_NAMES
-from plgin_train.eval.pose import compute_ate, load_gt_poses, relative_poses
+from plgin_train.eval.pose import evaluate_pose_snippets, load_gt_poses
 from plgin_train.model import DepthPoseModel
 from plgin_train.registry import ConfigError
 
@@ -114,42 +114,6 @@ def row_kind(row: str, configs_dir: str | Path = CONFIGS_DIR) -> str:
 
 
 # ------------------------------------------------------------------------------------------ pose metric
-def snippet_ate(gt_poses: np.ndarray, snippet_poses: np.ndarray) -> dict[str, float]:
-    """ATE of predicted snippets, each against the ground truth of the same frames.
-
-    Snippet ``i`` covers frames ``i .. i + L - 1`` (one starting at every frame); its ground-truth positions
-    are the translations of ``inv(P_i) @ P_{i+k}`` and its predicted ones those of ``snippet_poses[i, k]``;
-    :func:`plgin_train.eval.pose.compute_ate` aligns and scores each. For snippets chained from relative
-    poses this equals :func:`plgin_train.eval.pose.evaluate_pose`.
-
-    Args:
-        gt_poses: (N, 4, 4) absolute poses (``poses/NN.txt``).
-        snippet_poses: (N - L + 1, L, 4, 4) poses in each snippet's first frame
-            (:func:`plgin_train.eval.predict.predict_snippet_poses`).
-
-    Returns:
-        ``ate_mean``, ``ate_std`` (population std over snippets) and ``n_snippets``.
-    """
-    gt_poses = np.asarray(gt_poses, dtype=np.float64)
-    snippet_poses = np.asarray(snippet_poses, dtype=np.float64)
-    if snippet_poses.ndim != 4 or snippet_poses.shape[2:] != (4, 4):
-        raise ValueError(f"snippet_poses must be (S, L, 4, 4), got shape {snippet_poses.shape}")
-    count, length = snippet_poses.shape[:2]
-    if count != len(gt_poses) - length + 1:
-        raise ValueError(
-            f"{count} snippets of {length} frames for {len(gt_poses)} ground-truth frames: "
-            f"expected {len(gt_poses) - length + 1} (one starting at every frame)"
-        )
-    steps = relative_poses(gt_poses)
-    errors = []
-    for start in range(count):
-        gt = [np.eye(4)]
-        for step in steps[start : start + length - 1]:
-            gt.append(gt[-1] @ step)
-        errors.append(compute_ate(np.stack(gt)[:, :3, 3], snippet_poses[start, :, :3, 3]))
-    return {"ate_mean": float(np.mean(errors)), "ate_std": float(np.std(errors)), "n_snippets": int(count)}
-
-
 # ------------------------------------------------------------------------------------------- a reproduction
 @dataclass
 class Reproduction:
@@ -312,7 +276,7 @@ def evaluate_pose_row(
     for sequence in pose_sequences(settings):
         snippets = model_snippet_poses(model, cfg, root, sequence, device, batch_size=settings.eval_batch_size,
                                        progress=settings.progress)
-        results[sequence] = snippet_ate(load_gt_poses(root, sequence), snippets)
+        results[sequence] = evaluate_pose_snippets(load_gt_poses(root, sequence), snippets)
     return results
 
 

@@ -53,14 +53,16 @@ All backends run the same iteration, so at the same ``n_iters`` they return the 
 Options, all off by default so that the paper's setting is reproduced exactly:
 
 * ``anneal``: eps-scaling. The iteration starts from zero dual potentials at ``eps_0 =`` the squared diameter
-  of the two clouds and decreases eps geometrically to ``eps`` over ``anneal_iters`` iterations (default all
-  but the last), then runs at ``eps``. The potentials are kept in cost units (GeomLoss' ``F = eps (f - log a)``)
-  across eps changes, and every annealed iteration updates ``f`` and ``g`` from the *same* previous potentials
-  and averages each with its old value (symmetric updates); the last iteration is one full alternating
-  update at ``eps``. With alternating updates an annealed iteration diverges (REFERENCE.md section 5).
-* ``tol``: stop early once the marginal error ``|P 1 - a|_1 (+ |P^T 1 - b|_1)`` of the current plan is below
-  ``tol`` for every batch item; it is measured for free from two successive log-sum-exps and checked at every
-  iteration at the target eps (with annealing: after the schedule). The iteration that detects it is finished.
+  of the two clouds and decreases eps geometrically to ``eps`` over the first ``anneal_iters`` iterations
+  (default ``n_iters - 1``). The potentials are kept in cost units (GeomLoss' ``F = eps (f - log a)``) across
+  eps changes, and every annealed iteration updates ``f`` and ``g`` from the *same* previous potentials and
+  averages each with its old value (symmetric updates): with alternating updates an annealed iteration
+  diverges (REFERENCE.md section 5). The remaining iterations (at least one) are Algorithm 1's alternating
+  updates at ``eps``, warm-started, which are safe there and converge twice as fast as averaged ones.
+* ``tol``: stop early once the marginal error ``|P 1 - a|_1`` of the current plan is below ``tol`` for every
+  batch item (the column marginals are exact after a ``g`` update). It is measured for free from two
+  successive log-sum-exps and checked at every alternating iteration (with annealing: after the schedule);
+  the iteration that detects it is finished. For ``tau`` it measures the change of ``u`` instead.
 * ``tau``: unbalanced transport: the marginal constraints are relaxed to ``tau KL(P 1 | a) + tau KL(P^T 1 | b)``
   (GeomLoss / Sejourne et al.: entropy ``eps KL(P | a b^T)``), so a point without a counterpart keeps most of
   its mass instead of being matched far away; every update is damped by ``tau / (tau + eps)``. ``tau -> inf``
@@ -597,7 +599,7 @@ def _iterate(
 
     steps = n_iters - 1 if anneal_iters is None else anneal_iters
     start = max(diameter2(), eps)
-    schedule = [start * (eps / start) ** (k / (steps - 1)) for k in range(steps)] if steps > 1 else [eps]
+    schedule = [start * (eps / start) ** (k / (steps - 1)) for k in range(steps - 1)] + [eps]
     # From zero potentials at the largest eps, both halves from the same (zero) potentials.
     phi = row(torch.zeros_like(log_b), schedule[0])
     psi = col(torch.zeros_like(log_a), schedule[0])
@@ -606,8 +608,6 @@ def _iterate(
         phi, psi = phi * (previous / e), psi * (previous / e)
         new_phi, new_psi = row(psi, e), col(phi, e)
         phi, psi = 0.5 * (phi + new_phi), 0.5 * (psi + new_psi)
-    if schedule[-1] != eps:
-        phi, psi = phi * (schedule[-1] / eps), psi * (schedule[-1] / eps)
     # At the target eps alternating updates are safe again and converge twice as fast as averaged ones.
     result = alternate(phi, psi, n_iters - steps)
     return result._replace(iterations=steps + result.iterations)
@@ -743,7 +743,7 @@ def sinkhorn_cost(
         backend: "unrolled", "envelope", "online" or "keops" (module docstring); None: ``grad``.
         anneal: eps-scaling with symmetric averaged updates.
         anneal_iters: iterations of the eps schedule (default ``n_iters - 1``); the rest run at ``eps``.
-        tol: stop once the marginal L1 error is below ``tol`` (checked at the target eps).
+        tol: stop once the marginal L1 error is below ``tol`` (checked in the alternating iterations).
         tau: unbalanced transport with KL-relaxed marginals of strength ``tau`` (m^2); None: balanced.
         x_mask: (B, m) bool, False drops the point.
         y_mask: (B, n) bool.

@@ -161,19 +161,20 @@ def test_cli_on_synthetic_odometry(synthetic_odom_root, tmp_path) -> None:
 
 def test_cli_checkpoint_hook(synthetic_odom_root, monkeypatch) -> None:
     """Without plgin_train.eval.predict the CLI says checkpoint evaluation is not available; with it, it calls
-    predict_relative_poses(checkpoint, data_path, sequence, device) and evaluates the result."""
+    predict_snippet_poses(checkpoint, data_path, sequence, device) and evaluates the snippets."""
     args = ["--data_path", str(synthetic_odom_root), "--sequence", "2", "--checkpoint", "run", "--device", "cpu"]
     monkeypatch.setitem(sys.modules, "plgin_train.eval.predict", None)
     with pytest.raises(SystemExit, match="checkpoint evaluation is not available yet"):
         main(args)
     calls = []
 
-    def predict_relative_poses(checkpoint, data_path, sequence, device):
+    def predict_snippet_poses(checkpoint, data_path, sequence, device):
         calls.append((checkpoint, data_path, sequence, device))
-        return relative_poses(load_gt_poses(data_path, sequence))
+        gt = load_gt_poses(data_path, sequence)
+        return np.stack([np.linalg.inv(gt[i]) @ gt[i : i + 5] for i in range(len(gt) - 4)])
 
     module = types.ModuleType("plgin_train.eval.predict")
-    module.predict_relative_poses = predict_relative_poses
+    module.predict_snippet_poses = predict_snippet_poses
     monkeypatch.setitem(sys.modules, "plgin_train.eval.predict", module)
     result = main(args)
     assert calls == [("run", str(synthetic_odom_root), "2", "cpu")]

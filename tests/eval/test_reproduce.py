@@ -14,7 +14,7 @@ from PIL import Image
 
 from plgin_train.config import DataConfig, load_config, load_yaml_chain
 from plgin_train.eval.gt_export import load_gt_depths
-from plgin_train.eval.pose import evaluate_pose, load_gt_poses, relative_poses
+from plgin_train.eval.pose import evaluate_pose, evaluate_pose_snippets, load_gt_poses, relative_poses
 from plgin_train.eval.predict import model_relative_poses
 from plgin_train.eval.reproduce import (
     CONFIGS_DIR,
@@ -26,7 +26,6 @@ from plgin_train.eval.reproduce import (
     main,
     plot_figure1,
     row_kind,
-    snippet_ate,
     train_row,
     write_report,
 )
@@ -123,18 +122,18 @@ def test_snippet_ate_of_ground_truth_is_zero_and_matches_evaluate_pose():
     evaluate_pose gives for those relative poses (same snippets, same alignment)."""
     gt = _trajectory(12, 0)
     exact = np.array([[np.linalg.inv(gt[i]) @ gt[i + k] for k in range(5)] for i in range(8)])
-    result = snippet_ate(gt, exact)
+    result = evaluate_pose_snippets(gt, exact)
     assert result["n_snippets"] == 8 and result["ate_mean"] == pytest.approx(0.0, abs=1e-12)
     upper = np.zeros((4, 4))
     upper[:3] = 1.0  # perturb R and t, keep the last row [0, 0, 0, 1]
     noisy = relative_poses(gt) + np.random.default_rng(1).normal(0, 0.05, (11, 4, 4)) * upper
-    ours = snippet_ate(gt, _chain(noisy))
+    ours = evaluate_pose_snippets(gt, _chain(noisy))
     reference = evaluate_pose(gt, noisy)
     assert ours["ate_mean"] == pytest.approx(reference["ate_mean"], rel=1e-12)
     assert ours["ate_std"] == pytest.approx(reference["ate_std"], rel=1e-12)
     assert ours["ate_mean"] > 1e-3
     with pytest.raises(ValueError, match="7 snippets of 5 frames for 12 ground-truth frames: expected 8"):
-        snippet_ate(gt, exact[:7])
+        evaluate_pose_snippets(gt, exact[:7])
 
 
 FAKE_RESULTS = [
