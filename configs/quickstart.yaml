@@ -11,6 +11,13 @@ data:
   gt_depth_source: camera_z
   gt_rounding: round
   synthetic: {kind: raw, height: 192, width: 640, drives: 3, frames: 60, seed: 0}
+model:
+  # From scratch, the pose decoder's 0.01 output scaling keeps early translations near 0.01 units, so the
+  # depth scale the network settles on in a short run is ~0.1-1 and monodepth2's range [0.1, 100] clips the
+  # near pixels at min_depth (measured: 10 % of test pixels at the floor after 460 steps, Abs Rel worse than
+  # a constant map). The same 1000:1 range shifted to [0.01, 10] removes the clipping; the evaluation is
+  # median-scaled, so the absolute range does not matter. Long runs on KITTI keep monodepth2's [0.1, 100].
+  depth: {min_depth: 0.01, max_depth: 10.0}
 train:
   batch_size: 4
   epochs: 20

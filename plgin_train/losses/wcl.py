@@ -10,6 +10,12 @@ with ``W~^2`` the Sinkhorn cost of ``plgin_train.losses.wasserstein``. The cloud
 pixel grid (supplementary "Sparse Sampling"): every ``n_c``-th row and ``n_r``-th column, starting at random
 offsets redrawn at every call, so that all pixels are covered over training; one grid per call and scale,
 shared by both depth maps and all sources. ``n_c = n_r = 1`` uses every pixel.
+
+Beyond the paper (all off by default, so that the paper's loss is reproduced exactly): the Sinkhorn backend
+(``backend``: the paper's "unrolled", or the envelope-gradient "envelope", "online" and "keops" that make dense
+clouds affordable), eps-scaling (``anneal``), early stopping (``tol``), unbalanced transport (``tau``) and
+``mask_outside``, which drops the points that project outside the other view (the paper's future work 2: those
+have no counterpart to be matched with). See ``plgin_train.losses.wasserstein``.
 """
 
 from __future__ import annotations
@@ -19,10 +25,10 @@ from typing import Sequence
 import torch
 from torch import Tensor
 
-from plgin_train.geometry.camera import backproject, transform_points
+from plgin_train.geometry.camera import backproject, project, transform_points
 from plgin_train.losses.build import LOSSES, Loss
 from plgin_train.losses.photometric import fetch
-from plgin_train.losses.wasserstein import GRAD_MODES, sinkhorn_cost
+from plgin_train.losses.wasserstein import check_options, keops_available, resolve_backend, sinkhorn_cost
 from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
 
 
@@ -67,6 +73,24 @@ def sample_grid(image: Tensor, n_c: int, n_r: int, m_c: int, m_r: int) -> Tensor
     return image[:, :, m_c::n_c, m_r::n_r].flatten(2)
 
 
+def inside_view(points: Tensor, K: Tensor, height: int, width: int) -> Tensor:
+    """Which points a camera sees: in front of it and projecting into its ``height`` x ``width`` image.
+
+    Args:
+        points: (B, 3, N) points in the camera's frame.
+        K: (B, 3, 3) or (B, 4, 4) intrinsics of that image size.
+        height: image height; pixel centres are at integer coordinates, so the image spans [-0.5, H - 0.5].
+        width: image width, likewise.
+
+    Returns:
+        (B, N) bool.
+    """
+    with torch.no_grad():
+        pixels, z = project(points.unsqueeze(2), K)
+        u, v = pixels[:, 0, 0], pixels[:, 1, 0]
+        return (z[:, 0, 0] > 0) & (u >= -0.5) & (u <= width - 0.5) & (v >= -0.5) & (v <= height - 0.5)
+
+
 def full_precision(tensor: Tensor) -> Tensor:
     """``tensor`` in float32 if it is a half-precision float, else unchanged.
 
@@ -109,7 +133,18 @@ class WassersteinConsistencyLoss(Loss):
         n_c: vertical grid interval in rows (paper: 16).
         n_r: horizontal grid interval in columns (paper: 4); 8 x 104 = 832 points at 128 x 416.
         scales: depth scales ``s`` to evaluate, each with ``("inv_K", s)``; default the finest.
-        grad: "unrolled" (the paper's back-propagation through the iterations) or "envelope".
+        grad: legacy name of the dense backends: "unrolled" (the paper's back-propagation through the
+            iterations) or "envelope"; ``backend`` wins when given.
+        backend: "unrolled", "envelope", "online" (streamed, O(n) memory) or "keops" (needs pykeops);
+            None: ``grad``.
+        anneal: eps-scaling from the clouds' squared diameter down to ``eps`` with symmetric updates.
+        anneal_iters: iterations of the eps schedule (default ``n_iters - 1``).
+        tol: stop the iteration once the marginal L1 error is below ``tol`` (None: always ``n_iters``).
+        tau: unbalanced transport with KL-relaxed marginals of strength ``tau`` in m^2 (None: balanced).
+        mask_outside: drop from both terms the points that project outside the other view or behind it
+            (needs ``("K", s)``).
+        tile: points per block of the online backend (None: its default).
+        fuse: online backend: fuse the blocks with ``torch.compile`` (None: where it works).
         frame_ids: frame ids of the batch; 0 is the target A, every other id a source B.
     """
 
@@ -125,15 +160,21 @@ class WassersteinConsistencyLoss(Loss):
         n_r: int = 4,
         scales: Sequence[int] = (0,),
         grad: str = "unrolled",
+        backend: str | None = None,
+        anneal: bool = False,
+        anneal_iters: int | None = None,
+        tol: float | None = None,
+        tau: float | None = None,
+        mask_outside: bool = False,
+        tile: int | None = None,
+        fuse: bool | None = None,
         frame_ids: Sequence[int] = (0, -1, 1),
     ) -> None:
         super().__init__()
-        if grad not in GRAD_MODES:
-            raise ValueError(f"wcl: grad must be one of {', '.join(GRAD_MODES)}, got '{grad}'")
-        if not eps > 0:
-            raise ValueError(f"wcl: eps must be positive, got {eps}")
-        if n_iters < 1:
-            raise ValueError(f"wcl: n_iters must be at least 1, got {n_iters}")
+        self.backend = resolve_backend(grad, backend, "wcl")
+        check_options(eps, n_iters, anneal, anneal_iters, tol, tau, tile, "wcl")
+        if self.backend == "keops" and not keops_available():
+            raise ImportError("wcl: backend 'keops' needs pykeops (pip install pykeops); 'online' needs nothing")
         check_grid(n_c, n_r, "wcl")
         self.scales = tuple(scales)
         if not self.scales or any(s < 0 for s in self.scales):
@@ -144,25 +185,31 @@ class WassersteinConsistencyLoss(Loss):
         self.n_iters = n_iters
         self.n_c = n_c
         self.n_r = n_r
-        self.grad = grad
+        #: The gradient in use: "unrolled" (the paper's) or "envelope" (every other backend).
+        self.grad = "unrolled" if self.backend == "unrolled" else "envelope"
+        self.mask_outside = mask_outside
+        self.options = {"anneal": anneal, "anneal_iters": anneal_iters, "tol": tol, "tau": tau}
+        if self.backend == "online":
+            self.options |= {"tile": tile, "fuse": fuse}
 
     def forward(self, batch: dict, outputs: dict) -> dict[str, Tensor]:
-        """Returns ``{"wcl": weighted loss}``; reads ``("depth", f, s)``, ``("T", 0, f)``, ``("T", f, 0)``
-        and ``("inv_K", s)``."""
+        """Returns ``{"wcl": weighted loss}``; reads ``("depth", f, s)``, ``("T", 0, f)``, ``("T", f, 0)``,
+        ``("inv_K", s)`` and, with ``mask_outside``, ``("K", s)``."""
         per_scale = []
         for s in self.scales:
             inv_K = full_precision(fetch(batch, ("inv_K", s), "batch", "wcl"))
+            K = full_precision(fetch(batch, ("K", s), "batch", "wcl")) if self.mask_outside else None
             with torch.autocast(device_type=inv_K.device.type, enabled=False):
-                per_scale.append(self._scale_loss(outputs, inv_K, s))
+                per_scale.append(self._scale_loss(outputs, inv_K, K, s))
         return {"wcl": self.weight * torch.stack(per_scale).mean()}
 
-    def _scale_loss(self, outputs: dict, inv_K: Tensor, s: int) -> Tensor:
+    def _scale_loss(self, outputs: dict, inv_K: Tensor, K: Tensor | None, s: int) -> Tensor:
         """Scalar ``sum_f mean_b L_wass`` at scale ``s``."""
         depth_a = full_precision(fetch(outputs, ("depth", 0, s), "outputs", "wcl"))
         height, width = depth_a.shape[-2:]
         m_c, m_r = draw_grid_offsets(self.n_c, self.n_r, height, width)
         q_aa = sample_grid(backproject(depth_a, inv_K), self.n_c, self.n_r, m_c, m_r)
-        firsts, seconds = [], []
+        firsts, seconds, first_masks, second_masks = [], [], [], []
         for f in self.sources:
             depth_b = full_precision(fetch(outputs, ("depth", f, s), "outputs", "wcl"))
             q_bb = sample_grid(backproject(depth_b, inv_K), self.n_c, self.n_r, m_c, m_r)
@@ -170,12 +217,23 @@ class WassersteinConsistencyLoss(Loss):
             q_ba = transform_points(full_precision(fetch(outputs, ("T", 0, f), "outputs", "wcl")), q_aa)
             firsts += [q_aa, q_bb]
             seconds += [q_ab, q_ba]
+            if K is not None:
+                # A's points that B sees (Q_B^A inside B) and B's points that A sees (Q_A^B inside A).
+                seen_by_b = inside_view(q_ba, K, height, width)
+                seen_by_a = inside_view(q_ab, K, height, width)
+                first_masks += [seen_by_b, seen_by_a]
+                second_masks += [seen_by_a, seen_by_b]
+        masks = {}
+        if K is not None:
+            masks = {"x_mask": torch.cat(first_masks), "y_mask": torch.cat(second_masks)}
         # All pairs of one scale have the same size, so one batched Sinkhorn call solves them together.
         cost = sinkhorn_cost(
             torch.cat(firsts).transpose(1, 2),
             torch.cat(seconds).transpose(1, 2),
             eps=self.eps,
             n_iters=self.n_iters,
-            grad=self.grad,
+            backend=self.backend,
+            **self.options,
+            **masks,
         )
         return cost.sum() / depth_a.shape[0]

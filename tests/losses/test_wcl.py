@@ -18,6 +18,16 @@ from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
 ROT_Z_90 = torch.tensor([[0.0, -1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
 
 
+@pytest.fixture(autouse=True)
+def one_thread():
+    """One intra-op thread: on a small machine shared with other jobs, two OpenMP threads waiting for each other
+    make the Sinkhorn reductions 10-30x slower; the results do not depend on the thread count."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 def intrinsics(batch: int, height: int, width: int, focal: float = 10.0) -> torch.Tensor:
     """(B, 4, 4) intrinsics with a centred principal point ((W - 1) / 2, (H - 1) / 2)."""
     K = torch.eye(4)
@@ -63,8 +73,8 @@ def test_loss_feeds_832_points_to_sinkhorn(monkeypatch: pytest.MonkeyPatch) -> N
     """The loss hands Sinkhorn (2 terms x 2 sources x B, 832, 3) clouds at the paper's resolution and grid."""
     shapes = []
 
-    def recording_sinkhorn(x, y, eps, n_iters, grad):
-        shapes.append((tuple(x.shape), tuple(y.shape), eps, n_iters, grad))
+    def recording_sinkhorn(x, y, eps, n_iters, **options):
+        shapes.append((tuple(x.shape), tuple(y.shape), eps, n_iters, options))
         return x.new_zeros(x.shape[0])
 
     monkeypatch.setattr(wcl_module, "sinkhorn_cost", recording_sinkhorn)
@@ -73,7 +83,15 @@ def test_loss_feeds_832_points_to_sinkhorn(monkeypatch: pytest.MonkeyPatch) -> N
         {0: depth, -1: depth, 1: depth}, {(0, f): identity(2) for f in (-1, 1)} | {(f, 0): identity(2) for f in (-1, 1)}
     )
     WassersteinConsistencyLoss()(batch, outputs)
-    assert shapes == [((8, 832, 3), (8, 832, 3), 1e-3, 100, "unrolled")]
+    paper = {"backend": "unrolled", "anneal": False, "anneal_iters": None, "tol": None, "tau": None}
+    assert shapes == [((8, 832, 3), (8, 832, 3), 1e-3, 100, paper)]
+    shapes.clear()
+    loss = WassersteinConsistencyLoss(backend="online", anneal=True, anneal_iters=50, tol=1e-3, tau=0.1, tile=512)
+    loss(batch, outputs)
+    options = {"backend": "online", "anneal": True, "anneal_iters": 50, "tol": 1e-3, "tau": 0.1, "tile": 512,
+               "fuse": None}
+    assert shapes == [((8, 832, 3), (8, 832, 3), 1e-3, 100, options)]
+    assert loss.grad == "envelope" and WassersteinConsistencyLoss(grad="envelope").backend == "envelope"
 
 
 def test_offsets_cover_every_pixel_and_follow_the_global_seed() -> None:
@@ -214,9 +232,74 @@ def test_value_matches_direct_sinkhorn_calls() -> None:
     assert loss.item() == pytest.approx(2.0 * expected.item(), rel=1e-5)
 
 
-def test_bad_configuration_and_missing_keys_are_reported() -> None:
+def moved_inputs(batch_size: int = 2):
+    """float64 depths of two sources and a non-trivial motion (5 x 7 images, every pixel sampled below)."""
+    depths = {f: random_depth(batch_size, 5, 7, seed=20 + f).double().requires_grad_(True) for f in (0, -1, 1)}
+    poses = {}
+    for f in (-1, 1):
+        T = identity(batch_size).double()
+        T[:, :3, 3] = torch.tensor([0.05 * f, 0.0, 0.2 * f], dtype=torch.float64)
+        poses[(0, f)] = T
+        poses[(f, 0)] = torch.linalg.inv(T)
+    batch, outputs = make_inputs(depths, poses)
+    return ({k: v.double() for k, v in batch.items()}, outputs), depths
+
+
+@pytest.mark.parametrize("backend", ["envelope", "online"])
+def test_backends_give_the_unrolled_loss(backend: str) -> None:
+    """Every backend runs the same Sinkhorn iteration: the loss value equals the unrolled one (float64, 1e-10);
+    the depth gradients are those of the envelope backend whichever envelope engine computes them."""
+    (batch, outputs), depths = moved_inputs()
+    torch.manual_seed(0)
+    expected = WassersteinConsistencyLoss(weight=1.0, n_c=1, n_r=1)(batch, outputs)["wcl"]
+    torch.manual_seed(0)
+    value = WassersteinConsistencyLoss(weight=1.0, n_c=1, n_r=1, backend=backend)(batch, outputs)["wcl"]
+    assert value.item() == pytest.approx(expected.item(), rel=1e-10)
+    gradient = torch.autograd.grad(value, depths[0])[0]
+    reference = WassersteinConsistencyLoss(weight=1.0, n_c=1, n_r=1, backend="envelope")(batch, outputs)["wcl"]
+    torch.testing.assert_close(gradient, torch.autograd.grad(reference, depths[0])[0], rtol=1e-9, atol=1e-14)
+
+
+def test_points_outside_the_other_view_are_masked() -> None:
+    """Both cameras look at the plane Z = 5 m (8 x 8 images, focal 10, principal point 3.5); B is A moved 1 m
+    along +x, so ("T", 0, 1) = translation by -1 m and a point at column u of A is at column u - 2 of B. A's
+    columns 0-1 are outside B and B's columns 6-7 are outside A (their points in A's frame are at columns 8-9).
+    Unmasked, each term transports a 6-column overlap plus two unmatched columns 8 x 0.5 m apart: the loss is
+    large. Masked, both terms compare the same 6 x 8 points exactly (0.5 m apart, so the plan is the identity up to
+    exp(-250)): the loss vanishes."""
+    depth = torch.full((1, 1, 8, 8), 5.0)
+    a_to_b = identity(1)
+    a_to_b[:, 0, 3] = -1.0
+    batch, outputs = make_inputs({0: depth, 1: depth.clone()}, {(0, 1): a_to_b, (1, 0): torch.linalg.inv(a_to_b)})
+    unmasked = WassersteinConsistencyLoss(weight=1.0, n_c=1, n_r=1, frame_ids=(0, 1))(batch, outputs)["wcl"]
+    masked = WassersteinConsistencyLoss(weight=1.0, n_c=1, n_r=1, frame_ids=(0, 1), mask_outside=True)
+    assert unmasked.item() > 0.1
+    assert masked(batch, outputs)["wcl"].item() < 1e-6
+    seen = wcl_module.inside_view(backproject(depth, batch[("inv_K", 0)]).flatten(2) + torch.tensor([[-1.0], [0], [0]]),
+                                  batch[("K", 0)], 8, 8)
+    assert seen.reshape(8, 8).sum(0).tolist() == [0, 0, 8, 8, 8, 8, 8, 8]
+
+
+def test_inside_view_rejects_points_behind_the_camera() -> None:
+    """A point on the optical axis is seen in front of the camera and not behind it; one projecting half a pixel
+    beyond the last pixel centre (column W - 0.5) is still inside, a bit further is not."""
+    K = intrinsics(1, 8, 8)
+    points = torch.tensor([[[0.0, 0.0, 0.4, 0.41], [0.0, 0.0, 0.0, 0.0], [1.0, -1.0, 1.0, 1.0]]])
+    assert wcl_module.inside_view(points, K, 8, 8).tolist() == [[True, False, True, False]]
+
+
+def test_bad_configuration_and_missing_keys_are_reported(monkeypatch: pytest.MonkeyPatch) -> None:
     with pytest.raises(ValueError, match="wcl: grad must be one of unrolled, envelope"):
         WassersteinConsistencyLoss(grad="implicit")
+    with pytest.raises(ValueError, match="wcl: backend must be one of unrolled, envelope, online, keops"):
+        WassersteinConsistencyLoss(backend="sparse")
+    with pytest.raises(ValueError, match="wcl: tau must be positive"):
+        WassersteinConsistencyLoss(tau=0.0)
+    with pytest.raises(ValueError, match="wcl: anneal_iters needs anneal=True"):
+        WassersteinConsistencyLoss(anneal_iters=5)
+    monkeypatch.setattr(wcl_module, "keops_available", lambda: False)
+    with pytest.raises(ImportError, match="wcl: backend 'keops' needs pykeops \\(pip install pykeops\\)"):
+        WassersteinConsistencyLoss(backend="keops")
     with pytest.raises(ValueError, match="wcl: frame_ids must contain the target frame 0"):
         WassersteinConsistencyLoss(frame_ids=(-1, 1))
     with pytest.raises(ValueError, match="wcl: grid intervals n_c and n_r must be >= 1"):
@@ -227,6 +310,10 @@ def test_bad_configuration_and_missing_keys_are_reported() -> None:
     batch, outputs = make_inputs({0: depth, 1: depth}, {(0, 1): identity(1)})
     with pytest.raises(KeyError, match=r"wcl: outputs has no key \('T', 1, 0\)"):
         WassersteinConsistencyLoss(frame_ids=(0, 1))(batch, outputs)
+    outputs[("T", 1, 0)] = identity(1)
+    del batch[("K", 0)]
+    with pytest.raises(KeyError, match=r"wcl: batch has no key \('K', 0\)"):
+        WassersteinConsistencyLoss(frame_ids=(0, 1), mask_outside=True)(batch, outputs)
 
 
 def test_half_precision_inputs_are_computed_in_float32() -> None:

@@ -1,0 +1,9 @@
+# monodepth2 + WCL at 416x128 with a converged Sinkhorn engine (issue 7; not a row of the paper). The paper's
+# lambda_w 0.5, grid (16, 4), eps 1e-3 and 100 iterations, but eps-scaling with symmetric updates (~1 % from the
+# exact OT cost at 100 iterations, where the paper's fixed eps is 13-19 % below it) and the envelope gradient of
+# the final plan, computed by the streamed "online" backend (no (B, n, n) tensor, fused with torch.compile).
+base: monodepth2_416x128.yaml
+add_losses:
+  - {name: wcl, weight: 0.5, n_c: 16, n_r: 4, eps: 1.0e-3, n_iters: 100, backend: online, anneal: true, scales: [0]}
+output:
+  dir: runs/monodepth2_416x128_wcl_converged
