@@ -323,6 +323,12 @@ def _from_dict(cls: type, data: dict, where: str) -> Any:
         annotation = hints[f.name]
         if dataclasses.is_dataclass(annotation):
             kwargs[f.name] = _from_dict(annotation, data[f.name] or {}, path)
+        elif annotation is dict and isinstance(data[f.name], dict) and f.default_factory is not dataclasses.MISSING:
+            # A registry entry ({name: ..., params}) naming the default class merges into the default entry
+            # (model.depth.num_layers=50 keeps name: resnet_depth); another name starts from that class's defaults.
+            default = f.default_factory()
+            same = data[f.name].get("name", default.get("name")) == default.get("name")
+            kwargs[f.name] = _deep_merge(default, data[f.name]) if same else data[f.name]
         else:
             kwargs[f.name] = coerce(data[f.name], annotation, path)
     return cls(**kwargs)

@@ -1,10 +1,15 @@
 """Training throughput: images/s and seconds per optimiser step, and the data loader alone.
 
-    python scripts/bench_train.py [--configs monodepth2_416x128 monodepth2_416x128_wcl] [--steps 10]
-                                  [--batch_size 4] [--device cpu] [--amp none] [--data data/bench_synthetic]
+    python scripts/bench_train.py [--configs monodepth2_416x128 monodepth2_416x128_wcl
+                                   monodepth2_416x128_wcl_converged] [--wcl_backends envelope online]
+                                  [--steps 10] [--batch_size 4] [--device cpu] [--amp none] [--threads N]
+                                  [--data data/bench_synthetic]
 
 Each config runs on synthetic KITTI-format data (generated on first use at the config's resolution
-x 1.5), after ``--warmup`` untimed steps. Prints one markdown table.
+x 1.5), after ``--warmup`` untimed steps. A config with a WCL entry of the paper's (unrolled) backend gets one
+more row per ``--wcl_backends`` entry, with that entry's ``backend`` overridden (``losses.<i>.backend=...``).
+"WCL overhead" is a row's extra time per step over the first config's (the baseline without WCL).
+Prints one markdown table.
 """
 
 from __future__ import annotations
@@ -25,7 +30,16 @@ from plgin_train.data.build import build_dataset, ensure_synthetic  # noqa: E402
 from plgin_train.trainer import Trainer, to_device  # noqa: E402
 
 
-def bench_config(name: str, args: argparse.Namespace) -> dict:
+def wcl_index(name: str) -> int | None:
+    """Index of the config's WCL loss entry if it uses the paper's unrolled backend, else None."""
+    cfg = load_config(REPO / "configs" / f"{name}.yaml")
+    for index, entry in enumerate(cfg.losses):
+        if entry["name"] == "wcl" and entry.get("backend") in (None, "unrolled") and entry.get("grad") != "envelope":
+            return index
+    return None
+
+
+def bench_config(name: str, args: argparse.Namespace, extra: list[str]) -> dict:
     overrides = [
         f"data.path={args.data}",
         f"data.split={Path(args.data) / 'splits'}",
@@ -41,6 +55,7 @@ def bench_config(name: str, args: argparse.Namespace) -> dict:
         "output.tensorboard=false",
         "output.dir=/tmp/plgin_bench_run",
         *args.overrides,
+        *extra,
     ]
     cfg = load_config(REPO / "configs" / f"{name}.yaml", overrides)
     trainer = Trainer(cfg, progress=False)
@@ -77,7 +92,11 @@ def bench_loader(args: argparse.Namespace, workers: int, height: int, width: int
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--configs", nargs="+", default=["monodepth2_416x128", "monodepth2_416x128_wcl"])
+    parser.add_argument("--configs", nargs="+",
+                        default=["monodepth2_416x128", "monodepth2_416x128_wcl", "monodepth2_416x128_wcl_converged"])
+    parser.add_argument("--wcl_backends", nargs="*", default=["envelope", "online"],
+                        help="extra rows for the unrolled WCL configs with losses.<i>.backend overridden")
+    parser.add_argument("--threads", type=int, default=None, help="intra-op threads (default: torch's)")
     parser.add_argument("--steps", type=int, default=10)
     parser.add_argument("--warmup", type=int, default=2)
     parser.add_argument("--batch_size", type=int, default=4)
@@ -87,16 +106,28 @@ def main() -> None:
     parser.add_argument("--loader_batches", type=int, default=20)
     parser.add_argument("--overrides", nargs="*", default=[], help="extra dotted overrides for every config")
     args = parser.parse_args()
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
 
     base = load_config(None, [f"data.path={args.data}", "data.synthetic.kind=raw", "data.synthetic.height=192",
                               "data.synthetic.width=624", "data.synthetic.frames=40"])
     ensure_synthetic(base.data)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, device {args.device}, batch {args.batch_size}\n")
-    print("| config | resolution | s / step | images / s |")
-    print("|---|---|---|---|")
+    print("| config | resolution | s / step | images / s | WCL overhead |")
+    print("|---|---|---|---|---|")
+    rows = []
     for name in args.configs:
-        row = bench_config(name, args)
-        print(f"| {row['config']} | {row['res']} | {row['s_per_step']:.3f} | {row['img_per_s']:.2f} |", flush=True)
+        rows.append((name, []))
+        index = wcl_index(name)
+        if index is not None:
+            rows += [(f"{name} (backend={b})", [f"losses.{index}.backend={b}"]) for b in args.wcl_backends]
+    baseline = None
+    for label, extra in rows:
+        row = bench_config(label.split(" ")[0], args, extra)
+        baseline = row["s_per_step"] if baseline is None else baseline
+        overhead = "-" if row["s_per_step"] is baseline else f"{100 * (row['s_per_step'] / baseline - 1):+.0f} %"
+        print(f"| {label} | {row['res']} | {row['s_per_step']:.3f} | {row['img_per_s']:.2f} | {overhead} |",
+              flush=True)
     print("\n| data loader (416x128, train augmentation) | images / s |")
     print("|---|---|")
     for workers in (0, 1, 2):

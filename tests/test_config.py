@@ -120,3 +120,12 @@ def test_resolved_config_round_trips(tmp_path):
     assert again == cfg
     assert config_from_dict(config_to_dict(cfg)) == cfg
     assert "lr: 0.0003" in dump_config(cfg)
+
+
+def test_network_entry_overrides_merge_into_the_default_entry_unless_renamed():
+    """``model.depth.num_layers=50`` keeps the default ``name``/other keys; a new ``name`` starts afresh (its
+    class's defaults), so resnet-only keys do not leak into a dispnet entry."""
+    cfg = load_config(None, ["model.depth.num_layers=50"])
+    assert cfg.model.depth == {"name": "resnet_depth", "num_layers": 50}
+    cfg = load_config(None, ["model.depth={name: dispnet, batch_norm: true}"])
+    assert cfg.model.depth == {"name": "dispnet", "batch_norm": True}

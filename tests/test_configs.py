@@ -108,6 +108,10 @@ def test_wcl_weights_and_grids_follow_the_paper(path: Path):
         assert "wcl" not in name
         return
     (loss,) = found
+    if name.endswith("_converged"):
+        # the converged variant (annealed, envelope-gradient engine) differs from the paper on purpose
+        assert loss.grad == "envelope" and loss.weight == 0.5
+        return
     assert (loss.eps, loss.n_iters, loss.grad, tuple(loss.scales)) == (1e-3, 100, "unrolled", (0,))
     if name.startswith("ablation/"):
         lam = re.fullmatch(r"ablation/wcl_lambda([0-9.]+)", name)

@@ -231,10 +231,13 @@ class _DenseLogSumExp(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx: FunctionCtx, potential: Tensor, cost: Tensor, inv_eps: float, dim: int) -> Tensor:
-        # In place on the argument: one (B, m, n) allocation per half-iteration (torch.logsumexp makes its own
-        # shifted copy), which also keeps the CPU heap from fragmenting.
-        argument = torch.sub(potential.unsqueeze(3 - dim), cost, alpha=inv_eps)
+    def forward(
+        ctx: FunctionCtx, potential: Tensor, cost: Tensor, inv_eps: float, dim: int, workspace: Tensor
+    ) -> Tensor:
+        # In place in a (B, m, n) workspace reused by every half-iteration: a fresh (B, m, n) allocation per
+        # half-iteration fragments the CPU heap (glibc), which grew the resident set by ~1.5 GB over 100
+        # iterations at B = 4, 832 points; torch.logsumexp would also make its own shifted copy.
+        argument = torch.sub(potential.unsqueeze(3 - dim), cost, alpha=inv_eps, out=workspace)
         shift = argument.amax(dim=dim, keepdim=True)
         floor = exp_floor(cost.dtype)
         lse = argument.sub_(shift).clamp_(min=floor).exp_().sum(dim=dim).log_() + shift.squeeze(dim)
@@ -245,14 +248,14 @@ class _DenseLogSumExp(torch.autograd.Function):
 
     @staticmethod
     @once_differentiable
-    def backward(ctx: FunctionCtx, grad_lse: Tensor) -> tuple[Tensor | None, Tensor | None, None, None]:
+    def backward(ctx: FunctionCtx, grad_lse: Tensor) -> tuple[Tensor | None, Tensor | None, None, None, None]:
         potential, cost, lse = ctx.saved_tensors
         dim, inv_eps = ctx.dim, ctx.inv_eps
         weighted = torch.sub(potential.unsqueeze(3 - dim), cost, alpha=inv_eps).sub_(lse.unsqueeze(dim))
         weighted.clamp_(min=exp_floor(cost.dtype)).exp_().mul_(grad_lse.unsqueeze(dim))
         grad_potential = weighted.sum(dim=3 - dim) if ctx.needs_input_grad[0] else None
         grad_cost = weighted.mul_(-inv_eps) if ctx.needs_input_grad[1] else None
-        return grad_potential, grad_cost, None, None
+        return grad_potential, grad_cost, None, None, None
 
 
 class _DenseReductions:
@@ -260,14 +263,15 @@ class _DenseReductions:
 
     def __init__(self, x: Tensor, y: Tensor) -> None:
         self.cost = squared_distances(x, y)
+        self.workspace = torch.empty_like(self.cost, requires_grad=False)
 
     def row_lse(self, h: Tensor, inv_eps: float) -> Tensor:
         """(B, m) ``logsumexp_j(h_j - C_ij inv_eps)`` for ``h`` (B, n)."""
-        return _DenseLogSumExp.apply(h, self.cost, inv_eps, 2)
+        return _DenseLogSumExp.apply(h, self.cost, inv_eps, 2, self.workspace)
 
     def col_lse(self, h: Tensor, inv_eps: float) -> Tensor:
         """(B, n) ``logsumexp_i(h_i - C_ij inv_eps)`` for ``h`` (B, m)."""
-        return _DenseLogSumExp.apply(h, self.cost, inv_eps, 1)
+        return _DenseLogSumExp.apply(h, self.cost, inv_eps, 1, self.workspace)
 
     def plan(self, f: Tensor, g: Tensor, inv_eps: float) -> Tensor:
         """(B, m, n) ``exp(f_i + g_j - C_ij inv_eps)``, differentiable."""

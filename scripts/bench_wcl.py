@@ -1,0 +1,418 @@
+"""Sinkhorn engines for WCL: forward + backward time, peak memory and accuracy on realistic clouds.
+
+    python scripts/bench_wcl.py [--sizes 832 3328 13312 53248] [--batches 4 12] [--device cpu] [--threads 1]
+        [--backends unrolled envelope online online-anneal keops pot geomloss] [--iters 100]
+        [--time_limit 120] [--memory_limit_gb 16] [--reference_iters 2000] [--reference_limit 240]
+
+Clouds (REFERENCE.md section 5): the synthetic street of ``plgin_train.data.synthetic`` (road, building
+facades, parked cars, poles; sky and anything farther capped at 80 m) rendered as a 128 x 416 depth image from
+frame 5 + 3 b of drive 0 for batch item b, back-projected on a regular grid with random offsets: every 16th
+row and 4th column (832 points, the paper's grid), (8, 2) for 3,328, (4, 1) for 13,312, every pixel for 53,248.
+The second cloud is the first with 3 % Gaussian depth noise along the rays, turned by 0.5 degrees about a
+random axis and moved by 30 cm in a random direction. Both are float32 for the engines.
+
+Rows, all at eps = 1e-3 and ``--iters`` iterations unless stated, value = ``<P, C>``, gradients of its sum:
+
+* ``unrolled``, ``envelope``, ``online``, ``keops``: the backends of ``plgin_train.losses.wasserstein``;
+  ``online-anneal``: the online backend with eps-scaling (the ``wcl_converged`` config's engine);
+  ``online (memory only)``: where a full online cell would exceed the time limit, one iteration, to show
+  that its memory does not depend on the size (nor, see the tests, on the iterations); its time is not a result.
+* ``pot``: POT's ``sinkhorn2(method="sinkhorn_log", stopThr=0)`` on each item (POT does not batch), gradient by
+  autograd through its iterations, with our difference-form cost matrix (``ot.dist`` is the expanded form).
+* ``geomloss``: ``SamplesLoss("sinkhorn", p=2, blur=sqrt(eps / 2), debias=False)`` with ``scaling`` chosen for
+  ~``--iters`` annealed iterations (GeomLoss always anneals; batches use its dense "tensorized" path); its value
+  is recomputed as ``<P, C>`` from its potentials (GeomLoss returns the regularised dual value of ``C / 2``).
+* ``floor``: 200 half-iterations' worth of ``torch.logsumexp`` over a (B, n, n) float32 tensor (timed on 3 calls
+  and scaled): "benign" values (standard normal) and "-C/eps" values (the pair's real argument, on which CPU
+  ``exp`` underflows and is ~10x slower).
+
+Columns: time of one forward + backward; peak memory as the increase of the process' peak resident set (VmHWM,
+reset to the current resident set through ``/proc/self/clear_refs``) over its resident set after loading the
+inputs and a warm-up run on a tiny cloud (compilation), each cell in a fresh subprocess (on CUDA:
+``torch.cuda.max_memory_allocated`` over ``memory_allocated``);
+value error relative to a float64 converged reference (eps-scaling, then alternating iterations until the
+marginal L1 error is below 1e-4 or ``--reference_iters``; computed on as many leading items as fit
+``--reference_limit`` seconds); cosine between the gradient (x and y, those items) and the reference's envelope
+gradient. ``vs EMD`` is ``<P, C>`` over POT's exact OT cost (``ot.emd2``, sizes <= 3,328).
+
+A cell whose estimate (from the last measured cell of the same method, else a model) exceeds ``--time_limit``
+seconds or the memory limit (``--memory_limit_gb``, at most 70 % of the memory available at start) is skipped and
+says so; a cell still running after 1.5 x the time limit is killed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import multiprocessing
+import os
+import queue
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from plgin_train.data import synthetic  # noqa: E402
+from plgin_train.losses.wasserstein import (  # noqa: E402
+    keops_available,
+    sinkhorn_cost,
+    sinkhorn_potentials,
+    squared_distances,
+    streamed_moments,
+)
+
+EPS = 1e-3
+#: Points per cloud -> (n_c, n_r) grid on the 128 x 416 image.
+GRIDS = {832: (16, 4), 3328: (8, 2), 13312: (4, 1), 53248: (1, 1)}
+METHODS = ("unrolled", "envelope", "online", "online-anneal", "keops", "pot", "geomloss")
+#: Model used before a method has been measured: seconds per element of the (B, n, n) cost and per
+#: iteration (forward and backward), and bytes per element at the peak, measured on this 2-core CPU.
+TIME_MODEL = {"unrolled": 1e-8, "envelope": 4e-9, "online": 1.5e-9, "online-anneal": 1.5e-9, "keops": 4e-8,
+              "pot": 3e-8, "geomloss": 8e-9, "online-memory": 1.5e-9}
+MEMORY_MODEL = {"unrolled": 20, "envelope": 20, "online": 0, "online-anneal": 0, "keops": 0, "pot": 0,
+                "geomloss": 24, "online-memory": 0}
+
+
+# ------------------------------------------------------------------------------------------------ clouds
+
+
+def street_clouds(batch: int, points: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """float64 (batch, points, 3) clouds as described in the module docstring."""
+    n_c, n_r = GRIDS[points]
+    calib = synthetic.make_calibration(128, 416)
+    poses = synthetic.drive_trajectory(seed, 0, 5 + 3 * batch)
+    scene = synthetic.build_scene(seed, 0, poses[:, 0, 3].min() - 40.0, poses[:, 0, 3].max() + 150.0)
+    rng = np.random.default_rng(seed)
+    inv_K = np.linalg.inv(calib.K)
+    xs, ys = [], []
+    for b in range(batch):
+        world_T_cam = poses[5 + 3 * b] @ np.linalg.inv(calib.rect_T_velo(2))
+        _, depth = synthetic.render_view(scene, world_T_cam, calib.K, 128, 416, supersample=1)
+        depth = np.where(depth > 0, np.minimum(depth, 80.0), 80.0)
+        m_c, m_r = rng.integers(n_c), rng.integers(n_r)
+        v, u = np.meshgrid(np.arange(m_c, 128, n_c), np.arange(m_r, 416, n_r), indexing="ij")
+        d = depth[v, u].reshape(-1, 1)
+        rays = (inv_K @ np.stack([u.ravel(), v.ravel(), np.ones(u.size)])).T
+        noisy = rays * d * (1.0 + 0.03 * rng.standard_normal(d.shape))
+        axis = rng.standard_normal(3)
+        axis /= np.linalg.norm(axis)
+        rotation = synthetic.rotation_from_rotvec(tuple(axis * math.radians(0.5)))
+        shift = rng.standard_normal(3)
+        xs.append(rays * d)
+        ys.append(noisy @ rotation.T + 0.3 * shift / np.linalg.norm(shift))
+    return torch.from_numpy(np.stack(xs)), torch.from_numpy(np.stack(ys))
+
+
+# --------------------------------------------------------------------------------------------- methods
+
+
+def run_sinkhorn(x: torch.Tensor, y: torch.Tensor, method: str, iters: int) -> tuple[torch.Tensor, int]:
+    options = {"online-anneal": {"backend": "online", "anneal": True},
+               "online-memory": {"backend": "online"}}.get(method, {"backend": method})
+    n_iters = 1 if method == "online-memory" else iters
+    value = sinkhorn_cost(x, y, EPS, n_iters, **options)
+    value.sum().backward()
+    return value.detach(), n_iters
+
+
+def run_pot(x: torch.Tensor, y: torch.Tensor, iters: int) -> tuple[torch.Tensor, int]:
+    import ot
+
+    values = []
+    for b in range(x.shape[0]):
+        weights = torch.full((x.shape[1],), 1.0 / x.shape[1], dtype=x.dtype, device=x.device)
+        cost = squared_distances(x[b : b + 1], y[b : b + 1])[0]
+        value = ot.sinkhorn2(weights, weights, cost, EPS, method="sinkhorn_log", numItermax=iters, stopThr=0.0)
+        value.backward()  # item by item, so that only one item's unrolled graph is alive
+        values.append(value.detach())
+    return torch.stack(values), iters
+
+
+def geomloss_scaling(x: torch.Tensor, y: torch.Tensor, iters: int) -> tuple[float, float, int]:
+    """GeomLoss' blur, the scaling that gives ~``iters`` annealed iterations, and that iteration count."""
+    points = torch.cat([x.detach(), y.detach()], dim=1)
+    diameter = float((points.amax(1) - points.amin(1)).square().sum(1).max().sqrt())
+    blur = math.sqrt(EPS / 2)
+    steps = max(iters - 2, 1)
+    scaling = math.exp(-math.log(diameter / blur) / steps)
+    return blur, scaling, steps + 2
+
+
+def run_geomloss(x: torch.Tensor, y: torch.Tensor, iters: int) -> tuple[torch.Tensor, int]:
+    from geomloss import SamplesLoss
+
+    blur, scaling, count = geomloss_scaling(x, y, iters)
+    loss = SamplesLoss("sinkhorn", p=2, blur=blur, scaling=scaling, debias=False, backend="tensorized")
+    loss(x, y).sum().backward()
+    with torch.no_grad():
+        potentials = SamplesLoss("sinkhorn", p=2, blur=blur, scaling=scaling, debias=False,
+                                 backend="tensorized", potentials=True)
+        f_half, g_half = potentials(x, y)
+        # GeomLoss: P = a b exp((F + G - C / 2) / (eps / 2)) -> log u = log a + 2 F / eps, likewise for v.
+        log_w = -math.log(x.shape[1])
+        f, g = log_w + 2.0 * f_half / EPS, log_w + 2.0 * g_half / EPS
+        value, _ = streamed_moments(x.transpose(1, 2), y.transpose(1, 2), f, g, 1.0 / EPS, 256)
+    return value, count
+
+
+def status_kib(field: str) -> int:
+    """A ``/proc/self/status`` field in KiB (``VmRSS``: resident now, ``VmHWM``: peak resident)."""
+    with open("/proc/self/status") as status:
+        for line in status:
+            if line.startswith(field + ":"):
+                return int(line.split()[1])
+    raise RuntimeError(f"bench_wcl: no {field} in /proc/self/status")
+
+
+def reset_peak_memory(device: torch.device) -> float:
+    """Start a peak measurement; returns the baseline in MiB.
+
+    CPU: writing 5 to ``/proc/self/clear_refs`` resets the peak resident set (VmHWM) to the current one, so that
+    the import and compilation peaks before the cell do not hide it; without that file, the peak of
+    ``getrusage`` is used, which can only under-report."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+        torch.cuda.reset_peak_memory_stats(device)
+        return torch.cuda.memory_allocated(device) / 2**20
+    try:
+        with open("/proc/self/clear_refs", "w") as clear_refs:
+            clear_refs.write("5")
+    except OSError:
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return status_kib("VmRSS") / 1024
+
+
+def peak_memory_mb(device: torch.device) -> float:
+    if device.type == "cuda":
+        return torch.cuda.max_memory_allocated(device) / 2**20
+    try:
+        return status_kib("VmHWM") / 1024
+    except (OSError, RuntimeError):
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def cell_worker(method: str, inputs: str, output: str, iters: int, device: str, threads: int, results) -> None:
+    """One cell in a fresh process: warm up on a tiny cloud, then time one forward + backward."""
+    torch.set_num_threads(threads)
+    device = torch.device(device)
+    data = torch.load(inputs)
+    x = data["x"].float().to(device).requires_grad_(True)
+    y = data["y"].float().to(device).requires_grad_(True)
+
+    def run(a: torch.Tensor, b: torch.Tensor, count: int) -> tuple[torch.Tensor, int]:
+        if method == "pot":
+            return run_pot(a, b, count)
+        if method == "geomloss":
+            return run_geomloss(a, b, count)
+        return run_sinkhorn(a, b, method, count)
+
+    tiny = (x[:2, :16].detach().clone().requires_grad_(True), y[:2, :16].detach().clone().requires_grad_(True))
+    run(*tiny, min(iters, 5))
+    baseline = reset_peak_memory(device)
+    start = time.perf_counter()
+    value, count = run(x, y, iters)
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    seconds = time.perf_counter() - start
+    peak = peak_memory_mb(device) - baseline
+    torch.save({"value": value.double().cpu(), "grad_x": x.grad.double().cpu(), "grad_y": y.grad.double().cpu()},
+               output)
+    results.put({"seconds": seconds, "peak_mb": peak, "iters": count})
+
+
+# ------------------------------------------------------------------------------------------- harness
+
+
+def available_memory_bytes() -> int:
+    with open("/proc/meminfo") as meminfo:
+        for line in meminfo:
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    raise RuntimeError("bench_wcl: no MemAvailable in /proc/meminfo")
+
+
+def floor_seconds(x: torch.Tensor, y: torch.Tensor, realistic: bool, device: torch.device) -> float:
+    """200 half-iterations' worth of torch.logsumexp over (B, n, n), from 3 timed calls (after one untimed)."""
+    if realistic:
+        argument = (squared_distances(x.float().to(device), y.float().to(device)) * (-1.0 / EPS))
+    else:
+        argument = torch.randn(x.shape[0], x.shape[1], y.shape[1], device=device)
+    torch.logsumexp(argument, dim=2)
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    start = time.perf_counter()
+    for dim in (2, 1, 2):
+        torch.logsumexp(argument, dim=dim)
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    return (time.perf_counter() - start) / 3 * 200
+
+
+def reference(x: torch.Tensor, y: torch.Tensor, iters: int, limit: float, device: torch.device):
+    """float64 converged reference on the leading items that fit ``limit`` seconds: value, gradients, error."""
+    items = x.shape[0]
+    rate = 3e-9  # seconds per element and half-iteration, float64 fused, this CPU
+    while items > 1 and rate * items * x.shape[1] * y.shape[1] * 2 * (100 + iters) > limit:
+        items -= 1
+    if rate * items * x.shape[1] * y.shape[1] * 2 * (100 + iters) > limit:
+        return None
+    xr, yr = x[:items].to(device), y[:items].to(device)
+    result = sinkhorn_potentials(xr, yr, EPS, 100 + iters, backend="online", anneal=True, anneal_iters=100, tol=1e-4)
+    xt, yt = xr.transpose(1, 2), yr.transpose(1, 2)
+    # The envelope gradient of <P, C>: 2 sum_j P_ij (x_i - y_j) and 2 sum_i P_ij (y_j - x_i).
+    value, moment_x = streamed_moments(xt, yt, result.f, result.g, 1.0 / EPS, 256)
+    _, moment_y = streamed_moments(yt, xt, result.g, result.f, 1.0 / EPS, 256)
+    return {"items": items, "value": value.cpu(), "grad_x": 2.0 * moment_x.transpose(1, 2).cpu(),
+            "grad_y": 2.0 * moment_y.transpose(1, 2).cpu(), "error": float(result.error.max()),
+            "iterations": result.iterations}
+
+
+def exact_ot(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    import ot
+
+    weights = np.full(x.shape[1], 1.0 / x.shape[1])
+    return torch.tensor([ot.emd2(weights, weights, squared_distances(x[b : b + 1], y[b : b + 1])[0].numpy(),
+                                 numItermax=10**8) for b in range(x.shape[0])])
+
+
+def method_available(method: str) -> str | None:
+    """None, or why the method cannot run here."""
+    if method == "keops" and not keops_available():
+        return "pykeops not installed (pip install pykeops)"
+    if method == "geomloss":
+        try:
+            import geomloss  # noqa: F401
+        except ImportError:
+            return "geomloss not installed (pip install geomloss)"
+    return None
+
+
+def run_cell(method: str, inputs: str, iters: int, args: argparse.Namespace, limit: float) -> dict:
+    context = multiprocessing.get_context("spawn")
+    results = context.Queue()
+    output = inputs + f".{method}.out"
+    process = context.Process(target=cell_worker,
+                              args=(method, inputs, output, iters, args.device, args.threads, results))
+    process.start()
+    deadline = time.perf_counter() + limit
+    outcome = None
+    while outcome is None:
+        try:
+            outcome = results.get(timeout=1.0)
+        except queue.Empty:
+            if not process.is_alive():
+                return {"note": f"failed (exit code {process.exitcode})"}
+            if time.perf_counter() > deadline:
+                process.kill()
+                process.join()
+                return {"note": f"killed after {limit:.0f} s"}
+    process.join()
+    outcome.update(torch.load(output))
+    os.remove(output)
+    return outcome
+
+
+def accuracy(outcome: dict, ref: dict | None) -> tuple[str, str]:
+    if ref is None or "value" not in outcome:
+        return "-", "-"
+    items = ref["items"]
+    error = ((outcome["value"][:items] - ref["value"]) / ref["value"]).abs().max().item()
+    mine = torch.cat([outcome["grad_x"][:items].flatten(), outcome["grad_y"][:items].flatten()])
+    theirs = torch.cat([ref["grad_x"].flatten(), ref["grad_y"].flatten()])
+    cosine = torch.nn.functional.cosine_similarity(mine, theirs, dim=0).item()
+    return f"{100 * error:.2f} %", f"{cosine:.3f}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--sizes", type=int, nargs="+", default=sorted(GRIDS), choices=sorted(GRIDS))
+    parser.add_argument("--batches", type=int, nargs="+", default=[4, 12])
+    parser.add_argument("--backends", nargs="+", default=list(METHODS), choices=METHODS)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--threads", type=int, default=1, help="intra-op threads (1: reproducible on a shared CPU)")
+    parser.add_argument("--iters", type=int, default=100)
+    parser.add_argument("--time_limit", type=float, default=120.0)
+    parser.add_argument("--memory_limit_gb", type=float, default=16.0)
+    parser.add_argument("--reference_iters", type=int, default=2000)
+    parser.add_argument("--reference_limit", type=float, default=240.0)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    device = torch.device(args.device)
+    memory_limit = min(args.memory_limit_gb * 2**30, 0.7 * available_memory_bytes())
+    rates: dict[str, float] = {}
+    print(f"torch {torch.__version__}, device {device}, {args.threads} thread(s), eps {EPS}, {args.iters} iterations, "
+          f"load average {os.getloadavg()[0]:.2f}, memory limit {memory_limit / 2**30:.1f} GB\n")
+    print("| n | B | method | iters | fwd+bwd s | peak MB | value err | grad cos | vs EMD | note |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as folder:
+        for n in args.sizes:
+            x_all, y_all = street_clouds(max(args.batches), n)
+            # The engines see float32 coordinates: the reference and EMD solve that same problem.
+            x_all, y_all = x_all.float().double(), y_all.float().double()
+            ref = reference(x_all, y_all, args.reference_iters, args.reference_limit, device)
+            emd = exact_ot(x_all, y_all) if n <= 3328 else None
+            if ref is not None:
+                print(f"| {n} | - | reference (float64) | {ref['iterations']} | - | - | - | - | - | first "
+                      f"{ref['items']} items, marginal error {ref['error']:.1e} |", flush=True)
+            for batch in sorted(args.batches):
+                x, y = x_all[:batch], y_all[:batch]
+                inputs = os.path.join(folder, f"cloud_{n}_{batch}.pt")
+                torch.save({"x": x, "y": y}, inputs)
+                elements = batch * n * n
+                for values in ("benign", "-C/eps"):
+                    if 8 * elements > memory_limit:
+                        print(f"| {n} | {batch} | floor ({values}) | 200 half | - | - | - | - | - | skipped: "
+                              f"{8 * elements / 2**30:.1f} GB |")
+                        continue
+                    seconds = floor_seconds(x, y, values == "-C/eps", device)
+                    print(f"| {n} | {batch} | floor: torch.logsumexp ({values}) | 200 half | {seconds:.2f} | - | - "
+                          f"| - | - | |", flush=True)
+                for method in args.backends:
+                    reason = method_available(method)
+                    if reason is not None:
+                        print(f"| {n} | {batch} | {method} | - | - | - | - | - | - | skipped: {reason} |")
+                        continue
+                    attempts = [method]
+                    estimate = rates.get(method, TIME_MODEL[method]) * elements * args.iters
+                    if method == "online" and estimate > args.time_limit:
+                        attempts = ["online-memory"]
+                    for attempt in attempts:
+                        count = 1 if attempt == "online-memory" else args.iters
+                        estimate = rates.get(attempt, TIME_MODEL[attempt]) * elements * count
+                        need = MEMORY_MODEL[attempt] * elements
+                        label = "online (memory only)" if attempt == "online-memory" else attempt
+                        if attempt == "online-memory":
+                            estimate += 6e-9 * elements  # the eager moments of forward and backward
+                        if estimate > args.time_limit:
+                            print(f"| {n} | {batch} | {label} | {count} | - | - | - | - | - | skipped: est. "
+                                  f"{estimate:.0f} s |", flush=True)
+                            continue
+                        if need > memory_limit:
+                            print(f"| {n} | {batch} | {label} | {count} | - | - | - | - | - | skipped: est. "
+                                  f"{need / 2**30:.1f} GB |", flush=True)
+                            continue
+                        outcome = run_cell(attempt, inputs, args.iters, args, 1.5 * max(args.time_limit, estimate))
+                        if "seconds" not in outcome:
+                            print(f"| {n} | {batch} | {label} | {count} | - | - | - | - | - | {outcome['note']} |")
+                            continue
+                        if attempt != "online-memory":
+                            rates[attempt] = outcome["seconds"] / (elements * count)
+                        error, cosine = accuracy(outcome, ref) if attempt != "online-memory" else ("-", "-")
+                        versus = "-"
+                        if emd is not None and attempt != "online-memory":
+                            versus = f"{(outcome['value'] / emd[:batch]).mean().item():.3f}"
+                        seconds = f"{outcome['seconds']:.2f}" if attempt != "online-memory" else "(n/a)"
+                        print(f"| {n} | {batch} | {label} | {outcome['iters']} | {seconds} | "
+                              f"{outcome['peak_mb']:.0f} | {error} | {cosine} | {versus} | |", flush=True)
+    print(f"\nload average at the end {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    main()
