@@ -121,11 +121,11 @@ def main() -> None:
         index = wcl_index(name)
         if index is not None:
             rows += [(f"{name} (backend={b})", [f"losses.{index}.backend={b}"]) for b in args.wcl_backends]
-    baseline = None
-    for label, extra in rows:
+    baseline = 0.0
+    for i, (label, extra) in enumerate(rows):
         row = bench_config(label.split(" ")[0], args, extra)
-        baseline = row["s_per_step"] if baseline is None else baseline
-        overhead = "-" if row["s_per_step"] is baseline else f"{100 * (row['s_per_step'] / baseline - 1):+.0f} %"
+        baseline = row["s_per_step"] if i == 0 else baseline
+        overhead = "-" if i == 0 else f"{100 * (row['s_per_step'] / baseline - 1):+.0f} %"
         print(f"| {label} | {row['res']} | {row['s_per_step']:.3f} | {row['img_per_s']:.2f} | {overhead} |",
               flush=True)
     print("\n| data loader (416x128, train augmentation) | images / s |")

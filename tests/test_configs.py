@@ -18,7 +18,7 @@ from plgin_train.config import config_to_dict, load_config
 from plgin_train.losses import build_loss
 from plgin_train.model import build_model
 from plgin_train.schema import ALL_NEEDS, EXPLAINABILITY_MASK
-from plgin_train.trainer import Trainer
+from plgin_train.trainer import Trainer, to_device
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 ALL_CONFIGS = sorted(CONFIGS.rglob("*.yaml"))
@@ -188,3 +188,18 @@ def test_two_training_steps_on_synthetic_data(name: str, request: pytest.Fixture
     if name.startswith("gordon"):
         # reverse_pose: network estimates T_{f->0} from the reversed pair, so the cycle is not trivially closed
         assert all(step["pose_cycle_consistency/rotation_cycle"] > 1e-12 for step in recorded), recorded
+
+
+@pytest.mark.parametrize("name", ["zhou", "monodepth2_416x128"])
+def test_a_few_steps_on_one_synthetic_batch_reduce_the_loss(name: str, synthetic_raw_root: Path, tmp_path: Path):
+    """Eight optimiser steps on one fixed batch must lower that batch's total loss (a working gradient path
+    from every loss term through the networks; not a convergence claim)."""
+    overrides = [
+        f"data.path={synthetic_raw_root}", f"data.split={synthetic_raw_root / 'splits'}", "data.png=true",
+        f"data.height={HEIGHT}", f"data.width={WIDTH}", "train.batch_size=2", "train.num_workers=0",
+        "output.tensorboard=false", f"output.dir={tmp_path}",
+    ]
+    trainer = Trainer(load_config(CONFIGS / f"{name}.yaml", overrides), progress=False)
+    batch = to_device(next(iter(trainer.train_loader)), trainer.device)
+    losses = [float(trainer.train_step(batch)[1]) for _ in range(8)]
+    assert losses[-1] < 0.9 * losses[0], losses
