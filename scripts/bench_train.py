@@ -15,6 +15,7 @@ Prints one markdown table.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -112,7 +113,8 @@ def main() -> None:
     base = load_config(None, [f"data.path={args.data}", "data.synthetic.kind=raw", "data.synthetic.height=192",
                               "data.synthetic.width=624", "data.synthetic.frames=40"])
     ensure_synthetic(base.data)
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, device {args.device}, batch {args.batch_size}\n")
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, device {args.device}, batch {args.batch_size}, "
+          f"load average {os.getloadavg()[0]:.2f}\n")
     print("| config | resolution | s / step | images / s | WCL overhead |")
     print("|---|---|---|---|---|")
     rows = []
@@ -128,6 +130,7 @@ def main() -> None:
         overhead = "-" if i == 0 else f"{100 * (row['s_per_step'] / baseline - 1):+.0f} %"
         print(f"| {label} | {row['res']} | {row['s_per_step']:.3f} | {row['img_per_s']:.2f} | {overhead} |",
               flush=True)
+    print(f"\nload average {os.getloadavg()[0]:.2f}")
     print("\n| data loader (416x128, train augmentation) | images / s |")
     print("|---|---|")
     for workers in (0, 1, 2):

@@ -213,7 +213,7 @@ def cell_worker(method: str, inputs: str, output: str, iters: int, device: str, 
             return run_geomloss(a, b, count)
         return run_sinkhorn(a, b, method, count)
 
-    tiny = (x[:2, :16].detach().clone().requires_grad_(True), y[:2, :16].detach().clone().requires_grad_(True))
+    tiny = tuple(t[:2, :16].detach().contiguous().requires_grad_(True) for t in (x, y))
     run(*tiny, min(iters, 5))
     baseline = reset_peak_memory(device)
     start = time.perf_counter()
@@ -322,10 +322,10 @@ def run_cell(method: str, inputs: str, iters: int, args: argparse.Namespace, lim
 def accuracy(outcome: dict, ref: dict | None) -> tuple[str, str]:
     if ref is None or "value" not in outcome:
         return "-", "-"
-    items = ref["items"]
-    error = ((outcome["value"][:items] - ref["value"]) / ref["value"]).abs().max().item()
+    items = min(ref["items"], outcome["value"].shape[0])
+    error = ((outcome["value"][:items] - ref["value"][:items]) / ref["value"][:items]).abs().max().item()
     mine = torch.cat([outcome["grad_x"][:items].flatten(), outcome["grad_y"][:items].flatten()])
-    theirs = torch.cat([ref["grad_x"].flatten(), ref["grad_y"].flatten()])
+    theirs = torch.cat([ref["grad_x"][:items].flatten(), ref["grad_y"][:items].flatten()])
     cosine = torch.nn.functional.cosine_similarity(mine, theirs, dim=0).item()
     return f"{100 * error:.2f} %", f"{cosine:.3f}"
 

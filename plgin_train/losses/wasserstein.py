@@ -76,7 +76,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from typing import Callable, NamedTuple
+from typing import Any, Callable, NamedTuple, Protocol
 
 import torch
 from torch import Tensor
@@ -130,6 +130,24 @@ class SinkhornPotentials(NamedTuple):
     g: Tensor
     iterations: int
     error: Tensor | None
+
+
+class Reductions(Protocol):
+    """The two log-sum-exps of a Sinkhorn half-iteration, however the (B, m, n) cost is held."""
+
+    def row_lse(self, h: Tensor, inv_eps: float) -> Tensor:
+        """(B, m) ``logsumexp_j(h_j - C_ij inv_eps)`` for column potentials ``h`` (B, n)."""
+
+    def col_lse(self, h: Tensor, inv_eps: float) -> Tensor:
+        """(B, n) ``logsumexp_i(h_i - C_ij inv_eps)`` for row potentials ``h`` (B, m)."""
+
+
+class Moments(Protocol):
+    """The plan reductions of the envelope value and gradient."""
+
+    def moments(self, rows_first: bool, f: Tensor, g: Tensor, inv_eps: float) -> tuple[Tensor, Tensor]:
+        """``value`` (B,) ``= sum_ij P_ij C_ij`` and, for ``rows_first``, (B, m, D) ``sum_j P_ij (x_i - y_j)``,
+        else (B, n, D) ``sum_i P_ij (y_j - x_i)``, with ``P_ij = exp(f_i + g_j - C_ij inv_eps)``."""
 
 
 # ----------------------------------------------------------------------------------------------- checks
@@ -324,12 +342,14 @@ def fusion_available(device: torch.device, dtype: torch.dtype) -> bool:
     """
     key = (device.type, dtype)
     if key not in _FUSION_WORKS:
-        xt = torch.zeros(2, 3, 4, device=device, dtype=dtype)
-        h = torch.zeros(2, 4, device=device, dtype=dtype)
+        # Different sizes for every dimension, so that the compiled kernels do not assume any two are equal.
+        xt = torch.zeros(2, 3, 5, device=device, dtype=dtype)
+        yt = torch.zeros(2, 3, 7, device=device, dtype=dtype)
+        h = torch.zeros(2, 7, device=device, dtype=dtype)
         inv_eps = torch.ones((), device=device, dtype=dtype)
         try:
-            shift = _compiled("max")(xt, xt, h, inv_eps)
-            _compiled("sumexp")(xt, xt, h, shift, inv_eps, exp_floor(dtype))
+            shift = _compiled("max")(xt, yt, h, inv_eps)
+            _compiled("sumexp")(xt, yt, h, shift, inv_eps, exp_floor(dtype))
             _FUSION_WORKS[key] = True
         except Exception as error:  # any compiler failure means: use the eager blocks
             warnings.warn(
@@ -470,7 +490,8 @@ class _KeOpsReductions:
         self.x = x.detach().contiguous()
         self.y = y.detach().contiguous()
 
-    def _pair(self, a: Tensor, b: Tensor, inv_eps: float):
+    def _pair(self, a: Tensor, b: Tensor, inv_eps: float) -> tuple[Any, Any, Any]:
+        """Lazy (B, p, 1, D) and (B, 1, q, D) points and the ``1 / eps`` parameter."""
         lazy = self.lazy
         a_i, b_j = lazy(a[:, :, None, :]), lazy(b[:, None, :, :])
         # A parameter rather than a constant: one compiled formula serves every eps of a schedule.
@@ -506,16 +527,18 @@ class _EnvelopeCost(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx: FunctionCtx, x: Tensor, y: Tensor, f: Tensor, g: Tensor, inv_eps: float, reductions) -> Tensor:
-        value, x_moment = reductions.moments(True, f, g, inv_eps)
+    def forward(
+        ctx: FunctionCtx, x: Tensor, y: Tensor, f: Tensor, g: Tensor, inv_eps: float, moments: Moments
+    ) -> Tensor:
+        value, x_moment = moments.moments(True, f, g, inv_eps)
         ctx.save_for_backward(f, g, x_moment)
-        ctx.reductions = reductions
+        ctx.reductions = moments
         ctx.inv_eps = inv_eps
         return value
 
     @staticmethod
     @once_differentiable
-    def backward(ctx: FunctionCtx, grad_value: Tensor):
+    def backward(ctx: FunctionCtx, grad_value: Tensor) -> tuple[Tensor | None, Tensor | None, None, None, None, None]:
         f, g, x_moment = ctx.saved_tensors
         scale = 2.0 * grad_value[:, None, None]
         grad_x = scale * x_moment if ctx.needs_input_grad[0] else None
@@ -552,7 +575,7 @@ def _residual(log_w: Tensor, old: Tensor, new: Tensor) -> Tensor:
 
 
 def _iterate(
-    reductions,
+    reductions: Reductions,
     log_a: Tensor,
     log_b: Tensor,
     eps: float,
@@ -618,6 +641,9 @@ def _iterate(
 
 
 def _squared_diameter(x: Tensor, y: Tensor) -> Callable[[], float]:
+    """A callable for the largest squared bounding-box diagonal of a batch item's two clouds (an upper bound
+    of every cost): lazy, because only annealing needs it and it waits for the device."""
+
     def compute() -> float:
         points = torch.cat([x.detach(), y.detach()], dim=1)
         extent = points.amax(dim=1) - points.amin(dim=1)
@@ -626,7 +652,9 @@ def _squared_diameter(x: Tensor, y: Tensor) -> Callable[[], float]:
     return compute
 
 
-def _reductions(backend: str, x: Tensor, y: Tensor, tile: int | None, fuse: bool | None):
+def _reductions(
+    backend: str, x: Tensor, y: Tensor, tile: int | None, fuse: bool | None
+) -> _DenseReductions | _OnlineReductions | _KeOpsReductions:
     if backend in ("unrolled", "envelope"):
         return _DenseReductions(x, y)
     if backend == "online":
