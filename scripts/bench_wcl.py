@@ -3,6 +3,7 @@
     python scripts/bench_wcl.py [--sizes 832 3328 13312 53248] [--batches 4 12] [--device cpu] [--threads 1]
         [--backends unrolled envelope online online-anneal keops pot geomloss] [--iters 100]
         [--time_limit 120] [--memory_limit_gb 16] [--reference_iters 2000] [--reference_limit 240]
+        [--cache data/bench_wcl_cache]
 
 Clouds (REFERENCE.md section 5): the synthetic street of ``plgin_train.data.synthetic`` (road, building
 facades, parked cars, poles; sky and anything farther capped at 80 m) rendered as a 128 x 416 depth image from
@@ -33,7 +34,8 @@ inputs and a warm-up run on a tiny cloud (compilation), each cell in a fresh sub
 value error relative to a float64 converged reference (eps-scaling, then alternating iterations until the
 marginal L1 error is below 1e-4 or ``--reference_iters``; computed on as many leading items as fit
 ``--reference_limit`` seconds); cosine between the gradient (x and y, those items) and the reference's envelope
-gradient. ``vs EMD`` is ``<P, C>`` over POT's exact OT cost (``ot.emd2``, sizes <= 3,328).
+gradient (references are cached in ``--cache``, keyed by size, batch, seed and iterations). ``vs EMD`` is the mean
+over the items of ``<P, C>`` over POT's exact OT cost (``ot.emd2``, sizes <= 3,328).
 
 A cell whose estimate (from the last measured cell of the same method, else a model) exceeds ``--time_limit``
 seconds or the memory limit (``--memory_limit_gb``, at most 70 % of the memory available at start) is skipped and
@@ -107,7 +109,7 @@ def street_clouds(batch: int, points: int, seed: int = 0) -> tuple[torch.Tensor,
         shift = rng.standard_normal(3)
         xs.append(rays * d)
         ys.append(noisy @ rotation.T + 0.3 * shift / np.linalg.norm(shift))
-    return torch.from_numpy(np.stack(xs)), torch.from_numpy(np.stack(ys))
+    return torch.from_numpy(np.ascontiguousarray(np.stack(xs))), torch.from_numpy(np.ascontiguousarray(np.stack(ys)))
 
 
 # --------------------------------------------------------------------------------------------- methods
@@ -342,6 +344,7 @@ def main() -> None:
     parser.add_argument("--memory_limit_gb", type=float, default=16.0)
     parser.add_argument("--reference_iters", type=int, default=2000)
     parser.add_argument("--reference_limit", type=float, default=240.0)
+    parser.add_argument("--cache", default=str(REPO / "data" / "bench_wcl_cache"), help="reference cache folder")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
@@ -356,7 +359,13 @@ def main() -> None:
             x_all, y_all = street_clouds(max(args.batches), n)
             # The engines see float32 coordinates: the reference and EMD solve that same problem.
             x_all, y_all = x_all.float().double(), y_all.float().double()
-            ref = reference(x_all, y_all, args.reference_iters, args.reference_limit, device)
+            cached = Path(args.cache) / f"reference_{n}_{max(args.batches)}_{args.reference_iters}.pt"
+            if cached.exists():
+                ref = torch.load(cached)
+            else:
+                ref = reference(x_all, y_all, args.reference_iters, args.reference_limit, device)
+                cached.parent.mkdir(parents=True, exist_ok=True)
+                torch.save(ref, cached)
             emd = exact_ot(x_all, y_all) if n <= 3328 else None
             if ref is not None:
                 print(f"| {n} | - | reference (float64) | {ref['iterations']} | - | - | - | - | - | first "
@@ -367,9 +376,10 @@ def main() -> None:
                 torch.save({"x": x, "y": y}, inputs)
                 elements = batch * n * n
                 for values in ("benign", "-C/eps"):
-                    if 8 * elements > memory_limit:
-                        print(f"| {n} | {batch} | floor ({values}) | 200 half | - | - | - | - | - | skipped: "
-                              f"{8 * elements / 2**30:.1f} GB |")
+                    # The argument, its cost and one temporary of the same size.
+                    if 12 * elements > memory_limit:
+                        print(f"| {n} | {batch} | floor: torch.logsumexp ({values}) | 200 half | - | - | - | - | - "
+                              f"| skipped: est. {12 * elements / 2**30:.1f} GB |")
                         continue
                     seconds = floor_seconds(x, y, values == "-C/eps", device)
                     print(f"| {n} | {batch} | floor: torch.logsumexp ({values}) | 200 half | {seconds:.2f} | - | - "

@@ -389,15 +389,19 @@ def streamed_logsumexp(xt: Tensor, yt: Tensor, h: Tensor, inv_eps: float, tile: 
     inv = torch.tensor(inv_eps, dtype=xt.dtype, device=xt.device)
     floor = exp_floor(xt.dtype)
     columns = _blocks(yt.shape[2], tile)
+    # Fused: every row at once and contiguous column blocks (copies of O(B n) values), so that the compiled
+    # kernels always see the same layout; a strided view would recompile them (dynamo guards on strides).
+    row_blocks = [xt] if fused else [xt[:, :, rows] for rows in _blocks(xt.shape[2], tile)]
+    y_blocks = [yt[:, :, cols].contiguous() if fused else yt[:, :, cols] for cols in columns]
+    h_blocks = [h[:, cols].contiguous() if fused else h[:, cols] for cols in columns]
     results = []
-    for rows in [slice(0, xt.shape[2])] if fused else _blocks(xt.shape[2], tile):
-        x_block = xt[:, :, rows]
-        shift = block_max(x_block, yt[:, :, columns[0]], h[:, columns[0]], inv)
-        for cols in columns[1:]:
-            shift = torch.maximum(shift, block_max(x_block, yt[:, :, cols], h[:, cols], inv))
-        total = block_sumexp(x_block, yt[:, :, columns[0]], h[:, columns[0]], shift, inv, floor)
-        for cols in columns[1:]:
-            total = total + block_sumexp(x_block, yt[:, :, cols], h[:, cols], shift, inv, floor)
+    for x_block in row_blocks:
+        shift = block_max(x_block, y_blocks[0], h_blocks[0], inv)
+        for y_block, h_block in zip(y_blocks[1:], h_blocks[1:]):
+            shift = torch.maximum(shift, block_max(x_block, y_block, h_block, inv))
+        total = block_sumexp(x_block, y_blocks[0], h_blocks[0], shift, inv, floor)
+        for y_block, h_block in zip(y_blocks[1:], h_blocks[1:]):
+            total = total + block_sumexp(x_block, y_block, h_block, shift, inv, floor)
         results.append(total.log_().add_(shift))
     return torch.cat(results, dim=1)
 
