@@ -113,8 +113,8 @@ def main() -> None:
     base = load_config(None, [f"data.path={args.data}", "data.synthetic.kind=raw", "data.synthetic.height=192",
                               "data.synthetic.width=624", "data.synthetic.frames=40"])
     ensure_synthetic(base.data)
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, device {args.device}, batch {args.batch_size}, "
-          f"load average {os.getloadavg()[0]:.2f}\n")
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, device {args.device}, "
+          f"batch {args.batch_size}, load average {os.getloadavg()[0]:.2f}\n")
     print("| config | resolution | s / step | images / s | WCL overhead |")
     print("|---|---|---|---|---|")
     rows = []

@@ -406,10 +406,12 @@ def streamed_logsumexp(xt: Tensor, yt: Tensor, h: Tensor, inv_eps: float, tile: 
     return torch.cat(results, dim=1)
 
 
+@torch.no_grad()
 def streamed_moments(
     xt: Tensor, yt: Tensor, f: Tensor, g: Tensor, inv_eps: float, tile: int | None
 ) -> tuple[Tensor, Tensor]:
-    """Row moments of the plan ``P_ij = exp(f_i + g_j - C_ij inv_eps)``, block by block.
+    """Row moments of the plan ``P_ij = exp(f_i + g_j - C_ij inv_eps)``, block by block (not differentiable:
+    ``_EnvelopeCost`` turns them into the envelope gradient).
 
     Args:
         xt: (B, D, m) coordinates of the rows' points.
@@ -417,7 +419,7 @@ def streamed_moments(
         f: (B, m) row potentials.
         g: (B, n) column potentials.
         inv_eps: ``1 / eps``.
-        tile: points per block along each axis; None: one block (materialises (B, m, n) temporaries).
+        tile: points per block along each axis; None: one block (three (B, m, n) buffers).
 
     Returns:
         value: (B,) ``sum_ij P_ij C_ij``.
@@ -428,14 +430,23 @@ def streamed_moments(
     floor = exp_floor(xt.dtype)
     value = xt.new_zeros(batch)
     moment = xt.new_zeros(batch, dims, m)
-    for rows in _blocks(m, tile or m):
-        for cols in _blocks(n, tile or n):
+    row_tile, col_tile = min(tile or m, m), min(tile or n, n)
+    # Three block buffers reused by every block: fresh block-sized temporaries fragment the CPU heap, which
+    # grew the resident set by tens of MB over the ~10^4 blocks of a 13,312-point cloud.
+    work = xt.new_empty(3, batch, row_tile, col_tile)
+    for rows in _blocks(m, row_tile):
+        for cols in _blocks(n, col_tile):
             x_block, y_block = xt[:, :, rows], yt[:, :, cols]
-            cost = _block_cost(x_block, y_block)
-            plan = torch.sub(f[:, rows, None] + g[:, None, cols], cost, alpha=inv_eps).clamp_(min=floor).exp_()
-            value += (plan * cost).sum(dim=(1, 2))
+            p, q = x_block.shape[2], y_block.shape[2]
+            cost, plan, scratch = work[0, :, :p, :q], work[1, :, :p, :q], work[2, :, :p, :q]
+            torch.sub(x_block[:, 0, :, None], y_block[:, 0, None, :], out=cost).square_()
+            for k in range(1, dims):
+                cost.add_(torch.sub(x_block[:, k, :, None], y_block[:, k, None, :], out=scratch).square_())
+            torch.add(f[:, rows, None], g[:, None, cols], out=plan).add_(cost, alpha=-inv_eps)
+            plan.clamp_(min=floor).exp_()
+            value += torch.mul(plan, cost, out=scratch).sum(dim=(1, 2))
             for k in range(dims):
-                difference = x_block[:, k, :, None] - y_block[:, k, None, :]
+                difference = torch.sub(x_block[:, k, :, None], y_block[:, k, None, :], out=scratch)
                 moment[:, k, rows] += difference.mul_(plan).sum(dim=2)
     return value, moment
 

@@ -245,13 +245,14 @@ def test_online_memory_does_not_grow_with_iterations() -> None:
     """Deterministic memory accounting (no allocator or RSS noise): the peak is at most what autograd saves plus a
     few of the largest temporaries. For the eager online backend (blocks of 8 points) both are independent of the
     iteration count (3 vs 40 iterations): autograd saves the final potentials and the row moments,
-    O(B (m + n) D), and no tensor is larger than a transposed copy of a cloud, B D m = 360 elements, let alone
-    B m n = 6000. The same counters see the unrolled backend's saved tensors grow by at least the potential and the
-    log-sum-exp of each half-iteration, 2 B (m + n) float64 values per iteration, so they do detect growth."""
+    O(B (m + n) D), and no tensor is larger than a transposed copy of a cloud (B D m = 360 elements) or the three
+    reused block buffers of the moments (3 B 8 8 = 384), let alone B m n = 6000. The same counters see the unrolled
+    backend's saved tensors grow by at least the potential and the log-sum-exp of each half-iteration,
+    2 B (m + n) float64 values per iteration, so they do detect growth."""
     saved_short, largest_short = saved_and_largest("online", 3, fuse=False, tile=8)
     saved_long, largest_long = saved_and_largest("online", 40, fuse=False, tile=8)
     assert saved_long == saved_short <= 8 * 2 * (60 + 50) * 3 * 3
-    assert largest_long == largest_short <= 2 * 3 * 60
+    assert largest_long == largest_short <= max(2 * 3 * 60, 3 * 2 * 8 * 8)
     unrolled_short, _ = saved_and_largest("unrolled", 3)
     unrolled_long, _ = saved_and_largest("unrolled", 40)
     assert unrolled_long - unrolled_short >= (40 - 3) * 2 * 2 * (60 + 50) * 8
