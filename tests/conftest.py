@@ -8,6 +8,7 @@ Both come from ``plgin_train.data.synthetic`` with seed 0; treat them as read-on
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Callable
 
 import pytest
 
@@ -16,31 +17,27 @@ from plgin_train.data.synthetic import generate_odom, generate_raw
 SYNTHETIC_HEIGHT, SYNTHETIC_WIDTH, SYNTHETIC_FRAMES, SYNTHETIC_DRIVES = 64, 192, 14, 3
 
 
-@pytest.fixture(scope="session")
-def synthetic_raw_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Root of a synthetic KITTI raw tree (``<root>/2011_09_26/...``, ``<root>/splits``, ``<root>/synthetic_gt``)."""
-    return generate_raw(
-        tmp_path_factory.mktemp("synthetic_raw"),
+def _generate_small(generate: Callable[..., Path], root: Path, count_name: str) -> Path:
+    """One session tree of the shared small size, with seed 0; ``count_name`` is the generator's count keyword."""
+    return generate(
+        root,
         height=SYNTHETIC_HEIGHT,
         width=SYNTHETIC_WIDTH,
-        n_drives=SYNTHETIC_DRIVES,
         n_frames=SYNTHETIC_FRAMES,
         seed=0,
         workers=2,
         progress=False,
+        **{count_name: SYNTHETIC_DRIVES},
     )
+
+
+@pytest.fixture(scope="session")
+def synthetic_raw_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Root of a synthetic KITTI raw tree (``<root>/2011_09_26/...``, ``<root>/splits``, ``<root>/synthetic_gt``)."""
+    return _generate_small(generate_raw, tmp_path_factory.mktemp("synthetic_raw"), "n_drives")
 
 
 @pytest.fixture(scope="session")
 def synthetic_odom_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Root of a synthetic KITTI odometry tree (``<root>/sequences``, ``<root>/poses``, ``<root>/splits``)."""
-    return generate_odom(
-        tmp_path_factory.mktemp("synthetic_odom"),
-        height=SYNTHETIC_HEIGHT,
-        width=SYNTHETIC_WIDTH,
-        n_sequences=SYNTHETIC_DRIVES,
-        n_frames=SYNTHETIC_FRAMES,
-        seed=0,
-        workers=2,
-        progress=False,
-    )
+    return _generate_small(generate_odom, tmp_path_factory.mktemp("synthetic_odom"), "n_sequences")

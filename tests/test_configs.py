@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 import torch
 
-# Imported explicitly so that these losses are registered whatever plgin_train.losses imports itself.
-from plgin_train.losses import depth_consistency, gordon, icp, vid2depth, wcl  # noqa: F401  (registration)
 from plgin_train.config import config_to_dict, load_config
 from plgin_train.losses import build_loss
+from plgin_train.losses.gordon import PoseCycleConsistency
+from plgin_train.losses.wcl import WassersteinConsistencyLoss
 from plgin_train.model import build_model
 from plgin_train.schema import ALL_NEEDS, EXPLAINABILITY_MASK
 from plgin_train.trainer import Trainer, to_device
@@ -25,9 +25,12 @@ ALL_CONFIGS = sorted(CONFIGS.rglob("*.yaml"))
 HEIGHT, WIDTH = 64, 192
 
 #: PLG-IN's lambda_w per baseline (section "Training" of the experiments).
-PAPER_LAMBDA = {"zhou": 7.0, "vid2depth": 2.0, "gordon": 3.0, "monodepth2": 0.5}
+#: The quickstart is monodepth2 on synthetic data, so its WCL row uses monodepth2's lambda.
+PAPER_LAMBDA = {"zhou": 7.0, "vid2depth": 2.0, "gordon": 3.0, "monodepth2": 0.5, "quickstart": 0.5}
 #: "+ WCL" row -> the row it adds WCL to (vid2depth and Gordon et al. drop their own consistency loss first).
 WCL_ROWS = {
+    "quickstart_wcl": "quickstart",
+    "quickstart_wcl_converged": "quickstart",
     "zhou_wcl": "zhou",
     "vid2depth_wcl": "vid2depth_noicp",
     "gordon_wcl": "gordon_nodc",
@@ -84,7 +87,7 @@ def test_config_loads_builds_and_runs_forward(path: Path):
     assert needs <= ALL_NEEDS
     if EXPLAINABILITY_MASK in needs:
         assert model.pose_net.has_explainability
-    if any(isinstance(loss, gordon.PoseCycleConsistency) for loss in losses):
+    if any(isinstance(loss, PoseCycleConsistency) for loss in losses):
         # with 'invert' the backward motion is the exact inverse and the cycle terms are identically zero
         assert cfg.model.reverse_pose == "network"
     batch = fake_batch(cfg.data.frame_ids)
@@ -103,7 +106,7 @@ def test_wcl_weights_and_grids_follow_the_paper(path: Path):
     name = config_name(path)
     cfg = load_config(path)
     built = [build_loss(e, f"losses.{i}", frame_ids=cfg.data.frame_ids) for i, e in enumerate(cfg.losses)]
-    found = [loss for loss in built if isinstance(loss, wcl.WassersteinConsistencyLoss)]
+    found = [loss for loss in built if isinstance(loss, WassersteinConsistencyLoss)]
     if not found:
         assert "wcl" not in name
         return

@@ -129,6 +129,15 @@ def test_cli_print_config_and_errors(capsys):
     assert "did you mean 'train.lr'?" in capsys.readouterr().err
 
 
+def test_cli_overrides_may_follow_flags(capsys):
+    """``--config X --no-progress a=1 b=2``: overrides before and after the flags are all applied."""
+    argv = ["train.lr=3e-4", "--config", str(REPO / "configs" / "zhou.yaml"), "--no-progress", "train.max_steps=7",
+            "--print-config", "losses.2.weight=0.05"]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "lr: 0.0003" in printed and "max_steps: 7" in printed and "weight: 0.05" in printed
+
+
 def test_help_explains_overrides():
     out = subprocess.run([sys.executable, "-m", "plgin_train", "--help"], capture_output=True, text=True, check=True).stdout
     assert "dotted.key=value" in out and "losses.0.weight=0.5" in out

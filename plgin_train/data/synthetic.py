@@ -892,6 +892,103 @@ def _write_meta(out: Path, meta: dict[str, object], complete: bool) -> None:
     (out / "synthetic_gt" / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
 
 
+def _generate(
+    kind: str,
+    out: str | Path,
+    height: int,
+    width: int,
+    count: int,
+    n_frames: int,
+    seed: int,
+    workers: int,
+    progress: bool,
+    overwrite: bool,
+) -> Path:
+    """The body of :func:`generate_raw` (``kind="raw"``, ``count`` drives) and :func:`generate_odom`
+    (``kind="odom"``, ``count`` sequences).
+
+    The two trees differ only in their folder and file names and in the files beside the images (raw: the
+    date folder's calibration, per-camera timestamps and Velodyne scans; odometry: per-sequence calib.txt,
+    times.txt and camera-0 poses); the ground truth, the frame tasks, the splits and meta.json are written
+    alike. Drive ``k`` is rendered from ``(seed, k)`` in both, so odometry sequence ``k`` shows raw drive
+    ``k + 1``.
+    """
+    raw = kind == "raw"
+    count_name = "n_drives" if raw else "n_sequences"
+    _check_arguments(height, width, count_name, count, n_frames, workers)
+    out = _prepare_out(out, overwrite)
+    if raw:
+        names = [f"{DATE}/{DATE}_drive_{drive + 1:04d}_sync" for drive in range(count)]
+        listing = {"folders": names, "test_folder": names[-1]}
+    else:
+        names = [f"{sequence:02d}" for sequence in range(count)]
+        listing = {"sequences": names, "test_sequence": names[-1]}
+    meta = {"kind": kind, "height": height, "width": width, count_name: count, "n_frames": n_frames, "seed": seed,
+            **listing}
+    _write_meta(out, meta, complete=False)
+    calib = make_calibration(height, width)
+    if raw:
+        (out / DATE).mkdir()
+        write_raw_calibration(out / DATE, calib)
+    # Camera folder suffix and frame-name width (read back by _camera_suffix and _gt_folder).
+    suffixes = {cam: f"0{cam}" if raw else f"{cam}" for cam in (2, 3)}
+    digits = 10 if raw else 6
+    tasks = []
+    for drive, name in enumerate(names):
+        gt_dir = out / "synthetic_gt" / name
+        if raw:
+            drive_dir = out / name
+            image_dirs = {cam: drive_dir / f"image_{suffixes[cam]}" / "data" for cam in (2, 3)}
+            velodyne_dir: Path | None = drive_dir / "velodyne_points" / "data"
+            stamps = "\n".join(_timestamp_lines(drive, n_frames)) + "\n"
+            for data_dir in (*image_dirs.values(), velodyne_dir):
+                data_dir.mkdir(parents=True)
+                (data_dir.parent / "timestamps.txt").write_text(stamps)
+        else:
+            drive_dir = out / "sequences" / name
+            image_dirs = {cam: drive_dir / f"image_{suffixes[cam]}" for cam in (2, 3)}
+            velodyne_dir = None
+            for image_dir in image_dirs.values():
+                image_dir.mkdir(parents=True)
+            write_odometry_calibration(drive_dir / "calib.txt", calib)
+            (drive_dir / "times.txt").write_text("".join(f"{frame / FPS:.6e}\n" for frame in range(n_frames)))
+            (out / "poses").mkdir(exist_ok=True)
+            poses = relative_poses(camera_world_poses(seed, drive, n_frames, calib, 0))
+            _write_poses(out / "poses" / f"{name}.txt", poses)
+        for cam in (2, 3):
+            (gt_dir / f"depth_{suffixes[cam]}").mkdir(parents=True)
+            poses = relative_poses(camera_world_poses(seed, drive, n_frames, calib, cam))
+            _write_poses(gt_dir / f"poses_{suffixes[cam]}.txt", poses)
+        for frame in range(n_frames):
+            stem = f"{frame:0{digits}d}"
+            tasks.append(
+                _FrameTask(
+                    seed, drive, n_frames, frame, height, width,
+                    images=tuple(str(image_dirs[cam] / f"{stem}.png") for cam in (2, 3)),
+                    depths=tuple(str(gt_dir / f"depth_{suffixes[cam]}" / f"{stem}.npy") for cam in (2, 3)),
+                    velodyne=None if velodyne_dir is None else str(velodyne_dir / f"{stem}.bin"),
+                )
+            )
+    if raw:
+        # Split lines name raw frames by folder and 10-digit frame; the test split is the last drive's middle.
+        rng, split_folders, split_digits = np.random.default_rng([seed, 3]), names[:-1], 10
+        test_file = "test_files.txt"
+        test = [f"{names[-1]} {frame:010d} l" for frame in range(SPLIT_MARGIN, n_frames - SPLIT_MARGIN)]
+    else:
+        # Odometry lines name the sequence and frame as plain numbers; the test split is every frame.
+        rng, split_folders, split_digits = np.random.default_rng([seed, 4]), [str(int(n)) for n in names[:-1]], 1
+        test_file = f"test_files_{names[-1]}.txt"
+        test = [f"{int(names[-1])} {frame} l" for frame in range(n_frames)]
+    train, val = _split_frames(rng, split_folders, n_frames, split_digits)
+    splits = out / "splits"
+    splits.mkdir()
+    for file_name, lines in (("train_files.txt", train), ("val_files.txt", val), (test_file, test)):
+        (splits / file_name).write_text("\n".join(lines) + "\n")
+    _run_tasks(tasks, workers, progress, f"synthetic {kind}")
+    _write_meta(out, meta, complete=True)
+    return out
+
+
 def generate_raw(
     out: str | Path,
     height: int = 192,
@@ -915,45 +1012,7 @@ def generate_raw(
         workers: processes rendering frames in parallel.
         progress: show a tqdm progress bar.
     """
-    _check_arguments(height, width, "n_drives", n_drives, n_frames, workers)
-    out = _prepare_out(out, overwrite)
-    folders = [f"{DATE}/{DATE}_drive_{drive + 1:04d}_sync" for drive in range(n_drives)]
-    meta = dict(kind="raw", height=height, width=width, n_drives=n_drives, n_frames=n_frames, seed=seed,
-                folders=folders, test_folder=folders[-1])
-    _write_meta(out, meta, complete=False)
-    calib = make_calibration(height, width)
-    date_dir = out / DATE
-    date_dir.mkdir()
-    write_raw_calibration(date_dir, calib)
-    tasks = []
-    for drive, folder in enumerate(folders):
-        drive_dir, gt_dir = out / folder, out / "synthetic_gt" / folder
-        stamps = "\n".join(_timestamp_lines(drive, n_frames)) + "\n"
-        for sub in ("image_02", "image_03", "velodyne_points"):
-            (drive_dir / sub / "data").mkdir(parents=True)
-            (drive_dir / sub / "timestamps.txt").write_text(stamps)
-        for cam in (2, 3):
-            (gt_dir / f"depth_0{cam}").mkdir(parents=True)
-            poses = relative_poses(camera_world_poses(seed, drive, n_frames, calib, cam))
-            _write_poses(gt_dir / f"poses_0{cam}.txt", poses)
-        for frame in range(n_frames):
-            tasks.append(
-                _FrameTask(
-                    seed, drive, n_frames, frame, height, width,
-                    images=tuple(str(drive_dir / f"image_0{cam}" / "data" / f"{frame:010d}.png") for cam in (2, 3)),
-                    depths=tuple(str(gt_dir / f"depth_0{cam}" / f"{frame:010d}.npy") for cam in (2, 3)),
-                    velodyne=str(drive_dir / "velodyne_points" / "data" / f"{frame:010d}.bin"),
-                )
-            )
-    splits = out / "splits"
-    splits.mkdir()
-    train, val = _split_frames(np.random.default_rng([seed, 3]), folders[:-1], n_frames, digits=10)
-    test = [f"{folders[-1]} {frame:010d} l" for frame in range(SPLIT_MARGIN, n_frames - SPLIT_MARGIN)]
-    for mode, lines in (("train", train), ("val", val), ("test", test)):
-        (splits / f"{mode}_files.txt").write_text("\n".join(lines) + "\n")
-    _run_tasks(tasks, workers, progress, "synthetic raw")
-    _write_meta(out, meta, complete=True)
-    return out
+    return _generate("raw", out, height, width, n_drives, n_frames, seed, workers, progress, overwrite)
 
 
 def generate_odom(
@@ -978,45 +1037,7 @@ def generate_odom(
         workers: processes rendering frames in parallel.
         progress: show a tqdm progress bar.
     """
-    _check_arguments(height, width, "n_sequences", n_sequences, n_frames, workers)
-    out = _prepare_out(out, overwrite)
-    names = [f"{sequence:02d}" for sequence in range(n_sequences)]
-    meta = dict(kind="odom", height=height, width=width, n_sequences=n_sequences, n_frames=n_frames, seed=seed,
-                sequences=names, test_sequence=names[-1])
-    _write_meta(out, meta, complete=False)
-    calib = make_calibration(height, width)
-    tasks = []
-    for sequence, name in enumerate(names):
-        seq_dir, gt_dir = out / "sequences" / name, out / "synthetic_gt" / name
-        for cam in (2, 3):
-            (seq_dir / f"image_{cam}").mkdir(parents=True)
-            (gt_dir / f"depth_{cam}").mkdir(parents=True)
-            poses = relative_poses(camera_world_poses(seed, sequence, n_frames, calib, cam))
-            _write_poses(gt_dir / f"poses_{cam}.txt", poses)
-        write_odometry_calibration(seq_dir / "calib.txt", calib)
-        (seq_dir / "times.txt").write_text("".join(f"{frame / FPS:.6e}\n" for frame in range(n_frames)))
-        (out / "poses").mkdir(exist_ok=True)
-        poses = relative_poses(camera_world_poses(seed, sequence, n_frames, calib, 0))
-        _write_poses(out / "poses" / f"{name}.txt", poses)
-        for frame in range(n_frames):
-            tasks.append(
-                _FrameTask(
-                    seed, sequence, n_frames, frame, height, width,
-                    images=tuple(str(seq_dir / f"image_{cam}" / f"{frame:06d}.png") for cam in (2, 3)),
-                    depths=tuple(str(gt_dir / f"depth_{cam}" / f"{frame:06d}.npy") for cam in (2, 3)),
-                    velodyne=None,
-                )
-            )
-    splits = out / "splits"
-    splits.mkdir()
-    train, val = _split_frames(np.random.default_rng([seed, 4]), [str(int(n)) for n in names[:-1]], n_frames, digits=1)
-    (splits / "train_files.txt").write_text("\n".join(train) + "\n")
-    (splits / "val_files.txt").write_text("\n".join(val) + "\n")
-    test_lines = "".join(f"{int(names[-1])} {frame} l\n" for frame in range(n_frames))
-    (splits / f"test_files_{names[-1]}.txt").write_text(test_lines)
-    _run_tasks(tasks, workers, progress, "synthetic odom")
-    _write_meta(out, meta, complete=True)
-    return out
+    return _generate("odom", out, height, width, n_sequences, n_frames, seed, workers, progress, overwrite)
 
 
 # ------------------------------------------------------------------------------------------ ground truth

@@ -39,6 +39,7 @@ import argparse
 import re
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -388,14 +389,24 @@ def pose_window(model: DepthPoseModel) -> tuple[int, int]:
     return ids[0], ids[-1]
 
 
+def _check_length(dataset: KittiOdomDataset, needed: int, what: str) -> None:
+    if len(dataset) < needed:
+        raise ValueError(f"the sequence has {len(dataset)} frames, fewer than the {needed} that {what} needs")
+
+
 @torch.no_grad()
 def _target_frame_poses(
-    model: DepthPoseModel, dataset: KittiOdomDataset, device: torch.device, batch_size: int, progress: bool
+    model: DepthPoseModel, dataset: KittiOdomDataset, device: torch.device, batch_size: int, progress: bool, what: str
 ) -> np.ndarray:
     """Multi-frame networks: (C, L, 4, 4) poses of frames ``c + a .. c + b`` in target ``c``'s coordinates,
-    for every target ``c = -a .. N - 1 - b`` (the target's own entry, index ``-a``, is the identity)."""
+    for every target ``c = -a .. N - 1 - b`` (the target's own entry, index ``-a``, is the identity).
+
+    Raises:
+        ValueError: the sequence is shorter than one window of ``L`` frames (``what`` names the caller's need).
+    """
     first, last = pose_window(model)
     offsets = list(range(first, last + 1))
+    _check_length(dataset, len(offsets), what)
     pose_net = model.pose_net
     windows = []
     for frames in _windows(dataset, len(offsets), batch_size, device, progress):
@@ -410,11 +421,6 @@ def _target_frame_poses(
         transforms = torch.stack([identity if f == 0 else to_source[f] for f in offsets], dim=1)
         windows.append(_invert_rigid(transforms.double().cpu().numpy()))
     return np.concatenate(windows)
-
-
-def _check_length(dataset: KittiOdomDataset, needed: int, what: str) -> None:
-    if len(dataset) < needed:
-        raise ValueError(f"the sequence has {len(dataset)} frames, fewer than the {needed} that {what} needs")
 
 
 @torch.no_grad()
@@ -443,8 +449,7 @@ def model_relative_poses(
         ]
         return _invert_rigid(np.concatenate(pairs))
     first, last = pose_window(model)
-    _check_length(dataset, last - first + 1, "the pose network's window")
-    window_poses = _target_frame_poses(model, dataset, device, batch_size, progress)
+    window_poses = _target_frame_poses(model, dataset, device, batch_size, progress, "the pose network's window")
     n_frames = len(dataset)
     relatives = []
     for t in range(n_frames - 1):
@@ -476,8 +481,7 @@ def model_snippet_poses(
         first, last = pose_window(model)
         if last - first + 1 == snippet_length:
             dataset = odometry_frames(data_path, sequence, cfg.data.height, cfg.data.width)
-            _check_length(dataset, snippet_length, "one snippet")
-            window_poses = _target_frame_poses(model, dataset, device, batch_size, progress)
+            window_poses = _target_frame_poses(model, dataset, device, batch_size, progress, "one snippet")
             return _invert_rigid(window_poses[:, :1]) @ window_poses
     relatives = model_relative_poses(model, cfg, data_path, sequence, device, batch_size, progress)
     if len(relatives) + 1 < snippet_length:
@@ -496,8 +500,7 @@ def predict_relative_poses(
     data_path: str | Path,
     sequence: str | int,
     device: str | torch.device = "cpu",
-    batch_size: int = 8,
-    progress: bool = True,
+    **options: Any,
 ) -> np.ndarray:
     """Relative poses of every consecutive frame pair of a KITTI odometry sequence (module docstring).
 
@@ -506,15 +509,15 @@ def predict_relative_poses(
         data_path: odometry root (``sequences/NN/image_2``).
         sequence: e.g. ``"09"`` or ``9``.
         device: ``auto``, ``cpu``, ``cuda``...
-        batch_size: frames read per batch.
-        progress: show a tqdm bar.
+        options: keyword options of :func:`model_relative_poses`: ``batch_size`` (frames read per batch,
+            8) and ``progress`` (show a tqdm bar, True).
 
     Returns:
         (N - 1, 4, 4) float64 ``inv(P_t) @ P_{t+1}`` estimates, the input of
         :func:`plgin_train.eval.pose.evaluate_pose` (used by ``scripts/evaluate_pose.py --checkpoint``).
     """
     model, cfg = load_checkpoint_model(checkpoint, resolve_device(device))
-    return model_relative_poses(model, cfg, data_path, sequence, device, batch_size, progress)
+    return model_relative_poses(model, cfg, data_path, sequence, device, **options)
 
 
 def predict_snippet_poses(
@@ -523,8 +526,7 @@ def predict_snippet_poses(
     sequence: str | int,
     device: str | torch.device = "cpu",
     snippet_length: int = SNIPPET_LENGTH,
-    batch_size: int = 8,
-    progress: bool = True,
+    **options: Any,
 ) -> np.ndarray:
     """Poses of every ``snippet_length``-frame snippet in its first frame's coordinates.
 
@@ -534,11 +536,16 @@ def predict_snippet_poses(
     the middle for ``frame_ids = [0, -2, -1, 1, 2]``); other networks chain :func:`predict_relative_poses`
     (``Q_{k+1} = Q_k @ rel``), which makes the snippet ATE equal to ``evaluate_pose``'s.
 
+    Args:
+        checkpoint, data_path, sequence, device: as for :func:`predict_relative_poses`.
+        snippet_length: ``L``, frames per snippet (>= 2).
+        options: keyword options of :func:`model_snippet_poses` (``batch_size``, ``progress``).
+
     Returns:
         (N - L + 1, L, 4, 4) float64.
     """
     model, cfg = load_checkpoint_model(checkpoint, resolve_device(device))
-    return model_snippet_poses(model, cfg, data_path, sequence, device, snippet_length, batch_size, progress)
+    return model_snippet_poses(model, cfg, data_path, sequence, device, snippet_length, **options)
 
 
 

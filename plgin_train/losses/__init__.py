@@ -8,6 +8,9 @@ Importing this package registers every loss:
 * Gordon et al.: ``gordon_photometric``, ``pose_cycle_consistency`` (gordon.py), ``depth_consistency``
   (depth_consistency.py);
 * PLG-IN: ``wcl`` (wcl.py, on ``sinkhorn_cost`` of wasserstein.py).
+
+Helpers that several loss modules use (``fetch``, argument checks, ``full_precision``, ``ssim_valid``, the
+sparse pixel grid, ``reconstruct_pairs``) live in ``common.py``.
 """
 
 from plgin_train.losses import (  # noqa: F401  (registration)

@@ -26,8 +26,7 @@ from torch import Tensor
 
 from plgin_train.geometry.camera import backproject, pixels_to_grid, project, transform_points
 from plgin_train.losses.build import LOSSES, Loss
-from plgin_train.losses.photometric import fetch
-from plgin_train.losses.wcl import check_frame_ids, full_precision
+from plgin_train.losses.common import check_frame_ids, fetch, full_precision
 from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
 
 #: Pixels by which a projected point may leave the pixel-centre range and still count as inside.

@@ -13,11 +13,10 @@ from typing import Sequence
 import torch
 from torch import Tensor
 
-from plgin_train.geometry.camera import warp_image
 from plgin_train.losses.build import LOSSES, Loss
+from plgin_train.losses.common import check_scales, fetch, reconstruct_pairs, source_frames
 from plgin_train.losses.depth_consistency import depth_consistency_error
-from plgin_train.losses.photometric import fetch
-from plgin_train.losses.vid2depth import masked_l1_ssim
+from plgin_train.losses.vid2depth import check_l1_ssim_weights, masked_l1_ssim
 from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
 
 #: Gordon et al.'s SSIM weight multiplies half the SSIM dissimilarity ``clip((1 - SSIM) / 2, 0, 1)``.
@@ -72,15 +71,9 @@ class GordonPhotometric(Loss):
         scales: Sequence[int] = (0,),
     ) -> None:
         super().__init__()
-        self.source_ids = [f for f in frame_ids if f != 0]
-        if not self.source_ids:
-            raise ValueError(f"gordon_photometric: frame_ids {list(frame_ids)} has no source frame (f != 0)")
-        if not scales:
-            raise ValueError("gordon_photometric: scales must not be empty")
-        if l1_weight < 0 or ssim_weight < 0:
-            raise ValueError(
-                f"gordon_photometric: l1_weight and ssim_weight must be >= 0, got {l1_weight}, {ssim_weight}"
-            )
+        self.source_ids = source_frames(frame_ids, "gordon_photometric")
+        self.scales = check_scales(scales, "gordon_photometric")
+        check_l1_ssim_weights(l1_weight, ssim_weight, "gordon_photometric")
         self.weight = weight
         self.l1_weight = l1_weight
         self.ssim_weight = ssim_weight
@@ -88,7 +81,6 @@ class GordonPhotometric(Loss):
         self.both_directions = both_directions
         self.normalize_by_valid = normalize_by_valid
         self.align_corners = align_corners
-        self.scales = list(scales)
         needs = set()
         if occlusion_aware or both_directions:
             needs.add(DEPTH_ALL_FRAMES)
@@ -107,29 +99,23 @@ class GordonPhotometric(Loss):
         owner = "gordon_photometric"
         finest = min(self.scales)
         l1_terms, ssim_terms = [], []
-        for scale in self.scales:
-            K = fetch(batch, ("K", scale), "batch", owner)
-            inv_K = fetch(batch, ("inv_K", scale), "batch", owner)
-            for f in self.source_ids:
-                pairs = [(0, f)] + ([(f, 0)] if self.both_directions else [])
-                for target_id, other_id in pairs:
-                    target = fetch(batch, ("color", target_id, scale), "batch", owner)
-                    other = fetch(batch, ("color", other_id, scale), "batch", owner)
-                    depth = fetch(outputs, ("depth", target_id, scale), "outputs", owner)
-                    pose = fetch(outputs, ("T", target_id, other_id), "outputs", owner)
-                    warped, mask = warp_image(other, depth, pose, K, inv_K, self.align_corners, "border")
-                    if self.occlusion_aware:
-                        other_depth = fetch(outputs, ("depth", other_id, scale), "outputs", owner)
-                        with torch.no_grad():
-                            _, closer = depth_consistency_error(
-                                other_depth, depth, pose, K, inv_K, self.align_corners
-                            )
-                        mask = mask * closer.to(mask.dtype)
-                    l1, ssim = masked_l1_ssim(warped, target, mask, self.normalize_by_valid)
-                    l1_terms.append(l1)
-                    ssim_terms.append(ssim)
-                    if scale == finest and f == self.source_ids[0] and target_id == 0:
-                        logged_warp = warped.detach()
+        pairs = [(0, f) for f in self.source_ids]
+        if self.both_directions:
+            pairs = [pair for f in self.source_ids for pair in ((0, f), (f, 0))]
+        for view in reconstruct_pairs(batch, outputs, pairs, self.scales, self.align_corners, owner):
+            mask = view.valid
+            if self.occlusion_aware:
+                other_depth = fetch(outputs, ("depth", view.other_id, view.scale), "outputs", owner)
+                with torch.no_grad():
+                    _, closer = depth_consistency_error(
+                        other_depth, view.depth, view.pose, view.K, view.inv_K, self.align_corners
+                    )
+                mask = mask * closer.to(mask.dtype)
+            l1, ssim = masked_l1_ssim(view.warped, view.target, mask, self.normalize_by_valid)
+            l1_terms.append(l1)
+            ssim_terms.append(ssim)
+            if view.scale == finest and view.target_id == 0 and view.other_id == self.source_ids[0]:
+                logged_warp = view.warped.detach()
         return {
             "l1": self.weight * self.l1_weight * torch.stack(l1_terms).sum(),
             "ssim": self.weight * self.ssim_weight * SSIM_HALF * torch.stack(ssim_terms).sum(),
@@ -201,9 +187,7 @@ class PoseCycleConsistency(Loss):
         frame_ids: Sequence[int] = (0, -1, 1),
     ) -> None:
         super().__init__()
-        self.source_ids = [f for f in frame_ids if f != 0]
-        if not self.source_ids:
-            raise ValueError(f"pose_cycle_consistency: frame_ids {list(frame_ids)} has no source frame (f != 0)")
+        self.source_ids = source_frames(frame_ids, "pose_cycle_consistency")
         self.weight = weight
         self.rotation_weight = rotation_weight
         self.translation_weight = translation_weight

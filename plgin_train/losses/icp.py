@@ -40,9 +40,8 @@ from torch import Tensor
 from plgin_train.geometry.camera import backproject, transform_points
 from plgin_train.geometry.pose import invert_transform, matrix_to_axis_angle
 from plgin_train.losses.build import LOSSES, Loss
-from plgin_train.losses.photometric import fetch
+from plgin_train.losses.common import check_frame_ids, check_grid, draw_grid_offsets, fetch, full_precision, sample_grid
 from plgin_train.losses.wasserstein import squared_distances
-from plgin_train.losses.wcl import check_frame_ids, check_grid, draw_grid_offsets, full_precision, sample_grid
 from plgin_train.schema import DEPTH_ALL_FRAMES
 
 #: Upper bound on the (B, chunk, M) distance block held at once by the nearest-neighbour search.

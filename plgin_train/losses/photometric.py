@@ -6,7 +6,7 @@ Functional maths (``ssim``, ``photometric_error``, ``min_reprojection``) is sepa
 
 from __future__ import annotations
 
-from typing import Any, Hashable, Mapping, Sequence
+from typing import Sequence
 
 import torch
 import torch.nn.functional as F
@@ -14,33 +14,15 @@ from torch import Tensor
 
 from plgin_train.geometry.camera import warp_image
 from plgin_train.losses.build import LOSSES, Loss
+from plgin_train.losses.common import check_scales, fetch, source_frames, ssim_valid
 from plgin_train.schema import FULL_RES_DEPTH
-
-#: SSIM stabilisers for images in [0, 1]: (k1 L)^2 and (k2 L)^2 with k1 = 0.01, k2 = 0.03, L = 1.
-SSIM_C1 = 0.01**2
-SSIM_C2 = 0.03**2
-
-
-def fetch(container: Mapping[Hashable, Any], key: Hashable, container_name: str, owner: str) -> Any:
-    """``container[key]``, or a KeyError naming the loss, the container and the missing key.
-
-    Args:
-        container: the batch or the model outputs.
-        key: schema key, e.g. ``("depth_full", 0, 1)``.
-        container_name: "batch" or "outputs", for the message.
-        owner: the loss asking, for the message.
-    """
-    if key not in container:
-        present = ", ".join(sorted(repr(k) for k in container))
-        raise KeyError(f"{owner}: {container_name} has no key {key!r} (present: {present})")
-    return container[key]
 
 
 def ssim(x: Tensor, y: Tensor) -> Tensor:
     """Per-pixel SSIM dissimilarity on 3x3 windows.
 
-    Local means and (co)variances are 3x3 average pools over inputs reflection-padded by one pixel, so the
-    output keeps the input size.
+    Local means and (co)variances are 3x3 average pools over inputs reflection-padded by one pixel
+    (``ssim_valid`` of the padded images), so the output keeps the input size.
 
     Args:
         x: (B, C, H, W) image in [0, 1].
@@ -51,16 +33,7 @@ def ssim(x: Tensor, y: Tensor) -> Tensor:
     """
     if x.shape != y.shape or x.dim() != 4:
         raise ValueError(f"ssim: x and y must be (B, C, H, W) of one shape, got {tuple(x.shape)}, {tuple(y.shape)}")
-    x = F.pad(x, (1, 1, 1, 1), mode="reflect")
-    y = F.pad(y, (1, 1, 1, 1), mode="reflect")
-    mu_x = F.avg_pool2d(x, 3, 1)
-    mu_y = F.avg_pool2d(y, 3, 1)
-    sigma_x = F.avg_pool2d(x * x, 3, 1) - mu_x * mu_x
-    sigma_y = F.avg_pool2d(y * y, 3, 1) - mu_y * mu_y
-    sigma_xy = F.avg_pool2d(x * y, 3, 1) - mu_x * mu_y
-    numerator = (2 * mu_x * mu_y + SSIM_C1) * (2 * sigma_xy + SSIM_C2)
-    denominator = (mu_x * mu_x + mu_y * mu_y + SSIM_C1) * (sigma_x + sigma_y + SSIM_C2)
-    return torch.clamp((1 - numerator / denominator) / 2, 0, 1)
+    return ssim_valid(F.pad(x, (1, 1, 1, 1), mode="reflect"), F.pad(y, (1, 1, 1, 1), mode="reflect"))
 
 
 def photometric_error(pred: Tensor, target: Tensor, ssim_weight: float = 0.85) -> Tensor:
@@ -162,11 +135,8 @@ class ReprojectionLoss(Loss):
         scales: Sequence[int] = (0, 1, 2, 3),
     ) -> None:
         super().__init__()
-        self.source_ids = [f for f in frame_ids if f != 0]
-        if not self.source_ids:
-            raise ValueError(f"monodepth2_photometric: frame_ids {list(frame_ids)} has no source frame (f != 0)")
-        if not scales:
-            raise ValueError("monodepth2_photometric: scales must not be empty")
+        self.source_ids = source_frames(frame_ids, "monodepth2_photometric")
+        self.scales = check_scales(scales, "monodepth2_photometric")
         if not 0.0 <= ssim_weight <= 1.0:
             raise ValueError(f"monodepth2_photometric: ssim_weight must be in [0, 1], got {ssim_weight}")
         if tie_break_noise < 0:
@@ -177,7 +147,6 @@ class ReprojectionLoss(Loss):
         self.avg_reprojection = avg_reprojection
         self.tie_break_noise = tie_break_noise
         self.align_corners = align_corners
-        self.scales = list(scales)
 
     def forward(self, batch: dict, outputs: dict) -> dict[str, Tensor]:
         """Compute the loss.

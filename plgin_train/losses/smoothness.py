@@ -8,7 +8,7 @@ import torch
 from torch import Tensor
 
 from plgin_train.losses.build import LOSSES, Loss
-from plgin_train.losses.photometric import fetch
+from plgin_train.losses.common import check_scales, fetch
 
 #: Keeps the mean normalisation finite for an all-zero disparity.
 MEAN_NORMALIZE_EPS = 1e-7
@@ -71,11 +71,6 @@ def second_order_smoothness(disp: Tensor) -> Tensor:
     return _dx(dx).abs().mean() + _dy(dx).abs().mean() + _dx(dy).abs().mean() + _dy(dy).abs().mean()
 
 
-def _check_scales(scales: Sequence[int], name: str) -> None:
-    if not scales:
-        raise ValueError(f"{name}: scales must not be empty")
-
-
 @LOSSES.register("edge_aware_smoothness")
 class EdgeAwareSmoothness(Loss):
     """monodepth2's smoothness term on the target disparity.
@@ -101,11 +96,10 @@ class EdgeAwareSmoothness(Loss):
         scales: Sequence[int] = (0, 1, 2, 3),
     ) -> None:
         super().__init__()
-        _check_scales(scales, "edge_aware_smoothness")
+        self.scales = check_scales(scales, "edge_aware_smoothness")
         self.weight = weight
         self.mean_normalize = mean_normalize
         self.scale_decay = scale_decay
-        self.scales = list(scales)
 
     def forward(self, batch: dict, outputs: dict) -> dict[str, Tensor]:
         """Returns ``{"smoothness": weighted scalar}``."""
@@ -133,9 +127,8 @@ class SecondOrderSmoothness(Loss):
 
     def __init__(self, *, weight: float = 0.5, scales: Sequence[int] = (0, 1, 2, 3)) -> None:
         super().__init__()
-        _check_scales(scales, "second_order_smoothness")
+        self.scales = check_scales(scales, "second_order_smoothness")
         self.weight = weight
-        self.scales = list(scales)
 
     def forward(self, batch: dict, outputs: dict) -> dict[str, Tensor]:
         """Returns ``{"smoothness": weighted scalar}``."""

@@ -21,7 +21,7 @@ What is implemented (REFERENCE.md section 3 gives the weights, the SSIM variant 
 * ``total = weight * sum_s sum_f (l1_weight * L1_{s,f} + ssim_weight * SSIM_{s,f})``: summed over sources
   and scales with no per-scale factor, as vid2depth sums its per-scale reconstruction losses.
 
-``ssim_valid`` and ``masked_l1_ssim`` are reused by Gordon et al.'s photometric loss (``gordon.py``).
+``masked_l1_ssim`` (on ``ssim_valid`` of ``common.py``) is reused by Gordon et al.'s photometric loss (``gordon.py``).
 """
 
 from __future__ import annotations
@@ -32,36 +32,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from plgin_train.geometry.camera import warp_image
 from plgin_train.losses.build import LOSSES, Loss
-from plgin_train.losses.photometric import SSIM_C1, SSIM_C2, fetch
-
-
-def ssim_valid(x: Tensor, y: Tensor) -> Tensor:
-    """Per-window SSIM dissimilarity on 3x3 windows without padding.
-
-    Args:
-        x: (B, C, H, W) image in [0, 1], H and W at least 3.
-        y: (B, C, H, W) image in [0, 1].
-
-    Returns:
-        (B, C, H - 2, W - 2) ``clamp((1 - SSIM) / 2, 0, 1)``; entry ``(i, j)`` is the window centred on
-        pixel ``(i + 1, j + 1)``. 0 for identical images.
-    """
-    if x.shape != y.shape or x.dim() != 4:
-        raise ValueError(
-            f"ssim_valid: x and y must be (B, C, H, W) of one shape, got {tuple(x.shape)}, {tuple(y.shape)}"
-        )
-    if x.shape[2] < 3 or x.shape[3] < 3:
-        raise ValueError(f"ssim_valid: images must be at least 3x3, got {tuple(x.shape[2:])}")
-    mu_x = F.avg_pool2d(x, 3, 1)
-    mu_y = F.avg_pool2d(y, 3, 1)
-    sigma_x = F.avg_pool2d(x * x, 3, 1) - mu_x * mu_x
-    sigma_y = F.avg_pool2d(y * y, 3, 1) - mu_y * mu_y
-    sigma_xy = F.avg_pool2d(x * y, 3, 1) - mu_x * mu_y
-    numerator = (2 * mu_x * mu_y + SSIM_C1) * (2 * sigma_xy + SSIM_C2)
-    denominator = (mu_x * mu_x + mu_y * mu_y + SSIM_C1) * (sigma_x + sigma_y + SSIM_C2)
-    return torch.clamp((1 - numerator / denominator) / 2, 0, 1)
+from plgin_train.losses.common import check_scales, reconstruct_pairs, source_frames, ssim_valid
 
 
 def _reduce(error: Tensor, mask: Tensor, normalize_by_valid: bool) -> Tensor:
@@ -98,6 +70,12 @@ def masked_l1_ssim(
     return l1, ssim
 
 
+def check_l1_ssim_weights(l1_weight: float, ssim_weight: float, owner: str) -> None:
+    """A ValueError unless the weights of ``masked_l1_ssim``'s two terms are both non-negative."""
+    if l1_weight < 0 or ssim_weight < 0:
+        raise ValueError(f"{owner}: l1_weight and ssim_weight must be >= 0, got {l1_weight}, {ssim_weight}")
+
+
 @LOSSES.register("vid2depth_photometric")
 class Vid2DepthPhotometric(Loss):
     """vid2depth's multi-scale masked L1 + SSIM reconstruction loss (see the module docstring).
@@ -124,21 +102,14 @@ class Vid2DepthPhotometric(Loss):
         scales: Sequence[int] = (0, 1, 2, 3),
     ) -> None:
         super().__init__()
-        self.source_ids = [f for f in frame_ids if f != 0]
-        if not self.source_ids:
-            raise ValueError(f"vid2depth_photometric: frame_ids {list(frame_ids)} has no source frame (f != 0)")
-        if not scales:
-            raise ValueError("vid2depth_photometric: scales must not be empty")
-        if l1_weight < 0 or ssim_weight < 0:
-            raise ValueError(
-                f"vid2depth_photometric: l1_weight and ssim_weight must be >= 0, got {l1_weight}, {ssim_weight}"
-            )
+        self.source_ids = source_frames(frame_ids, "vid2depth_photometric")
+        self.scales = check_scales(scales, "vid2depth_photometric")
+        check_l1_ssim_weights(l1_weight, ssim_weight, "vid2depth_photometric")
         self.weight = weight
         self.l1_weight = l1_weight
         self.ssim_weight = ssim_weight
         self.normalize_by_valid = normalize_by_valid
         self.align_corners = align_corners
-        self.scales = list(scales)
 
     def forward(self, batch: dict, outputs: dict) -> dict[str, Tensor]:
         """Compute the loss.
@@ -150,20 +121,13 @@ class Vid2DepthPhotometric(Loss):
         owner = "vid2depth_photometric"
         finest = min(self.scales)
         l1_terms, ssim_terms = [], []
-        for scale in self.scales:
-            target = fetch(batch, ("color", 0, scale), "batch", owner)
-            depth = fetch(outputs, ("depth", 0, scale), "outputs", owner)
-            K = fetch(batch, ("K", scale), "batch", owner)
-            inv_K = fetch(batch, ("inv_K", scale), "batch", owner)
-            for f in self.source_ids:
-                source = fetch(batch, ("color", f, scale), "batch", owner)
-                pose = fetch(outputs, ("T", 0, f), "outputs", owner)
-                warped, valid = warp_image(source, depth, pose, K, inv_K, self.align_corners, "border")
-                l1, ssim = masked_l1_ssim(warped, target, valid, self.normalize_by_valid)
-                l1_terms.append(l1)
-                ssim_terms.append(ssim)
-                if scale == finest and f == self.source_ids[0]:
-                    logged_warp = warped.detach()
+        pairs = [(0, f) for f in self.source_ids]
+        for view in reconstruct_pairs(batch, outputs, pairs, self.scales, self.align_corners, owner):
+            l1, ssim = masked_l1_ssim(view.warped, view.target, view.valid, self.normalize_by_valid)
+            l1_terms.append(l1)
+            ssim_terms.append(ssim)
+            if view.scale == finest and view.other_id == self.source_ids[0]:
+                logged_warp = view.warped.detach()
         return {
             "l1": self.weight * self.l1_weight * torch.stack(l1_terms).sum(),
             "ssim": self.weight * self.ssim_weight * torch.stack(ssim_terms).sum(),

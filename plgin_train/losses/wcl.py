@@ -27,50 +27,9 @@ from torch import Tensor
 
 from plgin_train.geometry.camera import backproject, project, transform_points
 from plgin_train.losses.build import LOSSES, Loss
-from plgin_train.losses.photometric import fetch
+from plgin_train.losses.common import check_frame_ids, check_grid, draw_grid_offsets, fetch, full_precision, sample_grid
 from plgin_train.losses.wasserstein import check_options, keops_available, resolve_backend, sinkhorn_cost
 from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
-
-
-def draw_grid_offsets(n_c: int, n_r: int, height: int, width: int) -> tuple[int, int]:
-    """Random grid offsets from torch's global (CPU) generator, so a seeded trainer reproduces them.
-
-    Args:
-        n_c: vertical interval (rows).
-        n_r: horizontal interval (columns).
-        height: image height; offsets are also kept below it so that a coarse scale keeps at least one row.
-        width: image width, likewise for columns.
-
-    Returns:
-        ``(m_c, m_r)`` with ``0 <= m_c < min(n_c, height)`` and ``0 <= m_r < min(n_r, width)``.
-    """
-    m_c = int(torch.randint(min(n_c, height), (1,)))
-    m_r = int(torch.randint(min(n_r, width), (1,)))
-    return m_c, m_r
-
-
-def sample_grid(image: Tensor, n_c: int, n_r: int, m_c: int, m_r: int) -> Tensor:
-    """Values on the sparse pixel grid: rows ``m_c, m_c + n_c, ...`` and columns ``m_r, m_r + n_r, ...``.
-
-    Args:
-        image: (B, C, H, W) per-pixel values (here back-projected points, C = 3).
-        n_c: vertical interval.
-        n_r: horizontal interval.
-        m_c: row offset, ``0 <= m_c < min(n_c, H)``.
-        m_r: column offset, ``0 <= m_r < min(n_r, W)``.
-
-    Returns:
-        (B, C, N) the sampled values in row-major order, ``N = ceil((H - m_c) / n_c) * ceil((W - m_r) / n_r)``.
-    """
-    if image.dim() != 4:
-        raise ValueError(f"sample_grid: image must have shape (B, C, H, W), got {tuple(image.shape)}")
-    height, width = image.shape[-2:]
-    if not (0 <= m_c < min(n_c, height) and 0 <= m_r < min(n_r, width)):
-        raise ValueError(
-            f"sample_grid: offsets (m_c, m_r) = ({m_c}, {m_r}) must satisfy 0 <= m_c < min(n_c, H) = "
-            f"{min(n_c, height)} and 0 <= m_r < min(n_r, W) = {min(n_r, width)}"
-        )
-    return image[:, :, m_c::n_c, m_r::n_r].flatten(2)
 
 
 def inside_view(points: Tensor, K: Tensor, height: int, width: int) -> Tensor:
@@ -89,32 +48,6 @@ def inside_view(points: Tensor, K: Tensor, height: int, width: int) -> Tensor:
         pixels, z = project(points.unsqueeze(2), K)
         u, v = pixels[:, 0, 0], pixels[:, 1, 0]
         return (z[:, 0, 0] > 0) & (u >= -0.5) & (u <= width - 0.5) & (v >= -0.5) & (v <= height - 0.5)
-
-
-def full_precision(tensor: Tensor) -> Tensor:
-    """``tensor`` in float32 if it is a half-precision float, else unchanged.
-
-    The geometric losses run their maths in float32 or better (with autocast disabled): in bfloat16 an 80 m
-    coordinate is rounded to ~0.3 m, far more than the sqrt(eps) = 3 cm resolution of the Sinkhorn kernel.
-    """
-    return tensor.float() if tensor.dtype in (torch.float16, torch.bfloat16) else tensor
-
-
-def check_frame_ids(frame_ids: Sequence[int], owner: str) -> tuple[int, ...]:
-    """The source frame ids (every id but 0), or a ValueError if 0 or all sources are missing."""
-    frame_ids = tuple(frame_ids)
-    if 0 not in frame_ids:
-        raise ValueError(f"{owner}: frame_ids must contain the target frame 0, got {list(frame_ids)}")
-    sources = tuple(f for f in frame_ids if f != 0)
-    if not sources:
-        raise ValueError(f"{owner}: frame_ids needs at least one source frame besides 0, got {list(frame_ids)}")
-    return sources
-
-
-def check_grid(n_c: int, n_r: int, owner: str) -> None:
-    """A ValueError unless both grid intervals are positive."""
-    if n_c < 1 or n_r < 1:
-        raise ValueError(f"{owner}: grid intervals n_c and n_r must be >= 1, got n_c={n_c}, n_r={n_r}")
 
 
 @LOSSES.register("wcl")

@@ -7,22 +7,12 @@ from typing import Sequence
 import torch
 from torch import Tensor
 
-from plgin_train.geometry.camera import warp_image
 from plgin_train.losses.build import LOSSES, Loss
-from plgin_train.losses.photometric import fetch
+from plgin_train.losses.common import check_scales, fetch, reconstruct_pairs, source_frames
 from plgin_train.schema import EXPLAINABILITY_MASK
 
 #: Lower clamp of the mask inside the log, so a saturated sigmoid gives a large finite penalty (-log 1e-7 ~ 16).
 MASK_LOG_EPS = 1e-7
-
-
-def _sources_and_scales(frame_ids: Sequence[int], scales: Sequence[int], name: str) -> tuple[list[int], list[int]]:
-    sources = [f for f in frame_ids if f != 0]
-    if not sources:
-        raise ValueError(f"{name}: frame_ids {list(frame_ids)} has no source frame (f != 0)")
-    if not scales:
-        raise ValueError(f"{name}: scales must not be empty")
-    return sources, list(scales)
 
 
 def _check_mask(mask: Tensor, reference: Tensor, key: tuple, name: str) -> None:
@@ -60,7 +50,8 @@ class ViewSynthesisL1(Loss):
         scales: Sequence[int] = (0, 1, 2, 3),
     ) -> None:
         super().__init__()
-        self.source_ids, self.scales = _sources_and_scales(frame_ids, scales, "view_synthesis_l1")
+        self.source_ids = source_frames(frame_ids, "view_synthesis_l1")
+        self.scales = check_scales(scales, "view_synthesis_l1")
         self.weight = weight
         self.use_explainability = use_explainability
         self.align_corners = align_corners
@@ -77,24 +68,17 @@ class ViewSynthesisL1(Loss):
         owner = "view_synthesis_l1"
         finest = min(self.scales)
         terms = []
-        for scale in self.scales:
-            target = fetch(batch, ("color", 0, scale), "batch", owner)
-            depth = fetch(outputs, ("depth", 0, scale), "outputs", owner)
-            K = fetch(batch, ("K", scale), "batch", owner)
-            inv_K = fetch(batch, ("inv_K", scale), "batch", owner)
-            for f in self.source_ids:
-                source = fetch(batch, ("color", f, scale), "batch", owner)
-                pose = fetch(outputs, ("T", 0, f), "outputs", owner)
-                warped, _ = warp_image(source, depth, pose, K, inv_K, self.align_corners, "border")
-                error = (warped - target).abs().mean(1, keepdim=True)
-                if self.use_explainability:
-                    key = ("exp_mask", f, scale)
-                    mask = fetch(outputs, key, "outputs", owner)
-                    _check_mask(mask, target, key, owner)
-                    error = error * mask
-                terms.append(error.mean())
-                if scale == finest and f == self.source_ids[0]:
-                    logged_warp = warped.detach()
+        pairs = [(0, f) for f in self.source_ids]
+        for view in reconstruct_pairs(batch, outputs, pairs, self.scales, self.align_corners, owner):
+            error = (view.warped - view.target).abs().mean(1, keepdim=True)
+            if self.use_explainability:
+                key = ("exp_mask", view.other_id, view.scale)
+                mask = fetch(outputs, key, "outputs", owner)
+                _check_mask(mask, view.target, key, owner)
+                error = error * mask
+            terms.append(error.mean())
+            if view.scale == finest and view.other_id == self.source_ids[0]:
+                logged_warp = view.warped.detach()
         return {"view_synthesis": torch.stack(terms).sum() * self.weight, "_warped": logged_warp}
 
 
@@ -121,7 +105,8 @@ class ExplainabilityRegularizer(Loss):
         scales: Sequence[int] = (0, 1, 2, 3),
     ) -> None:
         super().__init__()
-        self.source_ids, self.scales = _sources_and_scales(frame_ids, scales, "explainability")
+        self.source_ids = source_frames(frame_ids, "explainability")
+        self.scales = check_scales(scales, "explainability")
         self.weight = weight
 
     def forward(self, batch: dict, outputs: dict) -> dict[str, Tensor]:

@@ -31,6 +31,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from plgin_train.networks.build import NETWORKS, DepthNet
+from plgin_train.networks.init import xavier_init_
 
 ENCODER_CHANNELS = (32, 64, 128, 256, 512, 512, 512)
 ENCODER_KERNELS = (7, 5, 3, 3, 3, 3, 3)
@@ -125,11 +126,7 @@ class DispNet(DepthNet):
                 self.disp_heads.append(nn.Conv2d(channels, 1, 3, padding=1))
             in_channels = channels
 
-        for module in self.modules():
-            if isinstance(module, (nn.Conv2d, nn.ConvTranspose2d)):
-                nn.init.xavier_uniform_(module.weight)
-                if module.bias is not None:
-                    nn.init.zeros_(module.bias)
+        xavier_init_(self)
 
     def forward(self, image: torch.Tensor) -> dict[int, torch.Tensor]:
         """Predict multi-scale disparity.

@@ -32,6 +32,7 @@ from torch import nn
 
 from plgin_train.geometry.pose import euler_pose_vec_to_transform
 from plgin_train.networks.build import NETWORKS, PoseNet
+from plgin_train.networks.init import xavier_init_
 
 TRUNK_CHANNELS = (16, 32, 64, 128, 256)
 TRUNK_KERNELS = (7, 5, 3, 3, 3)
@@ -116,11 +117,7 @@ class PoseExpNet(PoseNet):
                     self.mask_heads.append(nn.Conv2d(channels, num_sources, 3, padding=1))
                 in_channels = channels
 
-        for module in self.modules():
-            if isinstance(module, (nn.Conv2d, nn.ConvTranspose2d)):
-                nn.init.xavier_uniform_(module.weight)
-                if module.bias is not None:
-                    nn.init.zeros_(module.bias)
+        xavier_init_(self)
 
     def _trunk(self, frames: dict[int, torch.Tensor]) -> tuple[list[torch.Tensor], tuple[int, int]]:
         """Trunk features ``conv1..conv5`` of ``concat(target, sources)`` and the input size ``(H, W)``."""

@@ -9,29 +9,7 @@ from plgin_train.geometry.camera import pixel_grid
 from plgin_train.losses import LOSSES
 from plgin_train.losses.depth_consistency import DepthConsistencyLoss, depth_consistency_error
 from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
-
-# Rotation by +90 degrees about the optical axis: (X, Y, Z) -> (-Y, X, Z).
-ROT_Z_90 = torch.tensor([[0.0, -1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
-
-
-def intrinsics(batch: int, height: int, width: int, focal: float = 12.0, dtype=torch.float32) -> torch.Tensor:
-    K = torch.eye(4, dtype=dtype)
-    K[0, 0] = K[1, 1] = focal
-    K[0, 2], K[1, 2] = (width - 1) / 2, (height - 1) / 2
-    return K.expand(batch, 4, 4).clone()
-
-
-def identity(batch: int, dtype=torch.float32) -> torch.Tensor:
-    return torch.eye(4, dtype=dtype).expand(batch, 4, 4).clone()
-
-
-def make_inputs(depths: dict[int, torch.Tensor], poses: dict[tuple[int, int], torch.Tensor]):
-    depth = next(iter(depths.values()))
-    K = intrinsics(depth.shape[0], depth.shape[2], depth.shape[3], dtype=depth.dtype)
-    batch = {("K", 0): K, ("inv_K", 0): torch.linalg.inv(K)}
-    outputs = {("depth", f, 0): d for f, d in depths.items()}
-    outputs.update({("T", a, b): T for (a, b), T in poses.items()})
-    return batch, outputs
+from tests.losses.conftest import ROT_Z_90, identity, intrinsics, make_inputs, translations_both_ways
 
 
 def plane_depth(normal: torch.Tensor, distance: float, K: torch.Tensor, height: int, width: int) -> torch.Tensor:
@@ -137,14 +115,10 @@ def test_gradients_reach_both_depths_and_both_poses() -> None:
     generator = torch.Generator().manual_seed(1)
     depth_0 = (5.0 + 5.0 * torch.rand(2, 1, 8, 10, generator=generator)).requires_grad_(True)
     depth_1 = (5.0 + 5.0 * torch.rand(2, 1, 8, 10, generator=generator)).requires_grad_(True)
-    forward = identity(2)
-    forward[:, 0, 3] = 0.2
-    backward = torch.linalg.inv(forward)
-    forward.requires_grad_(True)
-    backward.requires_grad_(True)
-    batch, outputs = make_inputs({0: depth_0, 1: depth_1}, {(0, 1): forward, (1, 0): backward})
+    poses = translations_both_ways({1: [0.2, 0.0, 0.0]}, batch=2, requires_grad=True)
+    batch, outputs = make_inputs({0: depth_0, 1: depth_1}, poses)
     DepthConsistencyLoss(frame_ids=(0, 1))(batch, outputs)["depth_consistency"].backward()
-    for tensor in (depth_0, depth_1, forward, backward):
+    for tensor in (depth_0, depth_1, *poses.values()):
         assert torch.isfinite(tensor.grad).all() and tensor.grad.abs().sum() > 0
 
 
@@ -152,12 +126,7 @@ def test_sources_and_directions_are_summed() -> None:
     """Two sources: the loss is weight * sum over f in (-1, 1) of both directions' mean errors."""
     generator = torch.Generator().manual_seed(2)
     depths = {f: 5.0 + 5.0 * torch.rand(1, 1, 6, 7, generator=generator) for f in (0, -1, 1)}
-    poses = {}
-    for f in (-1, 1):
-        T = identity(1)
-        T[:, :3, 3] = torch.tensor([0.1 * f, 0.0, 0.3 * f])
-        poses[(0, f)] = T
-        poses[(f, 0)] = torch.linalg.inv(T)
+    poses = translations_both_ways({f: [0.1 * f, 0.0, 0.3 * f] for f in (-1, 1)}, batch=1)
     batch, outputs = make_inputs(depths, poses)
     loss = DepthConsistencyLoss(weight=0.5)(batch, outputs)["depth_consistency"]
     K, inv_K = batch[("K", 0)], batch[("inv_K", 0)]
@@ -185,9 +154,7 @@ def test_half_precision_inputs_are_computed_in_float32() -> None:
     """Under bfloat16 autocast with bfloat16 inputs the loss equals the float32 loss of the rounded values."""
     generator = torch.Generator().manual_seed(3)
     depths = {f: 5.0 + 5.0 * torch.rand(1, 1, 6, 7, generator=generator) for f in (0, 1)}
-    forward = identity(1)
-    forward[:, 0, 3] = 0.2
-    batch, outputs = make_inputs(depths, {(0, 1): forward, (1, 0): torch.linalg.inv(forward)})
+    batch, outputs = make_inputs(depths, translations_both_ways({1: [0.2, 0.0, 0.0]}, batch=1))
     batch16 = {k: v.bfloat16() for k, v in batch.items()}
     outputs16 = {k: v.bfloat16() for k, v in outputs.items()}
     loss = DepthConsistencyLoss(frame_ids=(0, 1))

@@ -19,9 +19,7 @@ from plgin_train.losses.icp import (
     transform_to_vector,
 )
 from plgin_train.schema import DEPTH_ALL_FRAMES
-
-# Rotation by +90 degrees about the optical axis: (X, Y, Z) -> (-Y, X, Z).
-ROT_Z_90 = torch.tensor([[0.0, -1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+from tests.losses.conftest import ROT_Z_90, intrinsics, make_inputs, random_depth
 
 
 def random_cloud(batch: int, points: int, seed: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
@@ -54,18 +52,6 @@ def known_motion(dtype: torch.dtype = torch.float32) -> torch.Tensor:
 
 def apply(T: torch.Tensor, cloud: torch.Tensor) -> torch.Tensor:
     return cloud @ T[:, :3, :3].transpose(1, 2) + T[:, :3, 3].unsqueeze(1)
-
-
-def intrinsics(batch: int, height: int, width: int, focal: float = 10.0) -> torch.Tensor:
-    K = torch.eye(4)
-    K[0, 0] = K[1, 1] = focal
-    K[0, 2], K[1, 2] = (width - 1) / 2, (height - 1) / 2
-    return K.expand(batch, 4, 4).clone()
-
-
-def random_depth(batch: int, height: int, width: int, seed: int) -> torch.Tensor:
-    generator = torch.Generator().manual_seed(seed)
-    return 5.0 + 5.0 * torch.rand(batch, 1, height, width, generator=generator)
 
 
 def test_recovers_a_known_rigid_motion() -> None:
@@ -218,15 +204,6 @@ def test_correction_moves_against_an_ego_motion_perturbation() -> None:
     rotation_d = torch.linalg.matrix_exp(hat(d[:, :3]))
     torch.testing.assert_close(xi[:, 3:], -(rotation_d.transpose(1, 2) @ d[:, 3:, None])[..., 0], rtol=0.0, atol=1e-9)
     torch.testing.assert_close(xi[:, 3:], -d[:, 3:], rtol=0.0, atol=2e-3)
-
-
-def make_inputs(depths: dict[int, torch.Tensor], poses: dict[tuple[int, int], torch.Tensor], scale: int = 0):
-    batch_size, _, height, width = next(iter(depths.values())).shape
-    K = intrinsics(batch_size, height, width)
-    batch = {("K", scale): K, ("inv_K", scale): torch.linalg.inv(K)}
-    outputs = {("depth", f, scale): d for f, d in depths.items()}
-    outputs.update({("T", a, b): T for (a, b), T in poses.items()})
-    return batch, outputs
 
 
 def test_registered_with_needs() -> None:

@@ -8,14 +8,8 @@ import pytest
 import torch
 
 from plgin_train.losses import LOSSES
-from plgin_train.losses.photometric import (
-    SSIM_C1,
-    SSIM_C2,
-    ReprojectionLoss,
-    min_reprojection,
-    photometric_error,
-    ssim,
-)
+from plgin_train.losses.common import SSIM_C1, SSIM_C2
+from plgin_train.losses.photometric import ReprojectionLoss, min_reprojection, photometric_error, ssim
 from plgin_train.schema import FULL_RES_DEPTH
 
 HEIGHT, WIDTH, FOCAL = 12, 20, 10.0

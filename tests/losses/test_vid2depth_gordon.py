@@ -9,9 +9,9 @@ import torch
 
 from plgin_train.geometry.pose import axis_angle_to_matrix, invert_transform, make_transform
 from plgin_train.losses import LOSSES
+from plgin_train.losses.common import SSIM_C1, SSIM_C2, ssim_valid
 from plgin_train.losses.gordon import GordonPhotometric, PoseCycleConsistency, pose_cycle_errors
-from plgin_train.losses.photometric import SSIM_C1, SSIM_C2
-from plgin_train.losses.vid2depth import Vid2DepthPhotometric, masked_l1_ssim, ssim_valid
+from plgin_train.losses.vid2depth import Vid2DepthPhotometric, masked_l1_ssim
 from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
 
 DTYPE = torch.float64

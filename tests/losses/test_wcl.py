@@ -10,12 +10,11 @@ import torch
 import plgin_train.losses.wcl as wcl_module
 from plgin_train.geometry.camera import backproject
 from plgin_train.losses import LOSSES
+from plgin_train.losses.common import draw_grid_offsets, sample_grid
 from plgin_train.losses.wasserstein import sinkhorn_cost
-from plgin_train.losses.wcl import WassersteinConsistencyLoss, draw_grid_offsets, sample_grid
+from plgin_train.losses.wcl import WassersteinConsistencyLoss
 from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
-
-# Rotation by +90 degrees about the optical axis: (X, Y, Z) -> (-Y, X, Z).
-ROT_Z_90 = torch.tensor([[0.0, -1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+from tests.losses.conftest import ROT_Z_90, identity, intrinsics, make_inputs, random_depth, translations_both_ways
 
 
 @pytest.fixture(autouse=True)
@@ -26,35 +25,6 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
-
-
-def intrinsics(batch: int, height: int, width: int, focal: float = 10.0) -> torch.Tensor:
-    """(B, 4, 4) intrinsics with a centred principal point ((W - 1) / 2, (H - 1) / 2)."""
-    K = torch.eye(4)
-    K[0, 0] = K[1, 1] = focal
-    K[0, 2], K[1, 2] = (width - 1) / 2, (height - 1) / 2
-    return K.expand(batch, 4, 4).clone()
-
-
-def make_inputs(depths: dict[int, torch.Tensor], poses: dict[tuple[int, int], torch.Tensor], scale: int = 0):
-    """Batch and outputs dicts following schema.py for one scale (depth maps share one size)."""
-    any_depth = next(iter(depths.values()))
-    batch_size, _, height, width = any_depth.shape
-    K = intrinsics(batch_size, height, width)
-    batch = {("K", scale): K, ("inv_K", scale): torch.linalg.inv(K)}
-    outputs = {("depth", f, scale): d for f, d in depths.items()}
-    outputs.update({("T", a, b): T for (a, b), T in poses.items()})
-    return batch, outputs
-
-
-def random_depth(batch: int, height: int, width: int, seed: int) -> torch.Tensor:
-    """Depth in [5, 10] m: with focal 10 px, neighbouring rays are >= 0.5 m apart, >> sqrt(1e-3) m."""
-    generator = torch.Generator().manual_seed(seed)
-    return 5.0 + 5.0 * torch.rand(batch, 1, height, width, generator=generator)
-
-
-def identity(batch: int) -> torch.Tensor:
-    return torch.eye(4).expand(batch, 4, 4).clone()
 
 
 def test_registered_with_needs() -> None:
@@ -193,15 +163,11 @@ def test_gradients_reach_both_depths_and_both_poses(grad: str) -> None:
     torch.manual_seed(2)
     depth_a = random_depth(2, 16, 24, seed=6).requires_grad_(True)
     depth_b = (1.03 * random_depth(2, 16, 24, seed=6)).requires_grad_(True)
-    forward = identity(2)
-    forward[:, 0, 3] = 0.1
-    backward = torch.linalg.inv(forward)
-    forward.requires_grad_(True)
-    backward.requires_grad_(True)
-    batch, outputs = make_inputs({0: depth_a, 1: depth_b}, {(0, 1): forward, (1, 0): backward})
+    poses = translations_both_ways({1: [0.1, 0.0, 0.0]}, batch=2, requires_grad=True)
+    batch, outputs = make_inputs({0: depth_a, 1: depth_b}, poses)
     loss = WassersteinConsistencyLoss(n_c=4, n_r=4, frame_ids=(0, 1), grad=grad)(batch, outputs)["wcl"]
     loss.backward()
-    for tensor in (depth_a, depth_b, forward, backward):
+    for tensor in (depth_a, depth_b, *poses.values()):
         assert torch.isfinite(tensor.grad).all()
         assert tensor.grad.abs().sum() > 0
 
@@ -210,12 +176,7 @@ def test_value_matches_direct_sinkhorn_calls() -> None:
     """The loss equals weight * sum_f mean_b [W(Q_A^A, T_{B->A} Q_B^B) + W(Q_B^B, T_{A->B} Q_A^A)] computed
     directly with sinkhorn_cost on the full clouds (n_c = n_r = 1), for two sources and a non-trivial motion."""
     depths = {f: random_depth(2, 5, 7, seed=10 + f) for f in (0, -1, 1)}
-    poses = {}
-    for f in (-1, 1):
-        T = identity(2)
-        T[:, :3, 3] = torch.tensor([0.05 * f, 0.0, 0.2 * f])
-        poses[(0, f)] = T
-        poses[(f, 0)] = torch.linalg.inv(T)
+    poses = translations_both_ways({f: [0.05 * f, 0.0, 0.2 * f] for f in (-1, 1)}, batch=2)
     batch, outputs = make_inputs(depths, poses)
     loss = WassersteinConsistencyLoss(weight=2.0, n_c=1, n_r=1)(batch, outputs)["wcl"]
     inv_K = batch[("inv_K", 0)]
@@ -235,14 +196,8 @@ def test_value_matches_direct_sinkhorn_calls() -> None:
 def moved_inputs(batch_size: int = 2):
     """float64 depths of two sources and a non-trivial motion (5 x 7 images, every pixel sampled below)."""
     depths = {f: random_depth(batch_size, 5, 7, seed=20 + f).double().requires_grad_(True) for f in (0, -1, 1)}
-    poses = {}
-    for f in (-1, 1):
-        T = identity(batch_size).double()
-        T[:, :3, 3] = torch.tensor([0.05 * f, 0.0, 0.2 * f], dtype=torch.float64)
-        poses[(0, f)] = T
-        poses[(f, 0)] = torch.linalg.inv(T)
-    batch, outputs = make_inputs(depths, poses)
-    return ({k: v.double() for k, v in batch.items()}, outputs), depths
+    poses = translations_both_ways({f: [0.05 * f, 0.0, 0.2 * f] for f in (-1, 1)}, batch_size, torch.float64)
+    return make_inputs(depths, poses), depths
 
 
 @pytest.mark.parametrize("backend", ["envelope", "online"])
@@ -268,9 +223,7 @@ def test_points_outside_the_other_view_are_masked() -> None:
     large. Masked, both terms compare the same 6 x 8 points exactly (0.5 m apart, so the plan is the identity up to
     exp(-250)): the loss vanishes."""
     depth = torch.full((1, 1, 8, 8), 5.0)
-    a_to_b = identity(1)
-    a_to_b[:, 0, 3] = -1.0
-    batch, outputs = make_inputs({0: depth, 1: depth.clone()}, {(0, 1): a_to_b, (1, 0): torch.linalg.inv(a_to_b)})
+    batch, outputs = make_inputs({0: depth, 1: depth.clone()}, translations_both_ways({1: [-1.0, 0.0, 0.0]}, batch=1))
     unmasked = WassersteinConsistencyLoss(weight=1.0, n_c=1, n_r=1, frame_ids=(0, 1))(batch, outputs)["wcl"]
     masked = WassersteinConsistencyLoss(weight=1.0, n_c=1, n_r=1, frame_ids=(0, 1), mask_outside=True)
     assert unmasked.item() > 0.1
