@@ -3,7 +3,10 @@
 The trainer passes the union of the losses' ``needs``; the model computes exactly that, once per step:
 
 * always: ``("disp", 0, s)``, ``("depth", 0, s)`` and ``("T", 0, f)`` for every source ``f``;
-* ``DEPTH_ALL_FRAMES``: disparity/depth of every frame id (one depth-network pass over all frames stacked);
+* ``DEPTH_ALL_FRAMES``: disparity/depth of every frame id (one depth-network pass over all frames stacked, so a
+  depth network with batch norm computes its training statistics over all frames' images: adding a loss that
+  needs this changes the target frame's disparity slightly even at weight 0, which a fair "+ loss" ablation
+  controls for with the loss at weight 0);
 * ``FULL_RES_DEPTH``: ``("depth_full", f, s)``, each scale's disparity bilinearly upsampled to the input size
   before conversion (monodepth2's multi-scale rule);
 * ``POSE_BOTH_DIRECTIONS``: ``("T", f, 0)``, by default the exact inverse of ``("T", 0, f)``; with

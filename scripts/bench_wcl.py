@@ -4,6 +4,7 @@
         [--backends unrolled envelope online online-anneal keops pot geomloss] [--iters 100]
         [--time_limit 120] [--memory_limit_gb 16] [--reference_iters 2000] [--reference_limit 240]
         [--cache data/bench_wcl_cache]
+    python scripts/bench_wcl.py --loss_call [--batches 12] [--backends unrolled envelope online keops]
 
 Clouds (REFERENCE.md section 5): the synthetic street of ``plgin_train.data.synthetic`` (road, building
 facades, parked cars, poles; sky and anything farther capped at 80 m) rendered as a 128 x 416 depth image from
@@ -15,6 +16,7 @@ random axis and moved by 30 cm in a random direction. Both are float32 for the e
 Rows, all at eps = 1e-3 and ``--iters`` iterations unless stated, value = ``<P, C>``, gradients of its sum:
 
 * ``unrolled``, ``envelope``, ``online``, ``keops``: the backends of ``plgin_train.losses.wasserstein``;
+  ``online-eager``: the online backend without ``torch.compile`` (eager blocks: the "before" of the fusion);
   ``online-anneal``: the online backend with eps-scaling (the ``wcl_converged`` config's engine);
   ``online (memory only)``: where a full online cell would exceed the time limit, one iteration, to show
   that its memory does not depend on the size (nor, see the tests, on the iterations); its time is not a result.
@@ -36,6 +38,12 @@ marginal L1 error is below 1e-4 or ``--reference_iters``; computed on as many le
 ``--reference_limit`` seconds); cosine between the gradient (x and y, those items) and the reference's envelope
 gradient (references are cached in ``--cache``, keyed by size, batch, seed and iterations). ``vs EMD`` is the mean
 over the items of ``<P, C>`` over POT's exact OT cost (``ot.emd2``, sizes <= 3,328).
+
+``--loss_call`` times instead one call of the WCL loss module itself (``plgin_train.losses.wcl``) as the trainer
+makes it, per backend: batch ``B`` (the largest of ``--batches``) at 416 x 128, frames (0, -1, 1), the paper's
+grid (16, 4) (832 points per cloud), eps 1e-3, ``--iters`` iterations; the two pairs and two directions are one
+Sinkhorn batch of 4 B. Inputs are the synthetic street's true depth maps and relative poses (leaves that require
+gradients). Columns: forward s, backward s, peak MB (measured as above, in a fresh process per backend).
 
 A cell whose estimate (from the last measured cell of the same method, else a model) exceeds ``--time_limit``
 seconds or the memory limit (``--memory_limit_gb``, at most 70 % of the memory available at start) is skipped and
@@ -73,13 +81,13 @@ from plgin_train.losses.wasserstein import (  # noqa: E402
 EPS = 1e-3
 #: Points per cloud -> (n_c, n_r) grid on the 128 x 416 image.
 GRIDS = {832: (16, 4), 3328: (8, 2), 13312: (4, 1), 53248: (1, 1)}
-METHODS = ("unrolled", "envelope", "online", "online-anneal", "keops", "pot", "geomloss")
+METHODS = ("unrolled", "envelope", "online", "online-eager", "online-anneal", "keops", "pot", "geomloss")
 #: Model used before a method has been measured: seconds per element of the (B, n, n) cost and per
 #: iteration (forward and backward), and bytes per element at the peak, measured on this 2-core CPU.
-TIME_MODEL = {"unrolled": 1e-8, "envelope": 4e-9, "online": 1.5e-9, "online-anneal": 1.5e-9, "keops": 4e-8,
-              "pot": 3e-8, "geomloss": 8e-9, "online-memory": 1.5e-9}
-MEMORY_MODEL = {"unrolled": 20, "envelope": 20, "online": 0, "online-anneal": 0, "keops": 0, "pot": 0,
-                "geomloss": 24, "online-memory": 0}
+TIME_MODEL = {"unrolled": 1e-8, "envelope": 4e-9, "online": 1.5e-9, "online-eager": 4e-9, "online-anneal": 1.5e-9,
+              "keops": 4e-8, "pot": 3e-8, "geomloss": 8e-9, "online-memory": 1.5e-9}
+MEMORY_MODEL = {"unrolled": 20, "envelope": 20, "online": 0, "online-eager": 0, "online-anneal": 0, "keops": 0,
+                "pot": 0, "geomloss": 24, "online-memory": 0}
 
 
 # ------------------------------------------------------------------------------------------------ clouds
@@ -117,6 +125,7 @@ def street_clouds(batch: int, points: int, seed: int = 0) -> tuple[torch.Tensor,
 
 def run_sinkhorn(x: torch.Tensor, y: torch.Tensor, method: str, iters: int) -> tuple[torch.Tensor, int]:
     options = {"online-anneal": {"backend": "online", "anneal": True},
+               "online-eager": {"backend": "online", "fuse": False},
                "online-memory": {"backend": "online"}}.get(method, {"backend": method})
     n_iters = 1 if method == "online-memory" else iters
     value = sinkhorn_cost(x, y, EPS, n_iters, **options)
@@ -227,6 +236,98 @@ def cell_worker(method: str, inputs: str, output: str, iters: int, device: str, 
     torch.save({"value": value.double().cpu(), "grad_x": x.grad.double().cpu(), "grad_y": y.grad.double().cpu()},
                output)
     results.put({"seconds": seconds, "peak_mb": peak, "iters": count})
+
+
+def street_depths(batch: int, seed: int = 0) -> dict:
+    """True 128 x 416 depth of frames t - 1, t, t + 1 (t = 5 + 3 b) of drive 0 and the relative poses, float32."""
+    calib = synthetic.make_calibration(128, 416)
+    poses = synthetic.drive_trajectory(seed, 0, 7 + 3 * batch)
+    scene = synthetic.build_scene(seed, 0, poses[:, 0, 3].min() - 40.0, poses[:, 0, 3].max() + 150.0)
+    cam_T_velo = calib.rect_T_velo(2)
+    depths: dict[int, list] = {-1: [], 0: [], 1: []}
+    transforms: dict[tuple[int, int], list] = {}
+    for b in range(batch):
+        world_T_cam = {f: poses[5 + 3 * b + f] @ np.linalg.inv(cam_T_velo) for f in (-1, 0, 1)}
+        for f in (-1, 0, 1):
+            _, depth = synthetic.render_view(scene, world_T_cam[f], calib.K, 128, 416, supersample=1)
+            depths[f].append(np.where(depth > 0, np.minimum(depth, 80.0), 80.0))
+        for f in (-1, 1):
+            # ("T", a, b) maps camera a's points into camera b (plgin_train.schema).
+            transforms.setdefault((0, f), []).append(np.linalg.inv(world_T_cam[f]) @ world_T_cam[0])
+            transforms.setdefault((f, 0), []).append(np.linalg.inv(world_T_cam[0]) @ world_T_cam[f])
+    inv_K = np.linalg.inv(calib.K)
+    return {"depth": {f: torch.from_numpy(np.stack(d)[:, None]).float() for f, d in depths.items()},
+            "T": {k: torch.from_numpy(np.stack(v)).float() for k, v in transforms.items()},
+            "inv_K": torch.from_numpy(np.broadcast_to(inv_K, (batch, 3, 3)).copy()).float()}
+
+
+def loss_call_worker(backend: str, inputs: str, iters: int, device: str, threads: int, results) -> None:
+    """One WCL loss call (forward, then backward) in a fresh process, after a warm-up call."""
+    from plgin_train.losses.wcl import WassersteinConsistencyLoss
+
+    torch.set_num_threads(threads)
+    device = torch.device(device)
+    data = torch.load(inputs)
+    loss = WassersteinConsistencyLoss(weight=0.5, eps=EPS, n_iters=iters, n_c=16, n_r=4, backend=backend)
+
+    def leaves() -> tuple[dict, dict, list]:
+        outputs = {("depth", f, 0): d.to(device).requires_grad_(True) for f, d in data["depth"].items()}
+        outputs |= {("T",) + k: t.to(device).requires_grad_(True) for k, t in data["T"].items()}
+        return {("inv_K", 0): data["inv_K"].to(device)}, outputs, list(outputs.values())
+
+    batch, outputs, params = leaves()
+    loss(batch, outputs)["wcl"].backward()  # warm-up (compilation)
+    batch, outputs, params = leaves()
+    torch.manual_seed(0)  # the same grid offsets for every backend
+    baseline = reset_peak_memory(device)
+    start = time.perf_counter()
+    value = loss(batch, outputs)["wcl"]
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    middle = time.perf_counter()
+    value.backward()
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    end = time.perf_counter()
+    peak = peak_memory_mb(device) - baseline
+    grad_norm = float(sum(p.grad.double().square().sum() for p in params).sqrt())
+    results.put({"forward": middle - start, "backward": end - middle, "peak_mb": peak, "value": float(value.detach()),
+                 "grad_norm": grad_norm})
+
+
+def loss_call_table(args: argparse.Namespace) -> None:
+    batch = max(args.batches)
+    backends = [b for b in args.backends if b in ("unrolled", "envelope", "online", "keops")]
+    print(f"One WCL loss call: batch {batch}, 416 x 128, frames (0, -1, 1), grid (16, 4) = 832 points per cloud, "
+          f"eps {EPS}, {args.iters} iterations (one Sinkhorn batch of {4 * batch})\n")
+    print("| backend | gradient | forward s | backward s | total s | peak MB | loss | gradient norm |")
+    print("|---|---|---|---|---|---|---|---|")
+    context = multiprocessing.get_context("spawn")
+    with tempfile.TemporaryDirectory() as folder:
+        inputs = os.path.join(folder, "depths.pt")
+        torch.save(street_depths(batch), inputs)
+        for backend in backends:
+            reason = method_available(backend)
+            if reason is not None:
+                print(f"| {backend} | - | - | - | - | - | - | skipped: {reason} |")
+                continue
+            results = context.Queue()
+            process = context.Process(target=loss_call_worker,
+                                      args=(backend, inputs, args.iters, args.device, args.threads, results))
+            process.start()
+            try:
+                outcome = results.get(timeout=1.5 * args.time_limit)
+            except queue.Empty:
+                process.kill()
+                print(f"| {backend} | - | - | - | - | - | - | killed after {1.5 * args.time_limit:.0f} s |")
+                continue
+            finally:
+                process.join()
+            grad = "unrolled" if backend == "unrolled" else "envelope"
+            print(f"| {backend} | {grad} | {outcome['forward']:.2f} | {outcome['backward']:.2f} | "
+                  f"{outcome['forward'] + outcome['backward']:.2f} | {outcome['peak_mb']:.0f} | "
+                  f"{outcome['value']:.4f} | {outcome['grad_norm']:.4g} |", flush=True)
+    print(f"\nload average at the end {os.getloadavg()[0]:.2f}")
 
 
 # ------------------------------------------------------------------------------------------- harness
@@ -345,8 +446,14 @@ def main() -> None:
     parser.add_argument("--reference_iters", type=int, default=2000)
     parser.add_argument("--reference_limit", type=float, default=240.0)
     parser.add_argument("--cache", default=str(REPO / "data" / "bench_wcl_cache"), help="reference cache folder")
+    parser.add_argument("--loss_call", action="store_true", help="time one WCL loss call per backend instead")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    if args.loss_call:
+        print(f"torch {torch.__version__}, device {args.device}, {args.threads} thread(s), "
+              f"load average {os.getloadavg()[0]:.2f}\n")
+        loss_call_table(args)
+        return
     device = torch.device(args.device)
     memory_limit = min(args.memory_limit_gb * 2**30, 0.7 * available_memory_bytes())
     rates: dict[str, float] = {}

@@ -1,0 +1,34 @@
+# Zhou et al. (SfMLearner) on the quickstart's synthetic data: 320x96, batch 4, 300 steps on 2 CPU cores, then
+# evaluated on the synthetic test drive next to the constant-depth baseline (same data and length as
+# quickstart.yaml). One change from zhou.yaml: the second-order smoothness weight is 0.01 instead of the
+# paper's 0.5. From scratch, 0.5 on the raw disparity (values 5-10 here) dominates the early loss and DispNet
+# settles within ~20 steps on one input-independent map (measured after 300 steps: every test image gets the
+# same disparity pattern, Abs Rel 0.446 vs 0.442 for a constant map); with 0.01 (or 0) it starts to follow
+# the scene after ~150 steps. KITTI runs (~200k steps) keep zhou.yaml's 0.5.
+base: zhou.yaml
+data:
+  path: data/synthetic_raw
+  split: data/synthetic_raw/splits
+  png: true
+  height: 96
+  width: 320
+  gt_depth_source: camera_z
+  gt_rounding: round
+  synthetic: {kind: raw, height: 192, width: 640, drives: 3, frames: 60, seed: 0}
+losses:
+  - {name: view_synthesis_l1, weight: 1.0, use_explainability: true}
+  - {name: explainability, weight: 0.2}
+  - {name: second_order_smoothness, weight: 0.01}
+train:
+  epochs: 20
+  max_steps: 300
+  num_workers: 2
+val:
+  max_batches: 10
+eval:
+  after_training: true
+  split: data/synthetic_raw/splits
+output:
+  dir: runs/zhou_quickstart
+  log_every: 25
+  image_every: 100
