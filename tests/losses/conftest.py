@@ -1,14 +1,27 @@
-"""Inputs shared by the geometric loss tests (depth consistency, WCL, ICP): cameras, poses, depth maps.
+"""Inputs shared by the geometric loss tests (depth consistency, WCL, ICP): cameras, poses, depth maps; and the
+``one_thread`` fixture of the Sinkhorn tests.
 
-Plain functions rather than fixtures, because the tests' own helpers build on them; import them with
-``from tests.losses.conftest import ...``.
+The inputs are plain functions rather than fixtures, because the tests' own helpers build on them; import them
+with ``from tests.losses.conftest import ...``.
 """
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from typing import Iterator, Mapping, Sequence
 
+import pytest
 import torch
+
+
+@pytest.fixture
+def one_thread() -> Iterator[None]:
+    """One intra-op thread (``pytestmark = pytest.mark.usefixtures("one_thread")``): on a small machine shared
+    with other jobs, two OpenMP threads waiting for each other make (B, m, n) reductions 10-30x slower, and the
+    results do not depend on the thread count."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 # Rotation by +90 degrees about the optical axis: (X, Y, Z) -> (-Y, X, Z).
 ROT_Z_90 = torch.tensor([[0.0, -1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])

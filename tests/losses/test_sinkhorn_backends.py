@@ -24,14 +24,8 @@ from plgin_train.losses.wasserstein import (
     squared_distances,
 )
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One intra-op thread: on a small machine shared with other jobs, two OpenMP threads waiting for each other
-    make these (B, m, n) reductions 10-30x slower, and the results do not depend on the thread count."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+#: One intra-op thread for the (B, m, n) reductions (``tests/losses/conftest.py``).
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 #: (backend, extra keyword arguments): every engine the machine can run; "keops" where pykeops is installed.

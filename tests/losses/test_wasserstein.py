@@ -12,14 +12,8 @@ import torch
 from plgin_train.losses.wasserstein import sinkhorn_cost, sinkhorn_plan, squared_distances
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One intra-op thread: on a small machine shared with other jobs, two OpenMP threads waiting for each other
-    make these (B, m, n) reductions 10-30x slower, and the results do not depend on the thread count."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+#: One intra-op thread for the (B, m, n) reductions (``tests/losses/conftest.py``).
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def lattice(spacing: float) -> torch.Tensor:
