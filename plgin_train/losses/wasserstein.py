@@ -677,6 +677,16 @@ def _reductions(
     return _KeOpsReductions(x, y)
 
 
+def _validated_log_weights(
+    x: Tensor, y: Tensor, x_mask: Tensor | None, y_mask: Tensor | None, options: tuple
+) -> tuple[Tensor, Tensor | None, Tensor, Tensor | None]:
+    """Check the options ``(eps, n_iters, anneal, anneal_iters, tol, tau, tile)`` and the inputs; return
+    ``log_a, empty_x, log_b, empty_y`` (see ``_log_weights``)."""
+    check_options(*options)
+    _check_inputs(x, y, x_mask, y_mask)
+    return (*_log_weights(x_mask, x), *_log_weights(y_mask, y))
+
+
 def sinkhorn_potentials(
     x: Tensor,
     y: Tensor,
@@ -712,10 +722,8 @@ def sinkhorn_potentials(
     """
     if backend not in BACKENDS:
         raise ValueError(f"sinkhorn: backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
-    check_options(eps, n_iters, anneal, anneal_iters, tol, tau, tile)
-    _check_inputs(x, y, x_mask, y_mask)
-    log_a, _ = _log_weights(x_mask, x)
-    log_b, _ = _log_weights(y_mask, y)
+    options = (eps, n_iters, anneal, anneal_iters, tol, tau, tile)
+    log_a, _, log_b, _ = _validated_log_weights(x, y, x_mask, y_mask, options)
     with torch.set_grad_enabled(torch.is_grad_enabled() and backend == "unrolled"):
         reductions = _reductions(backend, x, y, tile, fuse)
         return _iterate(
@@ -751,10 +759,8 @@ def sinkhorn_plan(
     Returns:
         (B, m, n) the plan.
     """
-    check_options(eps, n_iters, anneal, anneal_iters, tol, tau, None)
-    _check_inputs(x, y, x_mask, y_mask)
-    log_a, _ = _log_weights(x_mask, x)
-    log_b, _ = _log_weights(y_mask, y)
+    options = (eps, n_iters, anneal, anneal_iters, tol, tau, None)
+    log_a, _, log_b, _ = _validated_log_weights(x, y, x_mask, y_mask, options)
     reductions = _DenseReductions(x, y)
     result = _iterate(
         reductions, log_a, log_b, eps, n_iters, anneal, anneal_iters, tol, tau, _squared_diameter(x, y)
@@ -801,10 +807,8 @@ def sinkhorn_cost(
         (B,) ``sum_ij P_ij C_ij`` per batch item (0 for an item whose mask leaves no point on a side).
     """
     backend = resolve_backend(grad, backend)
-    check_options(eps, n_iters, anneal, anneal_iters, tol, tau, tile)
-    _check_inputs(x, y, x_mask, y_mask)
-    log_a, empty_x = _log_weights(x_mask, x)
-    log_b, empty_y = _log_weights(y_mask, y)
+    options = (eps, n_iters, anneal, anneal_iters, tol, tau, tile)
+    log_a, empty_x, log_b, empty_y = _validated_log_weights(x, y, x_mask, y_mask, options)
     diameter2 = _squared_diameter(x, y)
     if backend == "unrolled":
         reductions = _DenseReductions(x, y)
