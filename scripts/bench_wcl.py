@@ -15,8 +15,10 @@ random axis and moved by 30 cm in a random direction. Both are float32 for the e
 
 Rows, all at eps = 1e-3 and ``--iters`` iterations unless stated, value = ``<P, C>``, gradients of its sum:
 
-* ``unrolled``, ``envelope``, ``online``, ``keops``: the backends of ``plgin_train.losses.wasserstein``;
-  ``online-eager``: the online backend without ``torch.compile`` (eager blocks: the "before" of the fusion);
+* ``unrolled``, ``envelope``, ``online``, ``keops``: the backends of ``plgin_train.losses.wasserstein``
+  (``online`` with its default kernel truncation, ``plgin_train.losses.truncation``);
+  ``online-full``: the online backend without truncation (every block of the cost: the "before" of truncation);
+  ``online-eager``: ``online-full`` without ``torch.compile`` (eager blocks: the "before" of the fusion);
   ``online-anneal``: the online backend with eps-scaling (the ``wcl_converged`` config's engine);
   ``online (memory only)``: where a full online cell would exceed the time limit, one iteration, to show
   that its memory does not depend on the size (nor, see the tests, on the iterations); its time is not a result.
@@ -81,13 +83,21 @@ from plgin_train.losses.wasserstein import (  # noqa: E402
 EPS = 1e-3
 #: Points per cloud -> (n_c, n_r) grid on the 128 x 416 image.
 GRIDS = {832: (16, 4), 3328: (8, 2), 13312: (4, 1), 53248: (1, 1)}
-METHODS = ("unrolled", "envelope", "online", "online-eager", "online-anneal", "keops", "pot", "geomloss")
+METHODS = ("unrolled", "envelope", "online", "online-full", "online-eager", "online-anneal", "keops", "pot", "geomloss")
+#: Methods whose work grows slower than the (B, n, n) cost: kernel truncation reduces ~ B n^1.5 terms here.
+TRUNCATED = ("online", "online-anneal", "online-memory")
 #: Model used before a method has been measured: seconds per element of the (B, n, n) cost and per
 #: iteration (forward and backward), and bytes per element at the peak, measured on this 2-core CPU.
-TIME_MODEL = {"unrolled": 1e-8, "envelope": 4e-9, "online": 1.5e-9, "online-eager": 4e-9, "online-anneal": 1.5e-9,
-              "keops": 4e-8, "pot": 3e-8, "geomloss": 8e-9, "online-memory": 1.5e-9}
-MEMORY_MODEL = {"unrolled": 20, "envelope": 20, "online": 0, "online-eager": 0, "online-anneal": 0, "keops": 0,
-                "pot": 0, "geomloss": 24, "online-memory": 0}
+TIME_MODEL = {"unrolled": 1e-8, "envelope": 4e-9, "online": 5e-10, "online-full": 1.5e-9, "online-eager": 4e-9,
+              "online-anneal": 1e-9, "keops": 4e-8, "pot": 3e-8, "geomloss": 8e-9, "online-memory": 5e-10}
+MEMORY_MODEL = {"unrolled": 20, "envelope": 20, "online": 0, "online-full": 0, "online-eager": 0, "online-anneal": 0,
+                "keops": 0, "pot": 0, "geomloss": 24, "online-memory": 0}
+
+
+def work(method: str, batch: int, n: int) -> float:
+    """The time model's unit of work of a cell: ``B n^2`` cost entries, or for the truncated engines
+    ``B n^1.5 sqrt(832)`` (the same at the paper's 832 points, growing as measured between 832 and 3,328)."""
+    return batch * n * (math.sqrt(n * 832) if method in TRUNCATED else n)
 
 
 # ------------------------------------------------------------------------------------------------ clouds
@@ -125,7 +135,8 @@ def street_clouds(batch: int, points: int, seed: int = 0) -> tuple[torch.Tensor,
 
 def run_sinkhorn(x: torch.Tensor, y: torch.Tensor, method: str, iters: int) -> tuple[torch.Tensor, int]:
     options = {"online-anneal": {"backend": "online", "anneal": True},
-               "online-eager": {"backend": "online", "fuse": False},
+               "online-full": {"backend": "online", "truncate": False},
+               "online-eager": {"backend": "online", "fuse": False, "truncate": False},
                "online-memory": {"backend": "online"}}.get(method, {"backend": method})
     n_iters = 1 if method == "online-memory" else iters
     value = sinkhorn_cost(x, y, EPS, n_iters, **options)
@@ -497,16 +508,16 @@ def main() -> None:
                         print(f"| {n} | {batch} | {method} | - | - | - | - | - | - | skipped: {reason} |")
                         continue
                     attempts = [method]
-                    estimate = rates.get(method, TIME_MODEL[method]) * elements * args.iters
+                    estimate = rates.get(method, TIME_MODEL[method]) * work(method, batch, n) * args.iters
                     if method == "online" and estimate > args.time_limit:
                         attempts = ["online-memory"]
                     for attempt in attempts:
                         count = 1 if attempt == "online-memory" else args.iters
-                        estimate = rates.get(attempt, TIME_MODEL[attempt]) * elements * count
+                        estimate = rates.get(attempt, TIME_MODEL[attempt]) * work(attempt, batch, n) * count
                         need = MEMORY_MODEL[attempt] * elements
                         label = "online (memory only)" if attempt == "online-memory" else attempt
                         if attempt == "online-memory":
-                            estimate += 6e-9 * elements  # the eager moments of forward and backward
+                            estimate += 2e-10 * work(attempt, batch, n)  # the moments of forward and backward
                         if estimate > args.time_limit:
                             print(f"| {n} | {batch} | {label} | {count} | - | - | - | - | - | skipped: est. "
                                   f"{estimate:.0f} s |", flush=True)
@@ -520,7 +531,7 @@ def main() -> None:
                             print(f"| {n} | {batch} | {label} | {count} | - | - | - | - | - | {outcome['note']} |")
                             continue
                         if attempt != "online-memory":
-                            rates[attempt] = outcome["seconds"] / (elements * count)
+                            rates[attempt] = outcome["seconds"] / (work(attempt, batch, n) * count)
                         error, cosine = accuracy(outcome, ref) if attempt != "online-memory" else ("-", "-")
                         versus = "-"
                         if emd is not None and attempt != "online-memory":

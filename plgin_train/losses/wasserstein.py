@@ -44,6 +44,11 @@ Backends (``backend``; the legacy ``grad`` argument names the first two):
   ``O(B (m + n))`` plus one block. The log-sum-exp of a block is fused into one loop by ``torch.compile``
   (``fuse``): C++ on CPU, Triton on GPU, two passes (maximum, then the sum of exponentials), no temporary.
   Without a working compiler it falls back to eager blocks (a warning says so), ~2-4x slower on CPU.
+  ``truncate`` (on by default when both clouds have at least 128 points) skips the blocks of the cost whose
+  terms are all negligible, by a bound that holds for any potentials (``plgin_train.losses.truncation``): same
+  values and gradients to rounding, with a fraction of the work (a third of the blocks at 832 points, a few
+  percent on dense clouds). ``sinkhorn_cost`` solves a large batch in groups of items of at most
+  ``GROUP_POINTS`` points (the items are independent), so that the working memory is a group's.
 * ``"keops"``: like ``"online"`` with the reductions done by KeOps' lazy tensors (``pip install pykeops``;
   it compiles each formula with a C++ compiler, or nvcc on GPU, on first use).
 
@@ -60,7 +65,7 @@ Options, all off by default so that the paper's setting is reproduced exactly:
   diverges (REFERENCE.md section 5). The remaining iterations (at least one) are Algorithm 1's alternating
   updates at ``eps``, warm-started, which are safe there and converge twice as fast as averaged ones.
 * ``tol``: stop early once the marginal error ``|P 1 - a|_1`` of the current plan is below ``tol`` for every
-  batch item (the column marginals are exact after a ``g`` update). It is measured for free from two
+  batch item (of a group, for the online backend; the column marginals are exact after a ``g`` update). It is measured for free from two
   successive log-sum-exps and checked at every alternating iteration (with annealing: after the schedule);
   the iteration that detects it is finished. For ``tau`` it measures the change of ``u`` instead.
 * ``tau``: unbalanced transport: the marginal constraints are relaxed to ``tau KL(P 1 | a) + tau KL(P^T 1 | b)``
@@ -92,6 +97,8 @@ KEOPS_INSTALL = "pip install pykeops"
 #: an eager block materialises a few (B, tile, tile) temporaries, so it is kept within the CPU's L2 cache.
 FUSED_TILE = 4096
 EAGER_TILE = 256
+#: Points (both clouds together) per group of items that the online backend's ``sinkhorn_cost`` solves at once.
+GROUP_POINTS = 2**18
 
 
 def squared_distances(x: Tensor, y: Tensor) -> Tensor:
@@ -342,14 +349,17 @@ def fusion_available(device: torch.device, dtype: torch.dtype) -> bool:
     """
     key = (device.type, dtype)
     if key not in _FUSION_WORKS:
-        # Different sizes for every dimension, so that the compiled kernels do not assume any two are equal.
-        xt = torch.zeros(2, 3, 5, device=device, dtype=dtype)
-        yt = torch.zeros(2, 3, 7, device=device, dtype=dtype)
-        h = torch.zeros(2, 7, device=device, dtype=dtype)
         inv_eps = torch.ones((), device=device, dtype=dtype)
         try:
-            shift = _compiled("max")(xt, yt, h, inv_eps)
-            _compiled("sumexp")(xt, yt, h, shift, inv_eps, exp_floor(dtype))
+            # Different sizes for every dimension, so that the compiled kernels do not assume any two are equal;
+            # then a batch of 1, which torch.compile specialises (the truncated backend meets it, and compiling
+            # it here keeps the ~50 MB and ~1 s of a compilation out of the measured iteration).
+            for batch in (2, 1):
+                xt = torch.zeros(batch, 3, 5, device=device, dtype=dtype)
+                yt = torch.zeros(batch, 3, 7, device=device, dtype=dtype)
+                h = torch.zeros(batch, 7, device=device, dtype=dtype)
+                shift = _compiled("max")(xt, yt, h, inv_eps)
+                _compiled("sumexp")(xt, yt, h, shift, inv_eps, exp_floor(dtype))
             _FUSION_WORKS[key] = True
         except Exception as error:  # any compiler failure means: use the eager blocks
             warnings.warn(
@@ -360,6 +370,19 @@ def fusion_available(device: torch.device, dtype: torch.dtype) -> bool:
             )
             _FUSION_WORKS[key] = False
     return _FUSION_WORKS[key]
+
+
+def block_kernels(fused: bool) -> tuple[Callable[..., Tensor], Callable[..., Tensor]]:
+    """The block maximum and block sum-of-exponentials kernels, compiled (``fused``) or eager.
+
+    ``block_max(xt, yt, h, inv_eps)`` -> (B, p) ``max_j(h_j - C_ij inv_eps)`` and
+    ``block_sumexp(xt, yt, h, shift, inv_eps, floor)`` -> (B, p) ``sum_j exp(max(h_j - C_ij inv_eps - shift_i,
+    floor))``, for (B, D, p) and (B, D, q) contiguous coordinates, (B, q) potentials, a (B, p) shift and a 0-d
+    ``inv_eps`` tensor.
+    """
+    if fused:
+        return _compiled("max"), _compiled("sumexp")
+    return _block_max, _block_sumexp
 
 
 def _blocks(size: int, tile: int) -> list[slice]:
@@ -384,8 +407,7 @@ def streamed_logsumexp(xt: Tensor, yt: Tensor, h: Tensor, inv_eps: float, tile: 
     Returns:
         (B, m) the log-sum-exps.
     """
-    block_max = _compiled("max") if fused else _block_max
-    block_sumexp = _compiled("sumexp") if fused else _block_sumexp
+    block_max, block_sumexp = block_kernels(fused)
     inv = torch.tensor(inv_eps, dtype=xt.dtype, device=xt.device)
     floor = exp_floor(xt.dtype)
     columns = _blocks(yt.shape[2], tile)
@@ -455,10 +477,25 @@ class _OnlineReductions:
     """The Sinkhorn reductions streamed over blocks of the cost (backend "online")."""
 
     def __init__(self, x: Tensor, y: Tensor, tile: int | None, fuse: bool | None) -> None:
-        self.xt = x.detach().transpose(1, 2).contiguous()
-        self.yt = y.detach().transpose(1, 2).contiguous()
+        self._points = (x.detach(), y.detach())
+        self._transposed: tuple[Tensor, Tensor] | None = None
         self.fused = fusion_available(x.device, x.dtype) if fuse is None else fuse
         self.tile = tile or (FUSED_TILE if self.fused else EAGER_TILE)
+
+    @property
+    def xt(self) -> Tensor:
+        """(B, D, m) contiguous coordinates, made on first use (the truncated backend may never need them)."""
+        return self._coordinates()[0]
+
+    @property
+    def yt(self) -> Tensor:
+        """(B, D, n) likewise."""
+        return self._coordinates()[1]
+
+    def _coordinates(self) -> tuple[Tensor, Tensor]:
+        if self._transposed is None:
+            self._transposed = tuple(p.transpose(1, 2).contiguous() for p in self._points)
+        return self._transposed
 
     def row_lse(self, h: Tensor, inv_eps: float) -> Tensor:
         return streamed_logsumexp(self.xt, self.yt, h, inv_eps, self.tile, self.fused)
@@ -537,8 +574,10 @@ class _KeOpsReductions:
 class _EnvelopeCost(torch.autograd.Function):
     """``<P, C>`` of a fixed plan with ``C`` differentiable, from streamed moments.
 
-    Forward reduces the rows: the value and ``sum_j P_ij (x_i - y_j)`` (kept, (B, m, D)); backward reduces the
-    columns for ``sum_i P_ij (y_j - x_i)`` only when ``y`` needs a gradient. ``dC_ij / dx_i = 2 (x_i - y_j)``.
+    Forward reduces the rows, for the value and ``sum_j P_ij (x_i - y_j)`` (B, m, D), and, when ``y`` needs a
+    gradient, the columns, for ``sum_i P_ij (y_j - x_i)`` (B, n, D); backward scales them
+    (``dC_ij / dx_i = 2 (x_i - y_j)``). Only the moments are kept, not the reductions, so that whatever those
+    hold (the truncated backend's clusters) is freed as soon as the value is known.
     """
 
     @staticmethod
@@ -546,20 +585,17 @@ class _EnvelopeCost(torch.autograd.Function):
         ctx: FunctionCtx, x: Tensor, y: Tensor, f: Tensor, g: Tensor, inv_eps: float, moments: Moments
     ) -> Tensor:
         value, x_moment = moments.moments(True, f, g, inv_eps)
-        ctx.save_for_backward(f, g, x_moment)
-        ctx.reductions = moments
-        ctx.inv_eps = inv_eps
+        y_moment = moments.moments(False, f, g, inv_eps)[1] if ctx.needs_input_grad[1] else None
+        ctx.save_for_backward(x_moment, y_moment)
         return value
 
     @staticmethod
     @once_differentiable
     def backward(ctx: FunctionCtx, grad_value: Tensor) -> tuple[Tensor | None, Tensor | None, None, None, None, None]:
-        f, g, x_moment = ctx.saved_tensors
+        x_moment, y_moment = ctx.saved_tensors
         scale = 2.0 * grad_value[:, None, None]
         grad_x = scale * x_moment if ctx.needs_input_grad[0] else None
-        grad_y = None
-        if ctx.needs_input_grad[1]:
-            grad_y = scale * ctx.reductions.moments(False, f, g, ctx.inv_eps)[1]
+        grad_y = scale * y_moment if ctx.needs_input_grad[1] else None
         return grad_x, grad_y, None, None, None, None
 
 
@@ -667,13 +703,32 @@ def _squared_diameter(x: Tensor, y: Tensor) -> Callable[[], float]:
     return compute
 
 
+def truncation_default(x: Tensor, y: Tensor) -> bool:
+    """Whether ``truncate=None`` truncates: when both clouds have at least 4 clusters of the smallest size."""
+    from plgin_train.losses.truncation import MIN_CLUSTER
+
+    return min(x.shape[1], y.shape[1]) >= 4 * MIN_CLUSTER
+
+
+def check_truncate(backend: str, truncate: bool | None, owner: str = "sinkhorn") -> None:
+    """``truncate`` is an option of the online backend: a ValueError naming ``owner`` for any other."""
+    if truncate and backend != "online":
+        raise ValueError(f"{owner}: truncate applies to backend 'online' only, got backend '{backend}'")
+
+
 def _reductions(
-    backend: str, x: Tensor, y: Tensor, tile: int | None, fuse: bool | None
-) -> _DenseReductions | _OnlineReductions | _KeOpsReductions:
+    backend: str, x: Tensor, y: Tensor, tile: int | None, fuse: bool | None, truncate: bool | None = None
+) -> Reductions:
     if backend in ("unrolled", "envelope"):
         return _DenseReductions(x, y)
     if backend == "online":
-        return _OnlineReductions(x, y, tile, fuse)
+        online = _OnlineReductions(x, y, tile, fuse)
+        if truncate or (truncate is None and truncation_default(x, y)):
+            # Imported here: the truncation module builds on this one's kernels.
+            from plgin_train.losses.truncation import TruncatedReductions
+
+            return TruncatedReductions(x, y, online, online.fused)
+        return online
     return _KeOpsReductions(x, y)
 
 
@@ -702,6 +757,7 @@ def sinkhorn_potentials(
     y_mask: Tensor | None = None,
     tile: int | None = None,
     fuse: bool | None = None,
+    truncate: bool | None = None,
 ) -> SinkhornPotentials:
     """The log-domain Sinkhorn iteration (Algorithm 1, lines 3-6, and the options of the module docstring).
 
@@ -716,16 +772,19 @@ def sinkhorn_potentials(
         anneal, anneal_iters, tol, tau, x_mask, y_mask: see the module docstring.
         tile: points per block of the online backend (default 4096 fused, 256 eager).
         fuse: online backend only: fuse blocks with ``torch.compile`` (None: where it works).
+        truncate: online backend only: skip the negligible blocks (``plgin_train.losses.truncation``; None: when
+            both clouds have at least 128 points).
 
     Returns:
         The potentials, the number of iterations and the last marginal error.
     """
     if backend not in BACKENDS:
         raise ValueError(f"sinkhorn: backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
+    check_truncate(backend, truncate)
     options = (eps, n_iters, anneal, anneal_iters, tol, tau, tile)
     log_a, _, log_b, _ = _validated_log_weights(x, y, x_mask, y_mask, options)
     with torch.set_grad_enabled(torch.is_grad_enabled() and backend == "unrolled"):
-        reductions = _reductions(backend, x, y, tile, fuse)
+        reductions = _reductions(backend, x, y, tile, fuse, truncate)
         return _iterate(
             reductions, log_a, log_b, eps, n_iters, anneal, anneal_iters, tol, tau, _squared_diameter(x, y)
         )
@@ -784,6 +843,7 @@ def sinkhorn_cost(
     y_mask: Tensor | None = None,
     tile: int | None = None,
     fuse: bool | None = None,
+    truncate: bool | None = None,
 ) -> Tensor:
     """The paper's regularised Wasserstein distance ``W~^2(X, Y) = <P, C>`` (Algorithm 1).
 
@@ -802,11 +862,14 @@ def sinkhorn_cost(
         y_mask: (B, n) bool.
         tile: points per block of the online backend.
         fuse: online backend: fuse the blocks with ``torch.compile`` (None: where it works).
+        truncate: online backend: skip the blocks of negligible terms, same result to rounding
+            (``plgin_train.losses.truncation``; None: when both clouds have at least 128 points).
 
     Returns:
         (B,) ``sum_ij P_ij C_ij`` per batch item (0 for an item whose mask leaves no point on a side).
     """
     backend = resolve_backend(grad, backend)
+    check_truncate(backend, truncate)
     options = (eps, n_iters, anneal, anneal_iters, tol, tau, tile)
     log_a, empty_x, log_b, empty_y = _validated_log_weights(x, y, x_mask, y_mask, options)
     diameter2 = _squared_diameter(x, y)
@@ -815,12 +878,24 @@ def sinkhorn_cost(
         result = _iterate(reductions, log_a, log_b, eps, n_iters, anneal, anneal_iters, tol, tau, diameter2)
         value = (reductions.plan(result.f, result.g, 1.0 / eps) * reductions.cost).sum(dim=(1, 2))
     else:
-        with torch.no_grad():
-            reductions = _reductions(backend, x, y, tile, fuse)
-            result = _iterate(reductions, log_a, log_b, eps, n_iters, anneal, anneal_iters, tol, tau, diameter2)
-        moments = _DenseEnvelope(x, y) if backend == "envelope" else reductions
-        del reductions
-        value = _EnvelopeCost.apply(x, y, result.f, result.g, 1.0 / eps, moments)
+        # The online backend solves the (independent) items in groups, so that its working memory is that of a
+        # group; torch.split gives views with a single backward node.
+        group = x.shape[0]
+        if backend == "online":
+            group = max(1, GROUP_POINTS // (x.shape[1] + y.shape[1]))
+        values = []
+        for start, x_part, y_part in zip(range(0, x.shape[0], group), x.split(group), y.split(group)):
+            items = slice(start, start + group)
+            with torch.no_grad():
+                reductions = _reductions(backend, x_part, y_part, tile, fuse, truncate)
+                result = _iterate(
+                    reductions, log_a[items], log_b[items], eps, n_iters, anneal, anneal_iters, tol, tau, diameter2
+                )
+            moments = _DenseEnvelope(x_part, y_part) if backend == "envelope" else reductions
+            del reductions
+            values.append(_EnvelopeCost.apply(x_part, y_part, result.f, result.g, 1.0 / eps, moments))
+            del moments, result
+        value = values[0] if len(values) == 1 else torch.cat(values)
     for empty in (empty_x, empty_y):
         if empty is not None:
             value = torch.where(empty, torch.zeros_like(value), value)

@@ -13,7 +13,7 @@ shared by both depth maps and all sources. ``n_c = n_r = 1`` uses every pixel.
 
 Beyond the paper (all off by default, so that the paper's loss is reproduced exactly): the Sinkhorn backend
 (``backend``: the paper's "unrolled", or the envelope-gradient "envelope", "online" and "keops" that make dense
-clouds affordable), eps-scaling (``anneal``), early stopping (``tol``), unbalanced transport (``tau``) and
+clouds affordable; "online" truncates the negligible blocks of the cost, ``truncate``), eps-scaling (``anneal``), early stopping (``tol``), unbalanced transport (``tau``) and
 ``mask_outside``, which drops the points that project outside the other view (the paper's future work 2: those
 have no counterpart to be matched with). See ``plgin_train.losses.wasserstein``.
 """
@@ -28,7 +28,13 @@ from torch import Tensor
 from plgin_train.geometry.camera import backproject, project, transform_points
 from plgin_train.losses.build import LOSSES, Loss
 from plgin_train.losses.common import check_frame_ids, check_grid, draw_grid_offsets, fetch, full_precision, sample_grid
-from plgin_train.losses.wasserstein import check_options, keops_available, resolve_backend, sinkhorn_cost
+from plgin_train.losses.wasserstein import (
+    check_options,
+    check_truncate,
+    keops_available,
+    resolve_backend,
+    sinkhorn_cost,
+)
 from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
 
 
@@ -78,6 +84,8 @@ class WassersteinConsistencyLoss(Loss):
             (needs ``("K", s)``).
         tile: points per block of the online backend (None: its default).
         fuse: online backend: fuse the blocks with ``torch.compile`` (None: where it works).
+        truncate: online backend: skip the blocks of negligible terms, same result to rounding (None: for clouds
+            of at least 128 points, so at the paper's 832).
         frame_ids: frame ids of the batch; 0 is the target A, every other id a source B.
     """
 
@@ -101,11 +109,13 @@ class WassersteinConsistencyLoss(Loss):
         mask_outside: bool = False,
         tile: int | None = None,
         fuse: bool | None = None,
+        truncate: bool | None = None,
         frame_ids: Sequence[int] = (0, -1, 1),
     ) -> None:
         super().__init__()
         self.backend = resolve_backend(grad, backend, "wcl")
         check_options(eps, n_iters, anneal, anneal_iters, tol, tau, tile, "wcl")
+        check_truncate(self.backend, truncate, "wcl")
         if self.backend == "keops" and not keops_available():
             raise ImportError("wcl: backend 'keops' needs pykeops (pip install pykeops); 'online' needs nothing")
         check_grid(n_c, n_r, "wcl")
@@ -123,7 +133,7 @@ class WassersteinConsistencyLoss(Loss):
         self.mask_outside = mask_outside
         self.options = {"anneal": anneal, "anneal_iters": anneal_iters, "tol": tol, "tau": tau}
         if self.backend == "online":
-            self.options |= {"tile": tile, "fuse": fuse}
+            self.options |= {"tile": tile, "fuse": fuse, "truncate": truncate}
 
     def forward(self, batch: dict, outputs: dict) -> dict[str, Tensor]:
         """Returns ``{"wcl": weighted loss}``; reads ``("depth", f, s)``, ``("T", 0, f)``, ``("T", f, 0)``,

@@ -197,6 +197,35 @@ def test_online_block_size_does_not_change_the_result(fuse: bool) -> None:
             torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-16)
 
 
+
+@pytest.mark.parametrize("options", [{}, {"anneal": True, "anneal_iters": 10}, {"masked": True}],
+                         ids=["paper", "anneal", "masked"])
+def test_online_groups_of_items_do_not_change_the_result(options: dict, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The online backend's sinkhorn_cost solves a large batch in groups of items (here ``GROUP_POINTS`` = 200
+    points: groups of 2, 2, 1 of 5 items of 45 + 38 points): the items are independent and the annealing schedule
+    is the whole batch's, so values and gradients equal those of one group to float64 rounding."""
+    x, y = road_like_clouds(5, 38, seed=12, extra=7)
+    x, y = y, x
+    options = dict(options)
+    if options.pop("masked", False):
+        generator = torch.Generator().manual_seed(13)
+        options |= {"x_mask": torch.rand(5, 45, generator=generator) > 0.3,
+                    "y_mask": torch.rand(5, 38, generator=generator) > 0.3}
+    whole = value_and_gradients(("online", {}), x, y, eps=1e-3, n_iters=20, **options)
+    monkeypatch.setattr(wasserstein, "GROUP_POINTS", 200)
+    solved = []
+    iterate = wasserstein._iterate
+
+    def recording_iterate(reductions, log_a, *args):
+        solved.append(log_a.shape[0])
+        return iterate(reductions, log_a, *args)
+
+    monkeypatch.setattr(wasserstein, "_iterate", recording_iterate)
+    grouped = value_and_gradients(("online", {}), x, y, eps=1e-3, n_iters=20, **options)
+    assert solved == [2, 2, 1]
+    for a, b in zip(grouped, whole):
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-16)
+
 class LargestTensor(TorchDispatchMode):
     """Records the largest number of elements of any tensor an aten op creates while active."""
 

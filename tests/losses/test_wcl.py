@@ -56,12 +56,16 @@ def test_loss_feeds_832_points_to_sinkhorn(monkeypatch: pytest.MonkeyPatch) -> N
     paper = {"backend": "unrolled", "anneal": False, "anneal_iters": None, "tol": None, "tau": None}
     assert shapes == [((8, 832, 3), (8, 832, 3), 1e-3, 100, paper)]
     shapes.clear()
-    loss = WassersteinConsistencyLoss(backend="online", anneal=True, anneal_iters=50, tol=1e-3, tau=0.1, tile=512)
+    loss = WassersteinConsistencyLoss(
+        backend="online", anneal=True, anneal_iters=50, tol=1e-3, tau=0.1, tile=512, truncate=False
+    )
     loss(batch, outputs)
     options = {"backend": "online", "anneal": True, "anneal_iters": 50, "tol": 1e-3, "tau": 0.1, "tile": 512,
-               "fuse": None}
+               "fuse": None, "truncate": False}
     assert shapes == [((8, 832, 3), (8, 832, 3), 1e-3, 100, options)]
     assert loss.grad == "envelope" and WassersteinConsistencyLoss(grad="envelope").backend == "envelope"
+    with pytest.raises(ValueError, match="wcl: truncate applies to backend 'online' only"):
+        WassersteinConsistencyLoss(backend="envelope", truncate=True)
 
 
 def test_offsets_cover_every_pixel_and_follow_the_global_seed() -> None:
