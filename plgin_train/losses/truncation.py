@@ -227,7 +227,9 @@ class TruncatedReductions:
                           out=h.new_empty(batch, t_rows, t_cols))
         # Exact maxima over each row cluster's most promising column cluster: lower bounds of the row maxima.
         best = (bound.argmax(dim=2) + torch.arange(batch, device=h.device).unsqueeze(1) * t_cols).view(-1)
-        lower = self.block_max(rows.coords, cols.coords.index_select(0, best), h_tiles.index_select(0, best), inv)
+        every_row = torch.arange(batch * t_rows, device=h.device)
+        lower = self._reduce("max", rows, cols, h_tiles, (every_row, best), h_tiles.new_full(
+            (batch * t_rows, rows.cluster), -math.inf), inv)
         active = bound.view(batch * t_rows, t_cols) >= (lower.amin(dim=1) - TRUNCATION_NATS).unsqueeze(1)
         count = int(active.sum())
         self.total += active.numel()

@@ -196,7 +196,8 @@ def test_a_wrong_warm_shift_is_redone_with_the_exact_maximum() -> None:
     h = 300.0 * torch.randn(1, 128, generator=generator)
     expected = full_lse(x.double(), y.double(), h.double(), 1e3).float()
     torch.testing.assert_close(reductions.row_lse(h, 1e3), expected, rtol=1e-6, atol=1e-2)
-    assert kernels == ["sumexp", "max", "sumexp"]
+    # The lower bounds' block maxima, the warm-started sums, then the exact maxima and sums of the redone rows.
+    assert kernels == ["max", "sumexp", "max", "sumexp"]
 
 
 def test_street_pair_default_clusters_float32() -> None:
