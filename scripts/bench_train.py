@@ -3,12 +3,18 @@
     python scripts/bench_train.py [--configs monodepth2_416x128 monodepth2_416x128_wcl
                                    monodepth2_416x128_wcl_converged] [--wcl_backends envelope online]
                                   [--steps 10] [--batch_size 4] [--device cpu] [--amp none] [--threads N]
+                                  [--weights runs/<run>/checkpoints/step_<N>.pt]
                                   [--data data/bench_synthetic]
 
 Each config runs on synthetic KITTI-format data (generated on first use at the config's resolution
 x 1.5), after ``--warmup`` untimed steps. A config with a WCL entry of the paper's (unrolled) backend gets one
 more row per ``--wcl_backends`` entry, with that entry's ``backend`` overridden (``losses.<i>.backend=...``).
 "WCL overhead" is a row's extra time per step over the first config's (the baseline without WCL).
+
+``--weights`` starts every config from a trained checkpoint's model weights (e.g. the quickstart's
+``runs/quickstart/checkpoints/step_00000300.pt``; same architecture). It matters for WCL: a fresh network
+predicts about 0.2 m everywhere, so its clouds fit in a 0.3 m box, where every block of the Sinkhorn cost
+matters and the online backend's truncation skips nothing; trained depth maps give metre-scale clouds.
 Prints one markdown table.
 """
 
@@ -40,6 +46,19 @@ def wcl_index(name: str) -> int | None:
     return None
 
 
+def load_weights(trainer: Trainer, path: Path) -> None:
+    """The model weights of a training checkpoint (``checkpoints/step_*.pt``), nothing else."""
+    if not path.is_file():
+        raise SystemExit(f"bench_train: --weights {path}: no such file")
+    state = torch.load(path, map_location=trainer.device, weights_only=False)
+    if not isinstance(state, dict) or "model" not in state:
+        raise SystemExit(f"bench_train: --weights {path}: not a training checkpoint (no 'model' entry)")
+    try:
+        trainer.model.load_state_dict(state["model"])
+    except RuntimeError as error:
+        raise SystemExit(f"bench_train: --weights {path} does not fit this config's model: {error}") from None
+
+
 def bench_config(name: str, args: argparse.Namespace, extra: list[str]) -> dict:
     overrides = [
         f"data.path={args.data}",
@@ -60,6 +79,8 @@ def bench_config(name: str, args: argparse.Namespace, extra: list[str]) -> dict:
     ]
     cfg = load_config(REPO / "configs" / f"{name}.yaml", overrides)
     trainer = Trainer(cfg, progress=False)
+    if args.weights:
+        load_weights(trainer, Path(args.weights))
     loader = DataLoader(trainer.train_set, batch_size=args.batch_size, shuffle=True, drop_last=True)
     batches = [to_device(b, trainer.device) for _, b in zip(range(args.steps + args.warmup), loader)]
     for batch in batches[: args.warmup]:
@@ -105,6 +126,8 @@ def main() -> None:
     parser.add_argument("--amp", default="none")
     parser.add_argument("--data", default=str(REPO / "data" / "bench_synthetic"))
     parser.add_argument("--loader_batches", type=int, default=20)
+    parser.add_argument("--weights", default=None,
+                        help="start every config from the model weights of this training checkpoint")
     parser.add_argument("--overrides", nargs="*", default=[], help="extra dotted overrides for every config")
     args = parser.parse_args()
     if args.threads is not None:

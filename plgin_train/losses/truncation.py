@@ -36,17 +36,12 @@ import math
 import torch
 from torch import Tensor
 
-from plgin_train.losses.wasserstein import Reductions, block_kernels, exp_floor
+from plgin_train.losses.wasserstein import WARM_HIGH, WARM_LOW, Reductions, block_kernels, exp_floor
 
 #: A skipped log-sum-exp term is below ``e^-TRUNCATION_NATS`` of its row's largest term.
 TRUNCATION_NATS = 40.0
 #: Skipped plan entries are below ``e^PLAN_FLOOR_NATS`` (the plan's total mass is 1).
 PLAN_FLOOR_NATS = -100.0
-#: A sum of exponentials shifted by the previous log-sum-exp is kept when within these bounds: ``e^60`` is far
-#: from float32's overflow (``e^88``), and above ``e^-40`` the terms raised to the ``exp`` floor (``e^-86``
-#: each, at most 10^7 of them) change it by less than 1e-13 relative.
-WARM_LOW = math.exp(-40.0)
-WARM_HIGH = math.exp(60.0)
 #: Above this fraction of active block pairs the dense streamed reduction is used.
 DENSE_FRACTION = 0.8
 #: Smallest cluster size; big clouds get larger clusters so that the (B, clusters, clusters) bounds stay small.
@@ -241,15 +236,15 @@ class TruncatedReductions:
         pairs = active.nonzero()
         row_index = pairs[:, 0]
         pairs = (row_index, torch.div(row_index, t_rows, rounding_mode="floor") * t_cols + pairs[:, 1])
-        # The shift: the previous log-sum-exp of this side (rescaled to this eps), which Sinkhorn changes little,
+        # The shift: the previous log-sum-exp of this side at the same eps, which Sinkhorn changes little,
         # so one pass suffices; without one, or where it turns out too far from the maximum (the sum overflows,
         # or every term fell to the floor), the exact maximum over the active blocks.
         previous = self.last.get(side)
-        if previous is None:
+        if previous is None or previous[1] != inv_eps:  # none yet, or annealing changed eps
             shift = self._reduce("max", rows, cols, h_tiles, pairs, lower, inv)
             totals = self._reduce("sumexp", rows, cols, h_tiles, pairs, shift, inv)
         else:
-            shift = previous[0] * (inv_eps / previous[1])
+            shift = previous[0]
             totals = self._reduce("sumexp", rows, cols, h_tiles, pairs, shift, inv)
             redo = ~((totals > WARM_LOW) & (totals < WARM_HIGH)).all(dim=1)  # (B Tr,) row clusters
             if bool(redo.any()):

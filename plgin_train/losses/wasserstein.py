@@ -97,6 +97,11 @@ KEOPS_INSTALL = "pip install pykeops"
 #: an eager block materialises a few (B, tile, tile) temporaries, so it is kept within the CPU's L2 cache.
 FUSED_TILE = 4096
 EAGER_TILE = 256
+#: A sum of exponentials shifted by a guess of its log (``streamed_logsumexp``) is kept when within these bounds:
+#: ``e^60`` is far from float32's overflow (``e^88``) for up to 10^7 terms, and above ``e^-40`` the terms raised
+#: to the ``exp`` floor (``e^-86`` each, at most 10^7 of them) change it by less than 1e-13 relative.
+WARM_LOW = math.exp(-40.0)
+WARM_HIGH = math.exp(60.0)
 #: Points (both clouds together) per group of items that the online backend's ``sinkhorn_cost`` solves at once.
 GROUP_POINTS = 2**18
 
@@ -389,12 +394,17 @@ def _blocks(size: int, tile: int) -> list[slice]:
     return [slice(start, min(start + tile, size)) for start in range(0, size, tile)]
 
 
-def streamed_logsumexp(xt: Tensor, yt: Tensor, h: Tensor, inv_eps: float, tile: int, fused: bool) -> Tensor:
+def streamed_logsumexp(
+    xt: Tensor, yt: Tensor, h: Tensor, inv_eps: float, tile: int, fused: bool, guess: Tensor | None = None
+) -> Tensor:
     """``logsumexp_j(h_j - |x_i - y_j|^2 inv_eps)`` without materialising the (B, m, n) argument.
 
     Two passes over blocks of ``tile`` columns (and, eager, ``tile`` rows): the exact row maximum, then the sum
     of shifted exponentials. Fused blocks keep only (B, m) partial results; an eager block materialises a few
-    (B, tile, tile) temporaries.
+    (B, tile, tile) temporaries. With a ``guess`` of the result (Sinkhorn's previous log-sum-exp of the same
+    side, which an iteration changes little) the sums are shifted by it instead, one pass; a row block where it
+    is too far off (a sum outside ``[WARM_LOW, WARM_HIGH]``: it could have overflowed, or every term fell to
+    the ``exp`` floor) is redone with the exact maximum.
 
     Args:
         xt: (B, D, m) coordinates of the points reduced for (transposed, contiguous).
@@ -403,6 +413,7 @@ def streamed_logsumexp(xt: Tensor, yt: Tensor, h: Tensor, inv_eps: float, tile: 
         inv_eps: ``1 / eps``.
         tile: points per block.
         fused: use the ``torch.compile`` kernels (see ``fusion_available``).
+        guess: (B, m) finite shifts, or None.
 
     Returns:
         (B, m) the log-sum-exps.
@@ -413,19 +424,30 @@ def streamed_logsumexp(xt: Tensor, yt: Tensor, h: Tensor, inv_eps: float, tile: 
     columns = _blocks(yt.shape[2], tile)
     # Fused: every row at once and contiguous column blocks (copies of O(B n) values), so that the compiled
     # kernels always see the same layout; a strided view would recompile them (dynamo guards on strides).
-    row_blocks = [xt] if fused else [xt[:, :, rows] for rows in _blocks(xt.shape[2], tile)]
+    row_slices = [slice(None)] if fused else _blocks(xt.shape[2], tile)
     y_blocks = [yt[:, :, cols].contiguous() if fused else yt[:, :, cols] for cols in columns]
     h_blocks = [h[:, cols].contiguous() if fused else h[:, cols] for cols in columns]
-    results = []
-    for x_block in row_blocks:
-        shift = block_max(x_block, y_blocks[0], h_blocks[0], inv)
-        for y_block, h_block in zip(y_blocks[1:], h_blocks[1:]):
-            shift = torch.maximum(shift, block_max(x_block, y_block, h_block, inv))
+
+    def sums(x_block: Tensor, shift: Tensor) -> Tensor:
         total = block_sumexp(x_block, y_blocks[0], h_blocks[0], shift, inv, floor)
         for y_block, h_block in zip(y_blocks[1:], h_blocks[1:]):
             total = total + block_sumexp(x_block, y_block, h_block, shift, inv, floor)
-        results.append(total.log_().add_(shift))
-    return torch.cat(results, dim=1)
+        return total
+
+    results = []
+    for rows in row_slices:
+        x_block = xt[:, :, rows]
+        if guess is not None:
+            shift = guess[:, rows].contiguous()
+            total = sums(x_block, shift)
+            if bool(((total > WARM_LOW) & (total < WARM_HIGH)).all()):
+                results.append(total.log_().add_(shift))
+                continue
+        shift = block_max(x_block, y_blocks[0], h_blocks[0], inv)
+        for y_block, h_block in zip(y_blocks[1:], h_blocks[1:]):
+            shift = torch.maximum(shift, block_max(x_block, y_block, h_block, inv))
+        results.append(sums(x_block, shift).log_().add_(shift))
+    return results[0] if len(results) == 1 else torch.cat(results, dim=1)
 
 
 @torch.no_grad()
@@ -479,6 +501,8 @@ class _OnlineReductions:
     def __init__(self, x: Tensor, y: Tensor, tile: int | None, fuse: bool | None) -> None:
         self._points = (x.detach(), y.detach())
         self._transposed: tuple[Tensor, Tensor] | None = None
+        #: The last log-sum-exp of each side ("row", "col") and its ``inv_eps``: the next one's shift.
+        self.last: dict[str, tuple[Tensor, float]] = {}
         self.fused = fusion_available(x.device, x.dtype) if fuse is None else fuse
         self.tile = tile or (FUSED_TILE if self.fused else EAGER_TILE)
 
@@ -497,14 +521,23 @@ class _OnlineReductions:
             self._transposed = tuple(p.transpose(1, 2).contiguous() for p in self._points)
         return self._transposed
 
+    def _lse(self, side: str, rows: Tensor, cols: Tensor, h: Tensor, inv_eps: float) -> Tensor:
+        # The previous log-sum-exp of this side as the shift, at the same eps only (annealing changes it).
+        previous = self.last.get(side)
+        guess = previous[0] if previous is not None and previous[1] == inv_eps else None
+        lse = streamed_logsumexp(rows, cols, h, inv_eps, self.tile, self.fused, guess)
+        self.last[side] = (lse, inv_eps)
+        return lse
+
     def row_lse(self, h: Tensor, inv_eps: float) -> Tensor:
-        return streamed_logsumexp(self.xt, self.yt, h, inv_eps, self.tile, self.fused)
+        return self._lse("row", self.xt, self.yt, h, inv_eps)
 
     def col_lse(self, h: Tensor, inv_eps: float) -> Tensor:
-        return streamed_logsumexp(self.yt, self.xt, h, inv_eps, self.tile, self.fused)
+        return self._lse("col", self.yt, self.xt, h, inv_eps)
 
     def moments(self, rows_first: bool, f: Tensor, g: Tensor, inv_eps: float) -> tuple[Tensor, Tensor]:
         """``streamed_moments`` of the rows (``rows_first``) or of the columns (then ``P`` is transposed)."""
+        self.last.clear()  # the iteration is over
         tile = min(self.tile, EAGER_TILE)
         if rows_first:
             value, moment = streamed_moments(self.xt, self.yt, f, g, inv_eps, tile)

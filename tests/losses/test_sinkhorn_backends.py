@@ -198,6 +198,26 @@ def test_online_block_size_does_not_change_the_result(fuse: bool) -> None:
 
 
 
+@pytest.mark.parametrize("fuse", [False, True])
+def test_streamed_logsumexp_guess_is_only_a_shift(fuse: bool) -> None:
+    """A guess of the result replaces the maximum pass; a good guess (the result itself plus up to 20 nats) and a
+    wrong one (off by +-500 nats on some rows, so that those sums overflow or vanish and are redone) give
+    ``torch.logsumexp`` over the materialised argument, to float32 rounding."""
+    x, y = road_like_clouds(2, 40, seed=14, extra=9)
+    xt, yt = x.float().transpose(1, 2).contiguous(), y.float().transpose(1, 2).contiguous()
+    generator = torch.Generator().manual_seed(15)
+    h = 50.0 * torch.randn(2, 49, generator=generator)
+    expected = torch.logsumexp(h.double().unsqueeze(1) - squared_distances(x, y) * 1e3, dim=2).float()
+    tile = 16
+    plain = wasserstein.streamed_logsumexp(xt, yt, h, 1e3, tile, fuse)
+    torch.testing.assert_close(plain, expected, rtol=1e-6, atol=1e-2)
+    near = expected + 20.0 * torch.rand(2, 40, generator=generator)
+    far = expected + 500.0 * torch.sign(torch.randn(2, 40, generator=generator)) * (torch.rand(2, 40, generator=generator) > 0.5)
+    for guess in (near, far):
+        torch.testing.assert_close(wasserstein.streamed_logsumexp(xt, yt, h, 1e3, tile, fuse, guess), expected,
+                                   rtol=1e-6, atol=1e-2)
+
+
 @pytest.mark.parametrize("options", [{}, {"anneal": True, "anneal_iters": 10}, {"masked": True}],
                          ids=["paper", "anneal", "masked"])
 def test_online_groups_of_items_do_not_change_the_result(options: dict, monkeypatch: pytest.MonkeyPatch) -> None:
