@@ -605,31 +605,28 @@ class _KeOpsReductions:
 
 
 class _EnvelopeCost(torch.autograd.Function):
-    """``<P, C>`` of a fixed plan with ``C`` differentiable, from streamed moments.
+    """``<P, C>`` of the final plan with ``C`` differentiable (the envelope gradient).
 
-    Forward reduces the rows, for the value and ``sum_j P_ij (x_i - y_j)`` (B, m, D), and, when ``y`` needs a
-    gradient, the columns, for ``sum_i P_ij (y_j - x_i)`` (B, n, D); backward scales them
+    ``solve(need_y)`` runs the iteration and returns the value (B,), ``sum_j P_ij (x_i - y_j)`` (B, m, D) and,
+    when ``need_y`` (``y`` needs a gradient), ``sum_i P_ij (y_j - x_i)`` (B, n, D); backward scales them
     (``dC_ij / dx_i = 2 (x_i - y_j)``). Only the moments are kept, not the reductions, so that whatever those
     hold (the truncated backend's clusters) is freed as soon as the value is known.
     """
 
     @staticmethod
-    def forward(
-        ctx: FunctionCtx, x: Tensor, y: Tensor, f: Tensor, g: Tensor, inv_eps: float, moments: Moments
-    ) -> Tensor:
-        value, x_moment = moments.moments(True, f, g, inv_eps)
-        y_moment = moments.moments(False, f, g, inv_eps)[1] if ctx.needs_input_grad[1] else None
+    def forward(ctx: FunctionCtx, x: Tensor, y: Tensor, solve: Callable[[bool], tuple]) -> Tensor:
+        value, x_moment, y_moment = solve(ctx.needs_input_grad[1])
         ctx.save_for_backward(x_moment, y_moment)
         return value
 
     @staticmethod
     @once_differentiable
-    def backward(ctx: FunctionCtx, grad_value: Tensor) -> tuple[Tensor | None, Tensor | None, None, None, None, None]:
+    def backward(ctx: FunctionCtx, grad_value: Tensor) -> tuple[Tensor | None, Tensor | None, None]:
         x_moment, y_moment = ctx.saved_tensors
         scale = 2.0 * grad_value[:, None, None]
         grad_x = scale * x_moment if ctx.needs_input_grad[0] else None
         grad_y = scale * y_moment if ctx.needs_input_grad[1] else None
-        return grad_x, grad_y, None, None, None, None
+        return grad_x, grad_y, None
 
 
 class _DenseEnvelope:
@@ -912,23 +909,31 @@ def sinkhorn_cost(
         value = (reductions.plan(result.f, result.g, 1.0 / eps) * reductions.cost).sum(dim=(1, 2))
     else:
         # The online backend solves the (independent) items in groups, so that its working memory is that of a
-        # group; torch.split gives views with a single backward node.
+        # group; the results go straight into batch-sized tensors.
         group = x.shape[0]
         if backend == "online":
             group = max(1, GROUP_POINTS // (x.shape[1] + y.shape[1]))
-        values = []
-        for start, x_part, y_part in zip(range(0, x.shape[0], group), x.split(group), y.split(group)):
-            items = slice(start, start + group)
-            with torch.no_grad():
+
+        def solve(need_y: bool) -> tuple[Tensor, Tensor, Tensor | None]:
+            x_all, y_all = x.detach(), y.detach()
+            value, x_moment = x_all.new_empty(x.shape[0]), torch.empty_like(x_all)
+            y_moment = torch.empty_like(y_all) if need_y else None
+            for start in range(0, x.shape[0], group):
+                items = slice(start, start + group)
+                x_part, y_part = x_all[items], y_all[items]
                 reductions = _reductions(backend, x_part, y_part, tile, fuse, truncate)
                 result = _iterate(
                     reductions, log_a[items], log_b[items], eps, n_iters, anneal, anneal_iters, tol, tau, diameter2
                 )
-            moments = _DenseEnvelope(x_part, y_part) if backend == "envelope" else reductions
-            del reductions
-            values.append(_EnvelopeCost.apply(x_part, y_part, result.f, result.g, 1.0 / eps, moments))
-            del moments, result
-        value = values[0] if len(values) == 1 else torch.cat(values)
+                moments = _DenseEnvelope(x_part, y_part) if backend == "envelope" else reductions
+                del reductions
+                value[items], x_moment[items] = moments.moments(True, result.f, result.g, 1.0 / eps)
+                if need_y:
+                    y_moment[items] = moments.moments(False, result.f, result.g, 1.0 / eps)[1]
+                del moments, result
+            return value, x_moment, y_moment
+
+        value = _EnvelopeCost.apply(x, y, solve)
     for empty in (empty_x, empty_y):
         if empty is not None:
             value = torch.where(empty, torch.zeros_like(value), value)
