@@ -18,8 +18,9 @@ bound, so that the result is that of the full sum up to float rounding:
   block pairs. The shift is the previous log-sum-exp of the same side, which Sinkhorn changes little, so one
   pass suffices where the online backend needs two (maximum, then sum); rows where it is too far from the
   maximum (the sum overflows, or every term fell to the ``exp`` floor) are redone with the exact maximum.
-* Where more than ``DENSE_FRACTION`` of the block pairs are active (small eps-scaling steps, tiny clouds), the
-  dense streamed reduction is faster and is used instead.
+* Where more than ``DENSE_FRACTION`` of the block pairs are active (large eps in an eps-scaling schedule, clouds
+  that fit in a few ``sqrt(eps)``, as a fresh network's 0.2 m depth maps do), the dense streamed reduction is
+  faster and is used instead, without checking again for the next ``DENSE_SKIP`` reductions of that side.
 * The plan moments (value and envelope gradient) skip the blocks whose plan entries are all below
   ``e^PLAN_FLOOR_NATS``: they hold less than ``1e-43`` of the unit mass.
 
@@ -44,6 +45,8 @@ TRUNCATION_NATS = 40.0
 PLAN_FLOOR_NATS = -100.0
 #: Above this fraction of active block pairs the dense streamed reduction is used.
 DENSE_FRACTION = 0.8
+#: After finding most blocks active, the next this many reductions of that side skip the check (it costs ~8 %).
+DENSE_SKIP = 8
 #: Smallest cluster size; big clouds get larger clusters so that the (B, clusters, clusters) bounds stay small.
 MIN_CLUSTER = 32
 MAX_CLUSTER_PAIRS = 2**20
@@ -184,6 +187,8 @@ class TruncatedReductions:
         self.block_max, self.block_sumexp = block_kernels(self.fused)
         self.pairs = 0
         self.total = 0
+        #: Calls of each side left to hand to the dense reductions without checking the bounds again.
+        self.dense_calls: dict[str, int] = {}
         #: The last log-sum-exp (B T, t) of each side ("row", "col") in cluster order and its ``inv_eps``.
         self.last: dict[str, tuple[Tensor, float]] = {}
 
@@ -215,6 +220,12 @@ class TruncatedReductions:
              ) -> Tensor | None:
         """(B, N_rows) ``logsumexp_j(h_j - C_ij inv_eps)`` over the active blocks, or None when most are."""
         batch, t_rows, t_cols = distances.shape
+        if self.dense_calls.get(side, 0) > 0:
+            # Most blocks were active a moment ago, and potentials (and eps, when annealing) change slowly.
+            self.dense_calls[side] -= 1
+            self.pairs += distances.numel()
+            self.total += distances.numel()
+            return None
         inv = torch.tensor(inv_eps, dtype=h.dtype, device=h.device)
         h_tiles = cols.gather(h)  # (B Tc, t)
         # (B, Tr, Tc), contiguous even for the transposed distances of the column reductions, in one buffer.
@@ -231,6 +242,7 @@ class TruncatedReductions:
         if count > DENSE_FRACTION * active.numel():
             self.pairs += active.numel()
             self.last.pop(side, None)
+            self.dense_calls[side] = DENSE_SKIP
             return None
         self.pairs += count
         pairs = active.nonzero()
