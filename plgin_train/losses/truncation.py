@@ -1,7 +1,8 @@
 """Kernel truncation for the online Sinkhorn backend: skip the blocks of the cost that cannot matter.
 
 At ``eps = 1e-3`` m^2 on street-scale clouds, a row's log-sum-exp ``logsumexp_j(h_j - C_ij / eps)`` is decided
-by a few nearby columns: a point 0.2 m farther than the nearest one is ``e^-40`` below it. The online backend
+by a few nearby columns: a term whose squared distance exceeds the nearest one's by 0.04 m^2 is ``e^-40`` below
+it. The online backend
 still evaluates all ``m n`` terms of every half-iteration. Here (Schmitzer 2019, "Stabilized sparse scaling
 algorithms for entropy regularized transport problems", section 3) the terms are skipped block by block, with a
 bound, so that the result is that of the full sum up to float rounding:
@@ -24,10 +25,10 @@ bound, so that the result is that of the full sum up to float rounding:
 * The plan moments (value and envelope gradient) skip the blocks whose plan entries are all below
   ``e^PLAN_FLOOR_NATS``: they hold less than ``1e-43`` of the unit mass.
 
-The bound holds for any potentials, so no tolerance, warm start or verification is involved: the truncated
-backend returns the online backend's values and gradients to rounding (the sums are taken in another order).
-On the paper's 832-point clouds a quarter or less of the blocks are active; on dense clouds (53,248 points) a
-few percent.
+The bound holds for any potentials, so no tolerance is involved (the warm-started shift only changes the
+scale the sums are taken at, and is checked): the truncated backend returns the online backend's values and
+gradients to rounding (the sums are taken in another order). On the paper's 832-point street clouds about a
+third of the blocks are active; on dense clouds (53,248 points) a few percent.
 """
 
 from __future__ import annotations
