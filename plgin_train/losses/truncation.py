@@ -155,7 +155,8 @@ def box_distances(rows: Clusters, cols: Clusters) -> Tensor:
         for k in range(dims):
             # The gap between the intervals along axis k: positive on one side at most.
             gap = torch.maximum(
-                rows.low[:, part, None, k] - cols.high[:, None, :, k], cols.low[:, None, :, k] - rows.high[:, part, None, k]
+                rows.low[:, part, None, k] - cols.high[:, None, :, k],
+                cols.low[:, None, :, k] - rows.high[:, part, None, k],
             )
             out.add_(gap.clamp_(min=0.0).square_())
     return total.mul_(1.0 - BOUND_SLACK)

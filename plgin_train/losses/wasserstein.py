@@ -42,7 +42,8 @@ Backends (``backend``; the legacy ``grad`` argument names the first two):
   streams over blocks of ``tile`` points and recomputes the costs of a block from the coordinates, forward and
   backward (a custom autograd function whose backward recomputes the plan block by block). Memory is
   ``O(B (m + n))`` plus one block. The log-sum-exp of a block is fused into one loop by ``torch.compile``
-  (``fuse``): C++ on CPU, Triton on GPU, two passes (maximum, then the sum of exponentials), no temporary.
+  (``fuse``): C++ on CPU, Triton on GPU, no temporary; two passes (maximum, then the sum of exponentials), or
+  one, shifted by the previous iteration's log-sum-exp of the same side where that is safe (it is checked).
   Without a working compiler it falls back to eager blocks (a warning says so), ~2-4x slower on CPU.
   ``truncate`` (on by default when both clouds have at least 128 points) skips the blocks of the cost whose
   terms are all negligible, by a bound that holds for any potentials (``plgin_train.losses.truncation``): same
@@ -65,9 +66,10 @@ Options, all off by default so that the paper's setting is reproduced exactly:
   diverges (REFERENCE.md section 5). The remaining iterations (at least one) are Algorithm 1's alternating
   updates at ``eps``, warm-started, which are safe there and converge twice as fast as averaged ones.
 * ``tol``: stop early once the marginal error ``|P 1 - a|_1`` of the current plan is below ``tol`` for every
-  batch item (of a group, for the online backend; the column marginals are exact after a ``g`` update). It is measured for free from two
-  successive log-sum-exps and checked at every alternating iteration (with annealing: after the schedule);
-  the iteration that detects it is finished. For ``tau`` it measures the change of ``u`` instead.
+  batch item (of a group, for the online backend's ``sinkhorn_cost``; the column marginals are exact after a
+  ``g`` update). It is measured for free from two successive log-sum-exps and checked at every alternating
+  iteration (with annealing: after the schedule); the iteration that detects it is finished. For ``tau`` it
+  measures the change of ``u`` instead.
 * ``tau``: unbalanced transport: the marginal constraints are relaxed to ``tau KL(P 1 | a) + tau KL(P^T 1 | b)``
   (GeomLoss / Sejourne et al.: entropy ``eps KL(P | a b^T)``), so a point without a counterpart keeps most of
   its mass instead of being matched far away; every update is damped by ``tau / (tau + eps)``. ``tau -> inf``

@@ -13,9 +13,10 @@ shared by both depth maps and all sources. ``n_c = n_r = 1`` uses every pixel.
 
 Beyond the paper (all off by default, so that the paper's loss is reproduced exactly): the Sinkhorn backend
 (``backend``: the paper's "unrolled", or the envelope-gradient "envelope", "online" and "keops" that make dense
-clouds affordable; "online" truncates the negligible blocks of the cost, ``truncate``), eps-scaling (``anneal``), early stopping (``tol``), unbalanced transport (``tau``) and
-``mask_outside``, which drops the points that project outside the other view (the paper's future work 2: those
-have no counterpart to be matched with). See ``plgin_train.losses.wasserstein``.
+clouds affordable; "online" truncates the negligible blocks of the cost, ``truncate``), eps-scaling
+(``anneal``), early stopping (``tol``), unbalanced transport (``tau``) and ``mask_outside``, which drops the
+points that project outside the other view (the paper's future work 2: those have no counterpart to be matched
+with). See ``plgin_train.losses.wasserstein``.
 """
 
 from __future__ import annotations

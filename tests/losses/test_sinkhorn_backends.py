@@ -212,7 +212,8 @@ def test_streamed_logsumexp_guess_is_only_a_shift(fuse: bool) -> None:
     plain = wasserstein.streamed_logsumexp(xt, yt, h, 1e3, tile, fuse)
     torch.testing.assert_close(plain, expected, rtol=1e-6, atol=1e-2)
     near = expected + 20.0 * torch.rand(2, 40, generator=generator)
-    far = expected + 500.0 * torch.sign(torch.randn(2, 40, generator=generator)) * (torch.rand(2, 40, generator=generator) > 0.5)
+    signs = torch.sign(torch.randn(2, 40, generator=generator))
+    far = expected + 500.0 * signs * (torch.rand(2, 40, generator=generator) > 0.5)
     for guess in (near, far):
         torch.testing.assert_close(wasserstein.streamed_logsumexp(xt, yt, h, 1e3, tile, fuse, guess), expected,
                                    rtol=1e-6, atol=1e-2)

@@ -148,7 +148,8 @@ def test_truncation_skips_most_blocks_and_matches_the_materialised_reference() -
     call the dense fallback, and each log-sum-exp equals ``torch.logsumexp`` over the materialised cost."""
     x, y = slab_clouds(2, 180, seed=6, extra=21)
     reductions = TruncatedReductions(x, y, _Streamed(), fused=True, cluster=8)
-    log_a, log_b = torch.full((2, 180), -math.log(180), dtype=x.dtype), torch.full((2, 201), -math.log(201), dtype=x.dtype)
+    log_a = torch.full((2, 180), -math.log(180), dtype=x.dtype)
+    log_b = torch.full((2, 201), -math.log(201), dtype=x.dtype)
     g = torch.zeros(2, 201, dtype=x.dtype)
     for _ in range(30):
         f = log_a - reductions.row_lse(log_b + g, 1e3)
