@@ -388,8 +388,12 @@ def reference(x: torch.Tensor, y: torch.Tensor, iters: int, limit: float, device
             "iterations": result.iterations}
 
 
-def exact_ot(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    import ot
+def exact_ot(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor | None:
+    """POT's exact OT cost per item, or None without POT (the "vs EMD" column is then left empty)."""
+    try:
+        import ot
+    except ImportError:
+        return None
 
     weights = np.full(x.shape[1], 1.0 / x.shape[1])
     return torch.tensor([ot.emd2(weights, weights, squared_distances(x[b : b + 1], y[b : b + 1])[0].numpy(),
