@@ -626,9 +626,22 @@ class _EnvelopeCost(torch.autograd.Function):
     def backward(ctx: FunctionCtx, grad_value: Tensor) -> tuple[Tensor | None, Tensor | None, None]:
         x_moment, y_moment = ctx.saved_tensors
         scale = 2.0 * grad_value[:, None, None]
-        grad_x = scale * x_moment if ctx.needs_input_grad[0] else None
-        grad_y = scale * y_moment if ctx.needs_input_grad[1] else None
+        # Unless the graph is kept for another backward, the moments are not needed again: scale them in place
+        # into the gradients (two (B, N, D) tensors fewer at the peak). Without the engine's answer, copy.
+        if _graph_is_kept():
+            grad_x = scale * x_moment if ctx.needs_input_grad[0] else None
+            grad_y = scale * y_moment if ctx.needs_input_grad[1] else None
+        else:
+            grad_x = x_moment.mul_(scale) if ctx.needs_input_grad[0] else None
+            grad_y = y_moment.mul_(scale) if ctx.needs_input_grad[1] else None
         return grad_x, grad_y, None
+
+
+def _graph_is_kept() -> bool:
+    """Whether the running backward keeps the graph (``retain_graph``), so that saved tensors may be read again;
+    True where this PyTorch does not tell."""
+    keep_graph = getattr(torch._C._autograd, "_get_current_graph_task_keep_graph", None)
+    return True if keep_graph is None else bool(keep_graph())
 
 
 class _DenseEnvelope:

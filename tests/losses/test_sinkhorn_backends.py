@@ -198,6 +198,25 @@ def test_online_block_size_does_not_change_the_result(fuse: bool) -> None:
 
 
 
+@pytest.mark.parametrize("backend", ["envelope", "online"])
+def test_envelope_gradient_survives_retained_graphs(backend: str) -> None:
+    """The envelope backward scales the saved moments in place unless the graph is retained: two backwards
+    with ``retain_graph=True`` give the same gradients, and a last one without it (the in-place path) gives
+    them scaled by its output gradient."""
+    x, y = road_like_clouds(2, 25, seed=16, extra=5)
+    x.requires_grad_(True)
+    y.requires_grad_(True)
+    value = sinkhorn_cost(x, y, eps=1e-2, n_iters=30, backend=backend)
+    first = torch.autograd.grad(value.sum(), (x, y), retain_graph=True)
+    second = torch.autograd.grad(value.sum(), (x, y), retain_graph=True)
+    last = torch.autograd.grad((3.0 * value).sum(), (x, y))
+    for a, b, c in zip(first, second, last):
+        assert torch.equal(a, b)
+        torch.testing.assert_close(c, 3.0 * a, rtol=1e-14, atol=0.0)
+    with pytest.raises(RuntimeError, match="backward through the graph a second time"):
+        torch.autograd.grad(value.sum(), (x, y))
+
+
 @pytest.mark.parametrize("fuse", [False, True])
 def test_streamed_logsumexp_guess_is_only_a_shift(fuse: bool) -> None:
     """A guess of the result replaces the maximum pass; a good guess (the result itself plus up to 20 nats) and a
