@@ -38,7 +38,7 @@ import math
 import torch
 from torch import Tensor
 
-from plgin_train.losses.wasserstein import WARM_HIGH, WARM_LOW, Reductions, block_kernels, exp_floor
+from plgin_train.losses.wasserstein import Reductions, block_kernels, block_slices, exp_floor, sums_in_range
 
 #: A skipped log-sum-exp term is below ``e^-TRUNCATION_NATS`` of its row's largest term.
 TRUNCATION_NATS = 40.0
@@ -150,7 +150,7 @@ def box_distances(rows: Clusters, cols: Clusters) -> Tensor:
     t_cols = cols.low.shape[1]
     total = rows.low.new_zeros(batch, t_rows, t_cols)
     slab = max(1, CHUNK_VALUES // (batch * t_cols))
-    for part in _chunks(t_rows, slab):
+    for part in block_slices(t_rows, slab):
         out = total[:, part]
         for k in range(dims):
             # The gap between the intervals along axis k: positive on one side at most.
@@ -162,8 +162,12 @@ def box_distances(rows: Clusters, cols: Clusters) -> Tensor:
     return total.mul_(1.0 - BOUND_SLACK)
 
 
-def _chunks(count: int, size: int) -> list[slice]:
-    return [slice(start, min(start + size, count)) for start in range(0, count, size)]
+def _active_pairs(active: Tensor, t_rows: int) -> tuple[Tensor, Tensor]:
+    """The pairs of an active (B Tr, Tc) mask as flat indices into the (B Tr, ...) row cluster and (B Tc, ...)
+    column cluster tensors."""
+    pairs = active.nonzero()
+    row_index = pairs[:, 0]
+    return row_index, torch.div(row_index, t_rows, rounding_mode="floor") * active.shape[1] + pairs[:, 1]
 
 
 class TruncatedReductions:
@@ -206,7 +210,7 @@ class TruncatedReductions:
         row_index, col_index = pairs
         out = shift.clone() if kernel == "max" else torch.zeros_like(shift)
         floor = exp_floor(h_tiles.dtype)
-        for part in _chunks(len(row_index), self._chunk(rows.cluster, rows.coords.shape[1])):
+        for part in block_slices(len(row_index), self._chunk(rows.cluster, rows.coords.shape[1])):
             rows_part, cols_part = row_index[part], col_index[part]
             x_part, y_part = rows.coords.index_select(0, rows_part), cols.coords.index_select(0, cols_part)
             h_part = h_tiles.index_select(0, cols_part)
@@ -247,9 +251,8 @@ class TruncatedReductions:
             self.dense_calls[side] = DENSE_SKIP
             return None
         self.pairs += count
-        pairs = active.nonzero()
-        row_index = pairs[:, 0]
-        pairs = (row_index, torch.div(row_index, t_rows, rounding_mode="floor") * t_cols + pairs[:, 1])
+        pairs = _active_pairs(active, t_rows)
+        row_index = pairs[0]
         # The shift: the previous log-sum-exp of this side at the same eps, which Sinkhorn changes little,
         # so one pass suffices; without one, or where it turns out too far from the maximum (the sum overflows,
         # or every term fell to the floor), the exact maximum over the active blocks.
@@ -260,7 +263,7 @@ class TruncatedReductions:
         else:
             shift = previous[0]
             totals = self._reduce("sumexp", rows, cols, h_tiles, pairs, shift, inv)
-            redo = ~((totals > WARM_LOW) & (totals < WARM_HIGH)).all(dim=1)  # (B Tr,) row clusters
+            redo = ~sums_in_range(totals).all(dim=1)  # (B Tr,) row clusters
             if bool(redo.any()):
                 keep = redo.index_select(0, row_index)
                 subset = (pairs[0][keep], pairs[1][keep])
@@ -296,12 +299,10 @@ class TruncatedReductions:
         f_tiles, g_tiles = rows.gather(h_rows), cols.gather(h_cols)
         bound = f_tiles.amax(dim=1).view(batch, t_rows, 1) + g_tiles.amax(dim=1).view(batch, 1, t_cols)
         active = bound.sub_(distances, alpha=inv_eps).view(batch * t_rows, t_cols) >= PLAN_FLOOR_NATS
-        pairs = active.nonzero()
-        row_index = pairs[:, 0]
-        col_index = torch.div(row_index, t_rows, rounding_mode="floor") * t_cols + pairs[:, 1]
+        row_index, col_index = _active_pairs(active, t_rows)
         value = f.new_zeros(batch)
         moment = f.new_zeros(batch * t_rows, cluster, dims)
-        for part in _chunks(len(row_index), max(1, CHUNK_VALUES // (dims * cluster * cluster))):
+        for part in block_slices(len(row_index), max(1, CHUNK_VALUES // (dims * cluster * cluster))):
             rows_part, cols_part = row_index[part], col_index[part]
             difference = rows.coords.index_select(0, rows_part).unsqueeze(3) - cols.coords.index_select(
                 0, cols_part

@@ -392,8 +392,14 @@ def block_kernels(fused: bool) -> tuple[Callable[..., Tensor], Callable[..., Ten
     return _block_max, _block_sumexp
 
 
-def _blocks(size: int, tile: int) -> list[slice]:
+def block_slices(size: int, tile: int) -> list[slice]:
+    """Consecutive slices of at most ``tile`` of ``range(size)``."""
     return [slice(start, min(start + tile, size)) for start in range(0, size, tile)]
+
+
+def sums_in_range(total: Tensor) -> Tensor:
+    """Which sums of exponentials shifted by a guess can be kept (``WARM_LOW < total < WARM_HIGH``, elementwise)."""
+    return (total > WARM_LOW) & (total < WARM_HIGH)
 
 
 def streamed_logsumexp(
@@ -423,10 +429,10 @@ def streamed_logsumexp(
     block_max, block_sumexp = block_kernels(fused)
     inv = torch.tensor(inv_eps, dtype=xt.dtype, device=xt.device)
     floor = exp_floor(xt.dtype)
-    columns = _blocks(yt.shape[2], tile)
+    columns = block_slices(yt.shape[2], tile)
     # Fused: every row at once and contiguous column blocks (copies of O(B n) values), so that the compiled
     # kernels always see the same layout; a strided view would recompile them (dynamo guards on strides).
-    row_slices = [slice(None)] if fused else _blocks(xt.shape[2], tile)
+    row_slices = [slice(None)] if fused else block_slices(xt.shape[2], tile)
     y_blocks = [yt[:, :, cols].contiguous() if fused else yt[:, :, cols] for cols in columns]
     h_blocks = [h[:, cols].contiguous() if fused else h[:, cols] for cols in columns]
 
@@ -442,7 +448,7 @@ def streamed_logsumexp(
         if guess is not None:
             shift = guess[:, rows].contiguous()
             total = sums(x_block, shift)
-            if bool(((total > WARM_LOW) & (total < WARM_HIGH)).all()):
+            if bool(sums_in_range(total).all()):
                 results.append(total.log_().add_(shift))
                 continue
         shift = block_max(x_block, y_blocks[0], h_blocks[0], inv)
@@ -480,8 +486,8 @@ def streamed_moments(
     # Three block buffers reused by every block: fresh block-sized temporaries fragment the CPU heap, which
     # grew the resident set by tens of MB over the ~10^4 blocks of a 13,312-point cloud.
     work = xt.new_empty(3, batch, row_tile, col_tile)
-    for rows in _blocks(m, row_tile):
-        for cols in _blocks(n, col_tile):
+    for rows in block_slices(m, row_tile):
+        for cols in block_slices(n, col_tile):
             x_block, y_block = xt[:, :, rows], yt[:, :, cols]
             p, q = x_block.shape[2], y_block.shape[2]
             cost, plan, scratch = work[0, :, :p, :q], work[1, :, :p, :q], work[2, :, :p, :q]
