@@ -39,7 +39,8 @@ value error relative to a float64 converged reference (eps-scaling, then alterna
 marginal L1 error is below 1e-4 or ``--reference_iters``; computed on as many leading items as fit
 ``--reference_limit`` seconds); cosine between the gradient (x and y, those items) and the reference's envelope
 gradient (references are cached in ``--cache``, keyed by size, batch, seed and iterations). ``vs EMD`` is the mean
-over the items of ``<P, C>`` over POT's exact OT cost (``ot.emd2``, sizes <= 3,328).
+(and the minimum) over the items of ``<P, C>`` over POT's exact OT cost (``ot.emd2``, sizes <= 3,328); the note
+counts the items within 1 % of it.
 
 ``--loss_call`` times instead one call of the WCL loss module itself (``plgin_train.losses.wcl``) as the trainer
 makes it, per backend: batch ``B`` (the largest of ``--batches``) at 416 x 128, frames (0, -1, 1), the paper's
@@ -537,12 +538,14 @@ def main() -> None:
                         if attempt != "online-memory":
                             rates[attempt] = outcome["seconds"] / (work(attempt, batch, n) * count)
                         error, cosine = accuracy(outcome, ref) if attempt != "online-memory" else ("-", "-")
-                        versus = "-"
+                        versus, note = "-", ""
                         if emd is not None and attempt != "online-memory":
-                            versus = f"{(outcome['value'] / emd[:batch]).mean().item():.3f}"
+                            ratios = outcome["value"] / emd[:batch]
+                            versus = f"{ratios.mean().item():.3f} (min {ratios.min().item():.3f})"
+                            note = f"{int((ratios >= 0.99).sum())} of {batch} items >= 0.99 of EMD"
                         seconds = f"{outcome['seconds']:.2f}" if attempt != "online-memory" else "(n/a)"
                         print(f"| {n} | {batch} | {label} | {outcome['iters']} | {seconds} | "
-                              f"{outcome['peak_mb']:.0f} | {error} | {cosine} | {versus} | |", flush=True)
+                              f"{outcome['peak_mb']:.0f} | {error} | {cosine} | {versus} | {note} |", flush=True)
     print(f"\nload average at the end {os.getloadavg()[0]:.2f}")
 
 

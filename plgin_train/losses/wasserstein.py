@@ -238,7 +238,8 @@ def _log_weights(mask: Tensor | None, points: Tensor) -> tuple[Tensor, Tensor | 
     none; such an item is solved unmasked so that nothing is NaN, and its value is zeroed by the caller."""
     batch, size = points.shape[:2]
     if mask is None:
-        return points.new_full((batch, size), -math.log(size)), None
+        # A broadcast view: no (B, N) buffer (5 MB per side at B = 12, 53,248 points).
+        return points.new_full((1, 1), -math.log(size)).expand(batch, size), None
     empty = ~mask.any(dim=1)
     mask = mask | empty.unsqueeze(1)
     count = mask.sum(dim=1, keepdim=True).to(points.dtype)
