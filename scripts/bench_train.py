@@ -35,6 +35,7 @@ sys.path.insert(0, str(REPO))
 from plgin_train.config import load_config  # noqa: E402
 from plgin_train.data.build import build_dataset, ensure_synthetic  # noqa: E402
 from plgin_train.trainer import Trainer, to_device  # noqa: E402
+from plgin_train.registry import ConfigError  # noqa: E402
 
 
 def wcl_index(name: str) -> int | None:
@@ -77,7 +78,10 @@ def bench_config(name: str, args: argparse.Namespace, extra: list[str]) -> dict:
         *args.overrides,
         *extra,
     ]
-    cfg = load_config(REPO / "configs" / f"{name}.yaml", overrides)
+    try:
+        cfg = load_config(REPO / "configs" / f"{name}.yaml", overrides)
+    except ConfigError as error:
+        raise SystemExit(f"bench_train: config {name}: {error} (--overrides apply to every config)") from None
     trainer = Trainer(cfg, progress=False)
     if args.weights:
         load_weights(trainer, Path(args.weights))

@@ -283,8 +283,10 @@ def loss_call_worker(backend: str, inputs: str, iters: int, device: str, threads
     loss = WassersteinConsistencyLoss(weight=0.5, eps=EPS, n_iters=iters, n_c=16, n_r=4, backend=backend)
 
     def leaves() -> tuple[dict, dict, list]:
-        outputs = {("depth", f, 0): d.to(device).requires_grad_(True) for f, d in data["depth"].items()}
-        outputs |= {("T",) + k: t.to(device).requires_grad_(True) for k, t in data["T"].items()}
+        # Fresh leaves per call (on the CPU ``to`` returns the same tensor, whose ``grad`` would accumulate the
+        # warm-up call's gradient into the measured one).
+        outputs = {("depth", f, 0): d.to(device).clone().requires_grad_(True) for f, d in data["depth"].items()}
+        outputs |= {("T",) + k: t.to(device).clone().requires_grad_(True) for k, t in data["T"].items()}
         return {("inv_K", 0): data["inv_K"].to(device)}, outputs, list(outputs.values())
 
     batch, outputs, params = leaves()
