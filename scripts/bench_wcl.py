@@ -73,13 +73,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from plgin_train.data import synthetic  # noqa: E402
-from plgin_train.losses.wasserstein import (  # noqa: E402
-    keops_available,
-    sinkhorn_cost,
-    sinkhorn_potentials,
-    squared_distances,
-    streamed_moments,
-)
+from plgin_train.ot import keops_available, sinkhorn_cost, sinkhorn_potentials, squared_distances  # noqa: E402
+from plgin_train.ot.online import streamed_moments  # noqa: E402
 
 EPS = 1e-3
 #: Points per cloud -> (n_c, n_r) grid on the 128 x 416 image.

@@ -29,13 +29,7 @@ from torch import Tensor
 from plgin_train.geometry.camera import backproject, project, transform_points
 from plgin_train.losses.build import LOSSES, Loss
 from plgin_train.losses.common import check_frame_ids, check_grid, draw_grid_offsets, fetch, full_precision, sample_grid
-from plgin_train.losses.wasserstein import (
-    check_options,
-    check_truncate,
-    keops_available,
-    resolve_backend,
-    sinkhorn_cost,
-)
+from plgin_train.ot import check_options, check_truncate, keops_available, resolve_backend, sinkhorn_cost
 from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
 
 

@@ -1,4 +1,4 @@
-"""Tests of kernel truncation (``plgin_train.losses.truncation``): the k-d ordering and cluster bookkeeping, the
+"""Tests of kernel truncation (``plgin_train.ot.truncation``): the k-d ordering and cluster bookkeeping, the
 box bound against every cost, and the truncated online backend against the full online backend (same values
 and gradients to rounding, under every option), with blocks actually skipped, the dense fallback, and the
 warm-started shift redone where it is wrong."""
@@ -10,10 +10,9 @@ import math
 import pytest
 import torch
 
-import plgin_train.losses.truncation as truncation
-from plgin_train.losses.truncation import Clusters, TruncatedReductions, box_distances, kd_order
-from plgin_train.losses.wasserstein import sinkhorn_cost, squared_distances
-from tests.losses.test_sinkhorn_backends import road_like_clouds, street_pair
+from plgin_train.ot import sinkhorn_cost, squared_distances, truncation
+from plgin_train.ot.truncation import Clusters, TruncatedReductions, box_distances, kd_order
+from tests.ot.test_sinkhorn_backends import road_like_clouds, street_pair
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

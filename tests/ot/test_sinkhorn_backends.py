@@ -14,15 +14,9 @@ import pytest
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
-import plgin_train.losses.wasserstein as wasserstein
 from plgin_train.data import synthetic
-from plgin_train.losses.wasserstein import (
-    keops_available,
-    sinkhorn_cost,
-    sinkhorn_plan,
-    sinkhorn_potentials,
-    squared_distances,
-)
+from plgin_train.ot import keops_available, sinkhorn_cost, sinkhorn_plan, sinkhorn_potentials, squared_distances
+from plgin_train.ot import online, sinkhorn
 
 #: One intra-op thread for the (B, m, n) reductions (``tests/losses/conftest.py``).
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -228,13 +222,13 @@ def test_streamed_logsumexp_guess_is_only_a_shift(fuse: bool) -> None:
     h = 50.0 * torch.randn(2, 49, generator=generator)
     expected = torch.logsumexp(h.double().unsqueeze(1) - squared_distances(x, y) * 1e3, dim=2).float()
     tile = 16
-    plain = wasserstein.streamed_logsumexp(xt, yt, h, 1e3, tile, fuse)
+    plain = online.streamed_logsumexp(xt, yt, h, 1e3, tile, fuse)
     torch.testing.assert_close(plain, expected, rtol=1e-6, atol=1e-2)
     near = expected + 20.0 * torch.rand(2, 40, generator=generator)
     signs = torch.sign(torch.randn(2, 40, generator=generator))
     far = expected + 500.0 * signs * (torch.rand(2, 40, generator=generator) > 0.5)
     for guess in (near, far):
-        torch.testing.assert_close(wasserstein.streamed_logsumexp(xt, yt, h, 1e3, tile, fuse, guess), expected,
+        torch.testing.assert_close(online.streamed_logsumexp(xt, yt, h, 1e3, tile, fuse, guess), expected,
                                    rtol=1e-6, atol=1e-2)
 
 
@@ -252,15 +246,15 @@ def test_online_groups_of_items_do_not_change_the_result(options: dict, monkeypa
         options |= {"x_mask": torch.rand(5, 45, generator=generator) > 0.3,
                     "y_mask": torch.rand(5, 38, generator=generator) > 0.3}
     whole = value_and_gradients(("online", {}), x, y, eps=1e-3, n_iters=20, **options)
-    monkeypatch.setattr(wasserstein, "GROUP_POINTS", 200)
+    monkeypatch.setattr(sinkhorn, "GROUP_POINTS", 200)
     solved = []
-    iterate = wasserstein._iterate
+    iterate = sinkhorn._iterate
 
     def recording_iterate(reductions, log_a, *args):
         solved.append(log_a.shape[0])
         return iterate(reductions, log_a, *args)
 
-    monkeypatch.setattr(wasserstein, "_iterate", recording_iterate)
+    monkeypatch.setattr(sinkhorn, "_iterate", recording_iterate)
     grouped = value_and_gradients(("online", {}), x, y, eps=1e-3, n_iters=20, **options)
     assert solved == [2, 2, 1]
     for a, b in zip(grouped, whole):
@@ -470,8 +464,8 @@ def test_missing_compiler_falls_back_to_eager_blocks(monkeypatch: pytest.MonkeyP
 
         return kernel
 
-    monkeypatch.setattr(wasserstein, "_FUSION_WORKS", {})
-    monkeypatch.setattr(wasserstein, "_compiled", broken)
+    monkeypatch.setattr(online, "_FUSION_WORKS", {})
+    monkeypatch.setattr(online, "_compiled", broken)
     x, y = road_like_clouds(1, 10, seed=11)
     with pytest.warns(RuntimeWarning, match="no C\\+\\+ compiler"):
         value = sinkhorn_cost(x, y, n_iters=10, backend="online")

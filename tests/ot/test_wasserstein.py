@@ -9,7 +9,7 @@ import ot
 import pytest
 import torch
 
-from plgin_train.losses.wasserstein import sinkhorn_cost, sinkhorn_plan, squared_distances
+from plgin_train.ot import sinkhorn_cost, sinkhorn_plan, squared_distances
 
 
 #: One intra-op thread for the (B, m, n) reductions (``tests/losses/conftest.py``).

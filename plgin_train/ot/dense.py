@@ -1,0 +1,86 @@
+"""The dense reductions (backends "unrolled" and "envelope"): the (B, m, n) cost is materialised."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+from torch.autograd.function import FunctionCtx, once_differentiable
+
+from plgin_train.ot.core import exp_floor, squared_distances
+from plgin_train.ot.online import streamed_moments
+
+
+class _DenseLogSumExp(torch.autograd.Function):
+    """``logsumexp(potential - inv_eps C)`` over ``dim`` of a materialised (B, m, n) cost.
+
+    ``dim = 2``: ``lse_i = logsumexp_j(h_j - C_ij / eps)`` with ``potential = h`` (B, n);
+    ``dim = 1``: ``lse_j = logsumexp_i(h_i - C_ij / eps)`` with ``potential = h`` (B, m).
+
+    The gradient is autograd's, but the (B, m, n) argument is recomputed in backward instead of being stored:
+    back-propagating through ``n_iters`` iterations then keeps only the potentials, O(B (m + n)) per
+    half-iteration, rather than one (B, m, n) tensor each (6.6 GB at B = 12, 832 points, 100 iterations).
+    With ``S`` the softmax along ``dim``: ``d lse / d potential = S`` (summed over the kept axis) and
+    ``d lse / d C = -S / eps``. First derivatives only (double backward raises).
+    """
+
+    @staticmethod
+    def forward(
+        ctx: FunctionCtx, potential: Tensor, cost: Tensor, inv_eps: float, dim: int, workspace: Tensor
+    ) -> Tensor:
+        # In place in a (B, m, n) workspace reused by every half-iteration: a fresh (B, m, n) allocation per
+        # half-iteration fragments the CPU heap (glibc), which grew the resident set by ~1.5 GB over 100
+        # iterations at B = 4, 832 points; torch.logsumexp would also make its own shifted copy.
+        argument = torch.sub(potential.unsqueeze(3 - dim), cost, alpha=inv_eps, out=workspace)
+        shift = argument.amax(dim=dim, keepdim=True)
+        floor = exp_floor(cost.dtype)
+        lse = argument.sub_(shift).clamp_(min=floor).exp_().sum(dim=dim).log_() + shift.squeeze(dim)
+        ctx.save_for_backward(potential, cost, lse)
+        ctx.inv_eps = inv_eps
+        ctx.dim = dim
+        return lse
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx: FunctionCtx, grad_lse: Tensor) -> tuple[Tensor | None, Tensor | None, None, None, None]:
+        potential, cost, lse = ctx.saved_tensors
+        dim, inv_eps = ctx.dim, ctx.inv_eps
+        weighted = torch.sub(potential.unsqueeze(3 - dim), cost, alpha=inv_eps).sub_(lse.unsqueeze(dim))
+        weighted.clamp_(min=exp_floor(cost.dtype)).exp_().mul_(grad_lse.unsqueeze(dim))
+        grad_potential = weighted.sum(dim=3 - dim) if ctx.needs_input_grad[0] else None
+        grad_cost = weighted.mul_(-inv_eps) if ctx.needs_input_grad[1] else None
+        return grad_potential, grad_cost, None, None, None
+
+
+class DenseReductions:
+    """The Sinkhorn reductions on a materialised (B, m, n) cost (backends "unrolled" and "envelope")."""
+
+    def __init__(self, x: Tensor, y: Tensor) -> None:
+        self.cost = squared_distances(x, y)
+        self.workspace = torch.empty_like(self.cost, requires_grad=False)
+
+    def row_lse(self, h: Tensor, inv_eps: float) -> Tensor:
+        """(B, m) ``logsumexp_j(h_j - C_ij inv_eps)`` for ``h`` (B, n)."""
+        return _DenseLogSumExp.apply(h, self.cost, inv_eps, 2, self.workspace)
+
+    def col_lse(self, h: Tensor, inv_eps: float) -> Tensor:
+        """(B, n) ``logsumexp_i(h_i - C_ij inv_eps)`` for ``h`` (B, m)."""
+        return _DenseLogSumExp.apply(h, self.cost, inv_eps, 1, self.workspace)
+
+    def plan(self, f: Tensor, g: Tensor, inv_eps: float) -> Tensor:
+        """(B, m, n) ``exp(f_i + g_j - C_ij inv_eps)``, differentiable."""
+        return torch.exp(torch.sub(f.unsqueeze(2) + g.unsqueeze(1), self.cost, alpha=inv_eps))
+
+
+class DenseEnvelope:
+    """``moments`` of the dense backend: the streamed code with a single block."""
+
+    def __init__(self, x: Tensor, y: Tensor) -> None:
+        self.xt = x.detach().transpose(1, 2)
+        self.yt = y.detach().transpose(1, 2)
+
+    def moments(self, rows_first: bool, f: Tensor, g: Tensor, inv_eps: float) -> tuple[Tensor, Tensor]:
+        if rows_first:
+            value, moment = streamed_moments(self.xt, self.yt, f, g, inv_eps, None)
+        else:
+            value, moment = streamed_moments(self.yt, self.xt, g, f, inv_eps, None)
+        return value, moment.transpose(1, 2)
