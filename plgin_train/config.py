@@ -26,7 +26,7 @@ from typing import Any, Union
 
 import yaml
 
-from plgin_train.registry import ConfigError, Registry, unknown_message
+from plgin_train.registry import DATASETS, LOSSES, NETWORKS, ConfigError, Registry, unknown_message
 
 
 @dataclass
@@ -359,11 +359,8 @@ INJECTED_LOSS_KEYS = ("frame_ids",)
 
 
 def validate_registries(cfg: Config) -> None:
-    """Check network, loss and dataset names and parameters against the registries (imports them)."""
-    from plgin_train.data import DATASETS
-    from plgin_train.losses import LOSSES
-    from plgin_train.networks import NETWORKS
-
+    """Check network, loss and dataset names and parameters against the registries (a lookup imports the
+    registered package: ``plgin_train.registry``)."""
     DATASETS.get(cfg.data.dataset, where="data.dataset")
     cfg.model.depth = _check_entry(NETWORKS, cfg.model.depth, "model.depth", INJECTED_NETWORK_KEYS)
     cfg.model.pose = _check_entry(NETWORKS, cfg.model.pose, "model.pose", INJECTED_NETWORK_KEYS)

@@ -1,6 +1,11 @@
 """A small explicit registry: a dict of names to classes, a ``register`` decorator and a checked ``build``.
 
-Each family (networks, losses, datasets) declares one ``Registry`` next to its ``build_*`` function.
+The three families live here, below everything that uses them: ``NETWORKS``, ``LOSSES`` and ``DATASETS`` (also
+importable from their packages' ``build`` modules). Each is filled by the ``register`` decorators of its package
+(``plgin_train.networks``, ``plgin_train.losses``, ``plgin_train.data``), and a lookup imports that package
+first: so the config checks names against them while importing nothing but this module, and the imports of the
+project run one way (the package imports the registry, never the reverse, except for this lookup by name, which
+runs when a name is looked up and never while a module is being imported).
 Parameters of a registered class are its ``__init__`` keyword arguments: their defaults and type
 annotations are the documentation and the validation schema of the corresponding YAML entry.
 """
@@ -8,6 +13,7 @@ annotations are the documentation and the validation schema of the corresponding
 from __future__ import annotations
 
 import difflib
+import importlib
 import inspect
 from typing import Any, Callable, Iterable, TypeVar
 
@@ -54,12 +60,32 @@ class Registry:
         class PhotometricLoss(nn.Module): ...
 
         loss = LOSSES.build("photometric", {"weight": 1.0}, where="losses.0")
+
+
+    Args:
+        family: what an entry is ("loss"), for messages.
+        provider: the package whose import registers the entries, imported on the first lookup (None: the
+            entries are registered by whoever made the registry).
     """
 
-    def __init__(self, family: str) -> None:
+    def __init__(self, family: str, provider: str | None = None) -> None:
         self.family = family
         self.plural = family + ("es" if family.endswith("s") else "s")
+        self.provider = provider
+        self._provided = provider is None
         self._entries: dict[str, Callable[..., Any]] = {}
+
+    def _provide(self) -> None:
+        """Import the provider package once, so that its entries are registered before a lookup."""
+        if self._provided:
+            return
+        # Marked first: the package's own lookups while it is being imported must not import it again.
+        self._provided = True
+        try:
+            importlib.import_module(self.provider)
+        except BaseException:
+            self._provided = False
+            raise
 
     def register(self, name: str) -> Callable[[T], T]:
         """Decorator registering ``obj`` under ``name``; a duplicate name is an error."""
@@ -73,13 +99,16 @@ class Registry:
         return decorator
 
     def names(self) -> list[str]:
+        self._provide()
         return sorted(self._entries)
 
     def __contains__(self, name: str) -> bool:
+        self._provide()
         return name in self._entries
 
     def get(self, name: str, where: str = "name") -> Callable[..., Any]:
         """Return the entry, or raise ConfigError listing what is registered."""
+        self._provide()
         if name not in self._entries:
             guess = closest(str(name), self._entries)
             hint = f"; did you mean '{guess}'?" if guess else "."
@@ -119,3 +148,9 @@ class Registry:
         accepted = self.parameters(name)
         extra = {k: v for k, v in injected.items() if k in accepted}
         return entry(**params, **extra)
+
+
+#: Networks (``plgin_train.networks``), losses (``plgin_train.losses``) and datasets (``plgin_train.data``).
+NETWORKS = Registry("network", provider="plgin_train.networks")
+LOSSES = Registry("loss", provider="plgin_train.losses")
+DATASETS = Registry("dataset", provider="plgin_train.data")

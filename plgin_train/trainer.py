@@ -17,7 +17,6 @@ batch is ``train.batch_size x N``; logging, validation and checkpoints happen on
 from __future__ import annotations
 
 import json
-import math
 import os
 import random
 import time
@@ -37,6 +36,7 @@ from plgin_train.data.build import build_dataset, ensure_synthetic
 from plgin_train.losses import Loss, build_loss
 from plgin_train.model import DepthPoseModel, build_model
 from plgin_train.networks.monodepth2 import count_parameters
+from plgin_train.visualize import add_training_images
 
 
 # ------------------------------------------------------------------------------------------------ helpers
@@ -127,16 +127,6 @@ class ResumableSampler(Sampler[tuple[int, int]]):
 
 def to_device(batch: dict, device: torch.device) -> dict:
     return {k: (v.to(device, non_blocking=True) if torch.is_tensor(v) else v) for k, v in batch.items()}
-
-
-def colormap(disp: torch.Tensor) -> torch.Tensor:
-    """(1, H, W) disparity -> (3, H, W) magma-like colours in [0, 1] (no matplotlib needed)."""
-    x = disp[0]
-    x = (x - x.min()) / (x.max() - x.min() + 1e-8)
-    red = torch.clamp(1.5 * x, 0, 1)
-    green = torch.clamp(1.5 * x - 0.5, 0, 1)
-    blue = torch.clamp(0.4 + 0.6 * torch.sin(math.pi * x), 0, 1) * (1 - 0.5 * x)
-    return torch.stack([red, green, blue])
 
 
 class NonFiniteLossError(RuntimeError):
@@ -422,14 +412,8 @@ class Trainer:
             self.writer.add_scalar("train/images_per_second", rate, self.step)
 
     def _log_images(self, batch: dict, outputs: dict, aux: dict) -> None:
-        if self.writer is None:
-            return
-        self.writer.add_image("train/color", batch[("color", 0, 0)][0].clamp(0, 1), self.step)
-        self.writer.add_image("train/disp", colormap(outputs[("disp", 0, 0)][0].detach().float()), self.step)
-        if "_automask" in aux:
-            self.writer.add_image("train/automask", aux["_automask"][0].detach().float(), self.step)
-        if "_warped" in aux:
-            self.writer.add_image("train/warped_source", aux["_warped"][0].detach().float().clamp(0, 1), self.step)
+        if self.writer is not None:
+            add_training_images(self.writer, self.step, batch, outputs, aux)
 
     # ------------------------------------------------------------------------------------------ validation
     @torch.no_grad()

@@ -8,18 +8,14 @@ as keyword arguments (see ``KittiRawDataset``).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import Sequence
 
 import yaml
 from torch.utils.data import Dataset
 
+from plgin_train.config import DataConfig
 from plgin_train.data.splits import read_split, resolve_split, split_file
-from plgin_train.registry import ConfigError, Registry
-
-if TYPE_CHECKING:
-    from plgin_train.config import DataConfig
-
-DATASETS = Registry("dataset")
+from plgin_train.registry import DATASETS, ConfigError
 
 
 def resolve_split_folder(split: str, data_path: str) -> Path:
@@ -34,7 +30,7 @@ def resolve_split_folder(split: str, data_path: str) -> Path:
     return resolve_split(split)
 
 
-def ensure_synthetic(cfg: "DataConfig", progress: bool = True) -> None:
+def ensure_synthetic(cfg: DataConfig, progress: bool = True) -> None:
     """Generate the synthetic dataset into ``data.path`` when ``data.synthetic.kind`` is set and it is absent.
 
     The generator settings are recorded in ``<data.path>/synthetic.yaml``; an existing folder generated
@@ -68,7 +64,7 @@ def ensure_synthetic(cfg: "DataConfig", progress: bool = True) -> None:
 
 
 def build_dataset(
-    cfg: "DataConfig",
+    cfg: DataConfig,
     mode: str,
     is_train: bool,
     load_depth: bool = False,

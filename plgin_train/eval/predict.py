@@ -53,13 +53,12 @@ from plgin_train.data.augment import resize_image
 from plgin_train.data.build import build_dataset
 from plgin_train.data.kitti import KittiOdomDataset, read_image
 from plgin_train.model import DepthPoseModel, build_model
+from plgin_train.visualize import colorize_disparity
 
 #: File suffixes :func:`predict_images` picks up in a folder (case-insensitive).
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 #: Frames per ATE snippet (Zhou et al.'s protocol; the same constant as ``plgin_train.eval.pose``).
 SNIPPET_LENGTH = 5
-#: Disparity percentile mapped to the top of the colour map (robust to a few very near pixels).
-COLORMAP_PERCENTILE = 95.0
 
 
 # -------------------------------------------------------------------------------------------- checkpoints
@@ -196,33 +195,6 @@ def list_images(source: str | Path) -> list[Path]:
             raise ValueError(f"{stems[image.stem].name} and {image.name} in {source} would write the same outputs")
         stems[image.stem] = image
     return images
-
-
-def colorize_disparity(disp: np.ndarray) -> np.ndarray:
-    """Colour-map a disparity for display: near = bright.
-
-    The range ``[min, 95th percentile]`` is stretched to [0, 1] (clipped above), then mapped with
-    matplotlib's ``magma`` when matplotlib is installed, else with the built-in magma-like map of
-    :func:`plgin_train.trainer.colormap`.
-
-    Args:
-        disp: (H, W) disparity.
-
-    Returns:
-        (H, W, 3) uint8 RGB.
-    """
-    disp = np.asarray(disp, dtype=np.float64)
-    low, high = float(disp.min()), float(np.percentile(disp, COLORMAP_PERCENTILE))
-    normalised = np.clip((disp - low) / max(high - low, 1e-12), 0.0, 1.0)
-    try:
-        from matplotlib import colormaps
-    except ImportError:
-        from plgin_train.trainer import colormap
-
-        rgb = colormap(torch.from_numpy(normalised)[None]).permute(1, 2, 0).numpy()
-    else:
-        rgb = colormaps["magma"](normalised)[..., :3]
-    return (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
 
 
 @torch.no_grad()

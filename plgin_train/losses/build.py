@@ -19,9 +19,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from plgin_train.registry import ConfigError, Registry
-
-LOSSES = Registry("loss")
+from plgin_train.registry import LOSSES, ConfigError
 
 
 class Loss(nn.Module):

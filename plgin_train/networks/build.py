@@ -20,9 +20,7 @@ from typing import Any, Sequence
 import torch
 from torch import nn
 
-from plgin_train.registry import Registry
-
-NETWORKS = Registry("network")
+from plgin_train.registry import NETWORKS, ConfigError
 
 
 class DepthNet(nn.Module, ABC):
@@ -53,7 +51,5 @@ def build_network(spec: dict[str, Any], where: str, **injected: Any) -> nn.Modul
     params = dict(spec)
     name = params.pop("name", None)
     if name is None:
-        from plgin_train.registry import ConfigError
-
         raise ConfigError(f"{where}: missing 'name' (registered networks: {', '.join(NETWORKS.names())})")
     return NETWORKS.build(name, params, where=where, **injected)
