@@ -6,8 +6,8 @@ import torch
 from torch import Tensor
 from torch.autograd.function import FunctionCtx, once_differentiable
 
-from plgin_train.ot.core import exp_floor, squared_distances
-from plgin_train.ot.online import streamed_moments
+from plgin_train.ot.core import column_log_masses, exp_floor, squared_distances
+from plgin_train.ot.online import softmax_moments
 
 
 class _DenseLogSumExp(torch.autograd.Function):
@@ -33,8 +33,12 @@ class _DenseLogSumExp(torch.autograd.Function):
         argument = torch.sub(potential.unsqueeze(3 - dim), cost, alpha=inv_eps, out=workspace)
         shift = argument.amax(dim=dim, keepdim=True)
         floor = exp_floor(cost.dtype)
-        lse = argument.sub_(shift).clamp_(min=floor).exp_().sum(dim=dim).log_() + shift.squeeze(dim)
-        ctx.save_for_backward(potential, cost, lse)
+        total = argument.sub_(shift).clamp_(min=floor).exp_().sum(dim=dim)
+        lse = total.log() + shift.squeeze(dim)
+        # The shift and the sum rather than lse: backward normalises the recomputed terms by their own sum, so
+        # that its softmax sums to 1 even where lse is rounded by several nats (potentials of 1e8 in float32),
+        # which would otherwise scale the gradient by e^k at every half-iteration it passes back through.
+        ctx.save_for_backward(potential, cost, shift, total)
         ctx.inv_eps = inv_eps
         ctx.dim = dim
         return lse
@@ -42,10 +46,11 @@ class _DenseLogSumExp(torch.autograd.Function):
     @staticmethod
     @once_differentiable
     def backward(ctx: FunctionCtx, grad_lse: Tensor) -> tuple[Tensor | None, Tensor | None, None, None, None]:
-        potential, cost, lse = ctx.saved_tensors
+        potential, cost, shift, total = ctx.saved_tensors
         dim, inv_eps = ctx.dim, ctx.inv_eps
-        weighted = torch.sub(potential.unsqueeze(3 - dim), cost, alpha=inv_eps).sub_(lse.unsqueeze(dim))
-        weighted.clamp_(min=exp_floor(cost.dtype)).exp_().mul_(grad_lse.unsqueeze(dim))
+        # The forward's operations on the same inputs: the same terms, which sum to ``total``.
+        weighted = torch.sub(potential.unsqueeze(3 - dim), cost, alpha=inv_eps).sub_(shift)
+        weighted.clamp_(min=exp_floor(cost.dtype)).exp_().mul_((grad_lse / total).unsqueeze(dim))
         grad_potential = weighted.sum(dim=3 - dim) if ctx.needs_input_grad[0] else None
         grad_cost = weighted.mul_(-inv_eps) if ctx.needs_input_grad[1] else None
         return grad_potential, grad_cost, None, None, None
@@ -66,9 +71,19 @@ class DenseReductions:
         """(B, n) ``logsumexp_i(h_i - C_ij inv_eps)`` for ``h`` (B, m)."""
         return _DenseLogSumExp.apply(h, self.cost, inv_eps, 1, self.workspace)
 
-    def plan(self, f: Tensor, g: Tensor, inv_eps: float) -> Tensor:
-        """(B, m, n) ``exp(f_i + g_j - C_ij inv_eps)``, differentiable."""
-        return torch.exp(torch.sub(f.unsqueeze(2) + g.unsqueeze(1), self.cost, alpha=inv_eps))
+    def plan(self, f: Tensor, log_b: Tensor, kappa: float, inv_eps: float) -> Tensor:
+        """(B, m, n) ``m_j softmax_i(f_i - C_ij inv_eps)``, the plan after a ``g`` update from ``f`` with exact
+        column masses ``m_j`` (``plgin_train.ot.core``), differentiable.
+
+        Args:
+            f: (B, m) row potentials.
+            log_b: (B, n) log column weights.
+            kappa: the update's damping (1 balanced).
+            inv_eps: ``1 / eps``.
+        """
+        argument = torch.sub(f.unsqueeze(2), self.cost, alpha=inv_eps)
+        log_m = column_log_masses(log_b, kappa, torch.logsumexp(argument, dim=1))
+        return torch.softmax(argument, dim=1) * torch.exp(log_m).unsqueeze(1)
 
 
 class DenseEnvelope:
@@ -78,9 +93,8 @@ class DenseEnvelope:
         self.xt = x.detach().transpose(1, 2)
         self.yt = y.detach().transpose(1, 2)
 
-    def moments(self, rows_first: bool, f: Tensor, g: Tensor, inv_eps: float) -> tuple[Tensor, Tensor]:
-        if rows_first:
-            value, moment = streamed_moments(self.xt, self.yt, f, g, inv_eps, None)
-        else:
-            value, moment = streamed_moments(self.yt, self.xt, g, f, inv_eps, None)
-        return value, moment.transpose(1, 2)
+    def moments(
+        self, f: Tensor, log_b: Tensor, kappa: float, inv_eps: float, need_y: bool
+    ) -> tuple[Tensor, Tensor, Tensor | None]:
+        value, x_moment, y_moment = softmax_moments(self.xt, self.yt, f, log_b, kappa, inv_eps, None, None, need_y)
+        return value, x_moment.transpose(1, 2), None if y_moment is None else y_moment.transpose(1, 2)

@@ -8,6 +8,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from plgin_train.ot.core import WEIGHT_CAP, column_log_masses, exp_floor
+
 #: What ``backend="keops"`` needs.
 KEOPS_INSTALL = "pip install pykeops"
 
@@ -61,11 +63,21 @@ class KeOpsReductions:
     def col_lse(self, h: Tensor, inv_eps: float) -> Tensor:
         return self._lse(self.y, self.x, h, inv_eps)
 
-    def moments(self, rows_first: bool, f: Tensor, g: Tensor, inv_eps: float) -> tuple[Tensor, Tensor]:
-        a, b, h_a, h_b = (self.x, self.y, f, g) if rows_first else (self.y, self.x, g, f)
-        a_i, b_j, inv = self._pair(a, b, inv_eps)
-        difference = a_i - b_j
+    def moments(
+        self, f: Tensor, log_b: Tensor, kappa: float, inv_eps: float, need_y: bool
+    ) -> tuple[Tensor, Tensor, Tensor | None]:
+        """The plan ``m_j softmax_i(f_i - C_ij / eps)`` (``plgin_train.ot.core``): the value and the columns'
+        moment are KeOps' soft-max-weighted sums over ``i`` (normalised by the sums of their own terms); the
+        rows' moment weights ``exp(f_i - C_ij / eps - lse_j)``, exponents clamped as in ``softmax_moments``."""
+        x_i, y_j, inv = self._pair(self.x, self.y, inv_eps)
+        difference = x_i - y_j
         cost = (difference**2).sum(-1)
-        plan = (self.lazy(h_a[:, :, None, None]) + self.lazy(h_b[:, None, :, None]) - cost * inv).exp()
-        value = (plan * cost).sum(dim=2).squeeze(-1).sum(dim=1)
-        return value, (plan * difference).sum(dim=2)
+        argument = self.lazy(f[:, :, None, None]) - cost * inv  # (B, m, n) lazily
+        lse = argument.logsumexp(dim=1).squeeze(-1)  # (B, n)
+        mass = torch.exp(column_log_masses(log_b, kappa, lse))
+        value = (mass * argument.sumsoftmaxweight(cost, dim=1).squeeze(-1)).sum(dim=1)
+        y_moment = mass.unsqueeze(2) * argument.sumsoftmaxweight(-difference, dim=1) if need_y else None
+        floor = exp_floor(f.dtype)
+        weight = (argument - self.lazy(lse[:, None, :, None])).clamp(floor, WEIGHT_CAP).exp()
+        x_moment = (weight * self.lazy(mass[:, None, :, None]) * difference).sum(dim=2)
+        return value, x_moment, y_moment

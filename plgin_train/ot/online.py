@@ -10,7 +10,7 @@ from typing import Callable
 import torch
 from torch import Tensor
 
-from plgin_train.ot.core import block_slices, exp_floor
+from plgin_train.ot.core import WEIGHT_CAP, block_slices, column_log_masses, exp_floor
 
 #: Default points per block of the online backend: fused blocks never materialise, so they can be large;
 #: an eager block materialises a few (B, tile, tile) temporaries, so it is kept within the CPU's L2 cache.
@@ -167,8 +167,10 @@ def streamed_logsumexp(
 def streamed_moments(
     xt: Tensor, yt: Tensor, f: Tensor, g: Tensor, inv_eps: float, tile: int | None
 ) -> tuple[Tensor, Tensor]:
-    """Row moments of the plan ``P_ij = exp(f_i + g_j - C_ij inv_eps)``, block by block (not differentiable:
-    ``_EnvelopeCost`` turns them into the envelope gradient).
+    """Row moments of the plan ``P_ij = exp(f_i + g_j - C_ij inv_eps)`` of given potentials, block by block, for
+    potentials from elsewhere (``scripts/bench_wcl.py``: float64 references, GeomLoss' potentials). The engine
+    uses ``softmax_moments``: from two potentials the plan's mass is only as exact as ``f_i + g_j``, off by
+    ``e^k`` where potentials of ~1e8 are rounded in float32.
 
     Args:
         xt: (B, D, m) coordinates of the rows' points.
@@ -206,6 +208,104 @@ def streamed_moments(
                 difference = torch.sub(x_block[:, k, :, None], y_block[:, k, None, :], out=scratch)
                 moment[:, k, rows] += difference.mul_(plan).sum(dim=2)
     return value, moment
+
+
+@torch.no_grad()
+def softmax_moments(
+    xt: Tensor,
+    yt: Tensor,
+    f: Tensor,
+    log_b: Tensor,
+    kappa: float,
+    inv_eps: float,
+    tile: int | None,
+    shift: Tensor | None = None,
+    need_y: bool = True,
+) -> tuple[Tensor, Tensor, Tensor | None]:
+    """The value and envelope moments of the plan with exact column marginal, ``P_ij = m_j softmax_i(f_i - C_ij
+    inv_eps)`` (``plgin_train.ot.core``), block by block (not differentiable: ``_EnvelopeCost`` turns them into
+    the envelope gradient).
+
+    For every block of columns: the weights ``e_ij = exp(f_i - C_ij inv_eps - s_j)``, exponents clamped to
+    ``[floor, WEIGHT_CAP]``, with ``s_j`` the columns' ``shift`` (or their maximum, a pass of its own); then
+    ``S_j = sum_i e_ij`` and the column sums of ``e C`` and ``e (y - x)`` in one pass, so that ``value =
+    sum_j m_j (sum_i e_ij C_ij) / S_j`` is a convex combination of costs by construction; then the rows' moment
+    from the same weights (recomputed by the same code) times ``m_j / S_j``.
+
+    Args:
+        xt: (B, D, m) coordinates of the rows' points.
+        yt: (B, D, n) coordinates of the columns' points.
+        f: (B, m) row potentials (``-inf`` for dropped points).
+        log_b: (B, n) log column weights.
+        kappa: the update's damping (1 balanced, ``tau / (tau + eps)`` unbalanced).
+        inv_eps: ``1 / eps``.
+        tile: points per block along each axis; None: one block (three (B, m, n) buffers).
+        shift: (B, n) finite shifts near the columns' log-sum-exps (the iteration's last one), or None.
+        need_y: also return the columns' moment.
+
+    Returns:
+        value: (B,) ``sum_ij P_ij C_ij``.
+        x_moment: (B, D, m) ``sum_j P_ij (x_i - y_j)`` (difference form: no cancellation on far coordinates).
+        y_moment: (B, D, n) ``sum_i P_ij (y_j - x_i)``, or None.
+    """
+    batch, dims, m = xt.shape
+    n = yt.shape[2]
+    floor = exp_floor(xt.dtype)
+    value = xt.new_zeros(batch)
+    x_moment = xt.new_zeros(batch, dims, m)
+    y_moment = xt.new_zeros(batch, dims, n) if need_y else None
+    row_tile, col_tile = min(tile or m, m), min(tile or n, n)
+    rows_blocks = block_slices(m, row_tile)
+    # Block buffers reused by every block (fresh block-sized temporaries fragment the CPU heap).
+    work = xt.new_empty(3, batch, row_tile, col_tile)
+
+    def block(rows: slice, cols: slice, s: Tensor | None) -> tuple[Tensor, Tensor]:
+        """The block's costs and arguments ``f_i - C_ij inv_eps`` (``s`` None) or weights ``e_ij``: always the
+        same operations, so that the weights of the two passes below are the same numbers."""
+        x_block, y_block = xt[:, :, rows], yt[:, :, cols]
+        p, q = x_block.shape[2], y_block.shape[2]
+        cost, plan, scratch = work[0, :, :p, :q], work[1, :, :p, :q], work[2, :, :p, :q]
+        torch.sub(x_block[:, 0, :, None], y_block[:, 0, None, :], out=cost).square_()
+        for k in range(1, dims):
+            cost.add_(torch.sub(x_block[:, k, :, None], y_block[:, k, None, :], out=scratch).square_())
+        torch.sub(f[:, rows, None], cost, alpha=inv_eps, out=plan)
+        if s is not None:
+            plan.sub_(s.unsqueeze(1)).clamp_(min=floor, max=WEIGHT_CAP).exp_()
+        return cost, plan
+
+    for cols in block_slices(n, col_tile):
+        y_block = yt[:, :, cols]
+        if shift is None:
+            s = torch.stack([block(rows, cols, None)[1].amax(dim=1) for rows in rows_blocks]).amax(dim=0)
+        else:
+            s = shift[:, cols]
+        # Dropped rows (f = -inf) make -inf arguments; a column always has a valid row, so s is finite.
+        total = xt.new_zeros(batch, y_block.shape[2])
+        column_cost = torch.zeros_like(total)
+        column_moment = xt.new_zeros(batch, dims, y_block.shape[2]) if need_y else None
+        for rows in rows_blocks:
+            cost, plan = block(rows, cols, s)
+            total += plan.sum(dim=1)
+            column_cost += (plan * cost).sum(dim=1)
+            if column_moment is not None:
+                scratch = work[2, :, : plan.shape[1], : plan.shape[2]]
+                for k in range(dims):
+                    difference = torch.sub(y_block[:, k, None, :], xt[:, k, rows, None], out=scratch)
+                    column_moment[:, k] += difference.mul_(plan).sum(dim=1)
+        # The column masses over S_j: the plan is e_ij m_j / S_j.
+        scale = torch.exp(column_log_masses(log_b[:, cols], kappa, s + torch.log(total))) / total
+        value += (scale * column_cost).sum(dim=1)
+        if column_moment is not None:
+            y_moment[:, :, cols] = column_moment * scale.unsqueeze(1)
+        for rows in rows_blocks:
+            # With a single block of rows its weights are still in the buffer.
+            plan = plan if len(rows_blocks) == 1 else block(rows, cols, s)[1]
+            plan.mul_(scale.unsqueeze(1))
+            scratch = work[2, :, : plan.shape[1], : plan.shape[2]]
+            for k in range(dims):
+                difference = torch.sub(xt[:, k, rows, None], y_block[:, k, None, :], out=scratch)
+                x_moment[:, k, rows] += difference.mul_(plan).sum(dim=2)
+    return value, x_moment, y_moment
 
 
 class OnlineReductions:
@@ -248,12 +348,14 @@ class OnlineReductions:
     def col_lse(self, h: Tensor, inv_eps: float) -> Tensor:
         return self._lse("col", self.yt, self.xt, h, inv_eps)
 
-    def moments(self, rows_first: bool, f: Tensor, g: Tensor, inv_eps: float) -> tuple[Tensor, Tensor]:
-        """``streamed_moments`` of the rows (``rows_first``) or of the columns (then ``P`` is transposed)."""
+    def moments(
+        self, f: Tensor, log_b: Tensor, kappa: float, inv_eps: float, need_y: bool
+    ) -> tuple[Tensor, Tensor, Tensor | None]:
+        """``softmax_moments`` in eager blocks, shifted by the columns' log-sum-exp of ``f``, one more reduction
+        (it is the iteration's last one, warm-started), and the moments as (B, N, D)."""
+        shift = self.col_lse(f, inv_eps)
         self.last.clear()  # the iteration is over
-        tile = min(self.tile, EAGER_TILE)
-        if rows_first:
-            value, moment = streamed_moments(self.xt, self.yt, f, g, inv_eps, tile)
-        else:
-            value, moment = streamed_moments(self.yt, self.xt, g, f, inv_eps, tile)
-        return value, moment.transpose(1, 2)
+        value, x_moment, y_moment = softmax_moments(
+            self.xt, self.yt, f, log_b, kappa, inv_eps, min(self.tile, EAGER_TILE), shift, need_y
+        )
+        return value, x_moment.transpose(1, 2), None if y_moment is None else y_moment.transpose(1, 2)

@@ -23,6 +23,12 @@ Numerics (see REFERENCE.md section 5):
   raised to that floor before ``exp``: they are below ``3e-38`` relative to the largest term, so the sum is
   unchanged at any precision, and CPU ``exp`` is ~10x slower on arguments that underflow — which at
   ``eps = 1e-3`` is 99.9 % of them.
+* The value and the envelope moments come from the plan of the last update, the columns' (``g``), written as
+  ``P_ij = m_j softmax_i(f_i - C_ij / eps)`` and normalised by the sum of its own terms (``plgin_train.ot.core``):
+  its column marginal is exact, and the value is a mean of costs, within ``[min C, max C]`` up to rounding in
+  every backend and dtype. Formed as ``exp(f_i + g_j - C_ij / eps)``, the float32 rounding of potentials of
+  ~1e8 (clouds 300 m apart at ``eps = 1e-3``) scaled the plan's mass by ``e^k``: values up to 2e21. The unrolled
+  backward normalises its recomputed softmaxes by their own sums in the same way (else its gradient is NaN there).
 * With ``eps = 1e-3`` and 100 iterations the iteration is far from converged on realistic clouds
   (REFERENCE.md section 5): the value and the unrolled gradient are the paper's, not those of exact OT.
 
@@ -252,6 +258,11 @@ def _residual(log_w: Tensor, old: Tensor, new: Tensor) -> Tensor:
     return terms.sum(dim=1)
 
 
+def _damping(tau: float | None, eps: float) -> float:
+    """``kappa = tau / (tau + eps)``, the factor of an unbalanced update's log-sum-exp; 1 when balanced."""
+    return 1.0 if tau is None else tau / (tau + eps)
+
+
 def _iterate(
     reductions: Reductions,
     log_a: Tensor,
@@ -272,7 +283,7 @@ def _iterate(
     """
 
     def kappa(e: float) -> float:
-        return 1.0 if tau is None else tau / (tau + e)
+        return _damping(tau, e)
 
     def row(psi: Tensor, e: float) -> Tensor:
         lse = reductions.row_lse(log_b + psi, 1.0 / e)
@@ -446,7 +457,7 @@ def sinkhorn_plan(
     result = _iterate(
         reductions, log_a, log_b, eps, n_iters, anneal, anneal_iters, tol, tau, _squared_diameter(x, y)
     )
-    return reductions.plan(result.f, result.g, 1.0 / eps)
+    return reductions.plan(result.f, log_b, _damping(tau, eps), 1.0 / eps)
 
 
 def sinkhorn_cost(
@@ -498,7 +509,8 @@ def sinkhorn_cost(
     if backend == "unrolled":
         reductions = DenseReductions(x, y)
         result = _iterate(reductions, log_a, log_b, eps, n_iters, anneal, anneal_iters, tol, tau, diameter2)
-        value = (reductions.plan(result.f, result.g, 1.0 / eps) * reductions.cost).sum(dim=(1, 2))
+        plan = reductions.plan(result.f, log_b, _damping(tau, eps), 1.0 / eps)
+        value = (plan * reductions.cost).sum(dim=(1, 2))
     else:
         # The online backend solves the (independent) items in groups, so that its working memory is that of a
         # group; the results go straight into batch-sized tensors.
@@ -519,10 +531,12 @@ def sinkhorn_cost(
                 )
                 moments = DenseEnvelope(x_part, y_part) if backend == "envelope" else reductions
                 del reductions
-                value[items], x_moment[items] = moments.moments(True, result.f, result.g, 1.0 / eps)
+                value[items], x_moment[items], y_part = moments.moments(
+                    result.f, log_b[items], _damping(tau, eps), 1.0 / eps, need_y
+                )
                 if need_y:
-                    y_moment[items] = moments.moments(False, result.f, result.g, 1.0 / eps)[1]
-                del moments, result
+                    y_moment[items] = y_part
+                del moments, result, y_part
             return value, x_moment, y_moment
 
         value = _EnvelopeCost.apply(x, y, solve)

@@ -23,7 +23,8 @@ bound, so that the result is that of the full sum up to float rounding:
   that fit in a few ``sqrt(eps)``, as a fresh network's 0.2 m depth maps do), the dense streamed reduction is
   faster and is used instead, without checking again for the next ``DENSE_SKIP`` reductions of that side.
 * The plan moments (value and envelope gradient) skip the blocks whose plan entries are all below
-  ``e^PLAN_FLOOR_NATS``: they hold less than ``1e-43`` of the unit mass.
+  ``e^PLAN_FLOOR_NATS``: they hold less than ``1e-43`` of the unit mass. The plan is formed column by column
+  as in ``plgin_train.ot.online.softmax_moments`` (exact column marginal, a bounded value).
 
 The bound holds for any potentials, so no tolerance is involved (the warm-started shift only changes the
 scale the sums are taken at, and is checked): the truncated backend returns the online backend's values and
@@ -38,7 +39,7 @@ import math
 import torch
 from torch import Tensor
 
-from plgin_train.ot.core import Reductions, block_slices, exp_floor
+from plgin_train.ot.core import WEIGHT_CAP, Reductions, block_slices, column_log_masses, exp_floor
 from plgin_train.ot.online import block_kernels, sums_in_range
 
 #: A skipped log-sum-exp term is below ``e^-TRUNCATION_NATS`` of its row's largest term.
@@ -291,33 +292,61 @@ class TruncatedReductions:
         return self.dense.col_lse(h, inv_eps) if lse is None else lse
 
     @torch.no_grad()
-    def moments(self, rows_first: bool, f: Tensor, g: Tensor, inv_eps: float) -> tuple[Tensor, Tensor]:
-        """``value`` (B,) ``= sum_ij P_ij C_ij`` and the (B, N, D) moment of the rows (``rows_first``: ``x``)
-        over the blocks that hold plan mass above ``e^PLAN_FLOOR_NATS``."""
+    def moments(
+        self, f: Tensor, log_b: Tensor, kappa: float, inv_eps: float, need_y: bool
+    ) -> tuple[Tensor, Tensor, Tensor | None]:
+        """``softmax_moments`` (``plgin_train.ot.online``) over the blocks that hold plan mass above
+        ``e^PLAN_FLOOR_NATS``: value (B,), rows' moment (B, m, D), columns' moment (B, n, D) or None."""
+        shift = self.col_lse(f, inv_eps)  # the columns' log-sum-exps: the weights' shift and the blocks' bound
         self.last.clear()  # the iteration is over: its warm starts and work buffer are not needed any more
         self._bound = None
-        if rows_first:
-            rows, cols, distances, h_rows, h_cols = self.x, self.y, self.distances, f, g
-        else:
-            rows, cols, distances, h_rows, h_cols = self.y, self.x, self.distances.transpose(1, 2), g, f
+        rows, cols, distances = self.x, self.y, self.distances
         batch, t_rows, t_cols = distances.shape
         dims, cluster = rows.coords.shape[1:]
         floor = exp_floor(f.dtype)
-        f_tiles, g_tiles = rows.gather(h_rows), cols.gather(h_cols)
-        bound = f_tiles.amax(dim=1).view(batch, t_rows, 1) + g_tiles.amax(dim=1).view(batch, 1, t_cols)
+        f_tiles = rows.gather(f)
+        # Padding columns get shift 0 and no mass (their log weight is -inf), so that nothing is inf - inf.
+        s_tiles = cols.gather(shift).nan_to_num(neginf=0.0)
+        log_m = column_log_masses(cols.gather(log_b), kappa, s_tiles)  # the columns' masses up to rounding
+        bound = f_tiles.amax(dim=1).view(batch, t_rows, 1) + (log_m - s_tiles).amax(dim=1).view(batch, 1, t_cols)
         active = bound.sub_(distances, alpha=inv_eps).view(batch * t_rows, t_cols) >= PLAN_FLOOR_NATS
         row_index, col_index = _active_pairs(active, t_rows)
-        value = f.new_zeros(batch)
-        moment = f.new_zeros(batch * t_rows, cluster, dims)
-        for part in block_slices(len(row_index), max(1, CHUNK_VALUES // (dims * cluster * cluster))):
+        parts = block_slices(len(row_index), max(1, CHUNK_VALUES // (dims * cluster * cluster)))
+
+        def block(part: slice) -> tuple[Tensor, Tensor, Tensor]:
+            """(c, D, t, t) differences ``x_i - y_j``, costs and weights ``e_ij`` of a chunk of active pairs: the
+            same operations in both passes, so that the second sees the first one's weights."""
             rows_part, cols_part = row_index[part], col_index[part]
             difference = rows.coords.index_select(0, rows_part).unsqueeze(3) - cols.coords.index_select(
                 0, cols_part
-            ).unsqueeze(2)  # (c, D, t, t)
+            ).unsqueeze(2)
             cost = difference.square().sum(dim=1)
-            plan = f_tiles.index_select(0, rows_part).unsqueeze(2) + g_tiles.index_select(0, cols_part).unsqueeze(1)
-            plan = plan.sub_(cost, alpha=inv_eps).clamp_(min=floor).exp_()
-            items = torch.div(rows_part, t_rows, rounding_mode="floor")
-            value.index_add_(0, items, plan.mul(cost).sum(dim=(1, 2)))
-            moment.index_add_(0, rows_part, difference.mul_(plan.unsqueeze(1)).sum(dim=3).transpose(1, 2))
-        return value, rows.scatter(moment)
+            weight = torch.sub(f_tiles.index_select(0, rows_part).unsqueeze(2), cost, alpha=inv_eps)
+            weight.sub_(s_tiles.index_select(0, cols_part).unsqueeze(1)).clamp_(min=floor, max=WEIGHT_CAP).exp_()
+            return difference, cost, weight
+
+        # Per column: the sums of the weights, of weight x cost and of weight x (y_j - x_i), over the active rows.
+        total = f.new_zeros(batch * t_cols, cluster)
+        column_cost = torch.zeros_like(total)
+        column_moment = f.new_zeros(batch * t_cols, cluster, dims) if need_y else None
+        for part in parts:
+            difference, cost, weight = block(part)
+            cols_part = col_index[part]
+            total.index_add_(0, cols_part, weight.sum(dim=1))
+            column_cost.index_add_(0, cols_part, weight.mul(cost).sum(dim=1))
+            if column_moment is not None:
+                towards_y = difference.mul(weight.unsqueeze(1)).sum(dim=2).neg_()  # (c, D, t): sum_i e_ij (y_j - x_i)
+                column_moment.index_add_(0, cols_part, towards_y.transpose(1, 2))
+        # Columns without an active block (padding) have no mass: 0 / 1 instead of 0 / 0.
+        covered = total > 0
+        total = torch.where(covered, total, torch.ones_like(total))
+        masses = torch.exp(column_log_masses(cols.gather(log_b), kappa, s_tiles + total.log()))
+        scale = torch.where(covered, masses, 0.0) / total
+        value = (scale * column_cost).sum(dim=1).view(batch, t_cols).sum(dim=1)
+        y_moment = None if column_moment is None else cols.scatter(column_moment.mul_(scale.unsqueeze(2)))
+        x_moment = f.new_zeros(batch * t_rows, cluster, dims)
+        for part in parts:
+            difference, _, weight = block(part)
+            weight.mul_(scale.index_select(0, col_index[part]).unsqueeze(1))
+            x_moment.index_add_(0, row_index[part], difference.mul_(weight.unsqueeze(1)).sum(dim=3).transpose(1, 2))
+        return value, rows.scatter(x_moment), y_moment
