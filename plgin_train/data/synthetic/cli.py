@@ -1,0 +1,39 @@
+"""Synthetic KITTI-format data: a procedural street rendered into the exact raw and odometry layouts.
+
+The command line of ``python -m plgin_train.data.synthetic`` (see the package docstring)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from plgin_train.data.synthetic.scene import SyntheticDataError
+from plgin_train.data.synthetic.writers import generate_odom, generate_raw
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line entry point; returns the exit status."""
+    parser = argparse.ArgumentParser(prog="python -m plgin_train.data.synthetic", description=__doc__.split("\n")[0])
+    parser.add_argument("kind", choices=("raw", "odom"), help="KITTI raw or odometry layout")
+    parser.add_argument("--out", required=True, help="output folder (absent or empty)")
+    parser.add_argument("--height", type=int, default=192)
+    parser.add_argument("--width", type=int, default=640)
+    parser.add_argument(
+        "--drives", type=int, default=3, help="drives (raw) or sequences (odom); the last one is the test split"
+    )
+    parser.add_argument("--frames", type=int, default=60, help="frames per drive")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--overwrite", action="store_true", help="replace an earlier output of this generator")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    generate = generate_raw if args.kind == "raw" else generate_odom
+    count = {"n_drives" if args.kind == "raw" else "n_sequences": args.drives}
+    try:
+        root = generate(args.out, height=args.height, width=args.width, n_frames=args.frames, seed=args.seed,
+                        workers=args.workers, progress=not args.no_progress, overwrite=args.overwrite, **count)
+    except SyntheticDataError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    print(root)
+    return 0
