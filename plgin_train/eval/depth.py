@@ -104,8 +104,9 @@ def evaluate_depth_maps(
 
     Args:
         gt_depths: N maps (H_i, W_i) in metres, 0 (or anything outside (min_depth, max_depth)) = no point.
-        pred_disps: N disparities (h, w) (or one (N, h, w) array), any positive scale; each is resized to its
-            ground-truth map.
+        pred_disps: N disparities (h, w) (or one (N, h, w) array), ``1 / depth`` at any positive scale (for a
+            checkpoint, :func:`plgin_train.eval.predict.evaluation_disparity`: monodepth2's scaled disparity,
+            not its sigmoid); each is resized to its ground-truth map.
         median_scaling: per-image median scaling; otherwise every prediction is multiplied by ``scale_factor``.
         scale_factor: fixed scale, only with ``median_scaling=False``.
         garg_crop: restrict to the Garg crop.
@@ -333,7 +334,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--split", default="eigen", help="split name under splits/ or a split folder")
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--checkpoint", help="run folder or checkpoint file to predict with")
-    source.add_argument("--pred_disps", type=Path, help=".npy (N, h, w) disparities, one per test line")
+    source.add_argument("--pred_disps", type=Path, help=".npy (N, h, w) disparities (1 / depth), one per test line")
     parser.add_argument("--gt", type=Path, help="ground-truth .npz (default: the export location of the split)")
     parser.add_argument("--depth_source", choices=("lidar_x", "camera_z"), default="lidar_x",
                         help="GT depth when exporting on the fly; lidar_x reproduces published numbers")
@@ -341,7 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="GT pixel rounding when exporting on the fly")
     parser.add_argument("--json", type=Path, help="write the metrics to this JSON file")
     parser.add_argument("--post_process", action="store_true", help="average with flipped predictions (--checkpoint)")
-    parser.add_argument("--save_pred", type=Path, help="save the evaluated disparities to this .npy")
+    parser.add_argument("--save_pred", type=Path, help="save the evaluated disparities (1 / depth) to this .npy")
     parser.add_argument("--no_median_scaling", action="store_true", help="use --scale_factor instead of medians")
     parser.add_argument("--scale_factor", type=float, default=1.0, help="fixed scale with --no_median_scaling")
     parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")

@@ -7,7 +7,11 @@ pickles (they hold RNG states): load only files you trust.
 Depth
     :func:`predict_disparities` / :func:`evaluate_model_depth` run a split's ``test_files.txt`` at the model's
     resolution; :func:`predict_images` runs any image files (any size) and writes depth, a colour map and a
-    side-by-side picture per image (``scripts/predict.py``).
+    side-by-side picture per image (``scripts/predict.py``). Every one of them goes through
+    :func:`evaluation_disparity`: the *evaluated disparity* is ``1 / depth_net.disp_to_depth(disp)`` of the
+    network's scale-0 output, i.e. monodepth2's scaled disparity ``1/max + (1/min - 1/max) sigmoid`` for
+    ``resnet_depth`` and the raw ``alpha sigmoid + beta`` for ``dispnet`` (whose depth is ``1 / disp``). It is
+    the same conversion that gives validation its ``("depth", 0, 0)``, so validation and test score one depth.
 
 Ego-motion on a KITTI odometry sequence (``<root>/sequences/NN/image_2/%06d.png``, every frame, in order)
     Poses follow ``poses/NN.txt``: the *relative pose* of step ``t`` is the pose of frame ``t + 1`` in frame
@@ -108,6 +112,36 @@ def resolve_device(device: str | torch.device) -> torch.device:
 
 
 # ------------------------------------------------------------------------------------------- split depth
+def evaluation_disparity(model: DepthPoseModel, image: torch.Tensor, post_process: bool = False) -> torch.Tensor:
+    """The disparity the depth evaluation scores: the inverse of the depth network's own depth.
+
+    ``1 / depth_net.disp_to_depth(disp)`` of the scale-0 output, so a network's depth range and output rule
+    (``resnet_depth``: ``min_depth``, ``max_depth``; ``dispnet``: ``alpha``, ``beta``) reach the evaluator as
+    they reach the losses and validation (``("depth", 0, 0)``). Resizing this disparity and inverting it is
+    the evaluator's job (:func:`plgin_train.eval.depth.evaluate_depth_maps`).
+
+    With ``post_process`` the mirrored image is predicted too and the two scaled disparities are merged by
+    :func:`plgin_train.eval.depth.post_process_disparity`, as monodepth2 merges its ``disp_to_depth`` outputs.
+
+    Args:
+        model: the model, in eval mode.
+        image: (B, 3, H, W) in [0, 1] at the model's resolution.
+        post_process: merge with the prediction of the horizontally flipped image.
+
+    Returns:
+        (B, 1, H, W) positive disparity, ``1 / depth``.
+    """
+    from plgin_train.eval.depth import post_process_disparity
+
+    def scaled(batch: torch.Tensor) -> torch.Tensor:
+        return 1.0 / model.depth_net.disp_to_depth(model.predict_depth(batch)[0])
+
+    disp = scaled(image)
+    if post_process:
+        disp = post_process_disparity(disp, scaled(torch.flip(image, dims=[3])))
+    return disp
+
+
 @torch.no_grad()
 def predict_split_disparities(
     model: DepthPoseModel,
@@ -120,13 +154,12 @@ def predict_split_disparities(
     data_path: str | None = None,
     load_depth: bool = False,
 ) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Disparities (N, h, w) at the model's resolution for the split's test_files.txt, in file order.
+    """Evaluated disparities (N, h, w) (:func:`evaluation_disparity`) at the model's resolution for the
+    split's test_files.txt, in file order.
 
     Returns:
         disparities, and the ``depth_gt`` maps of the dataset when ``load_depth`` (else an empty list).
     """
-    from plgin_train.eval.depth import post_process_disparity
-
     data_cfg = cfg.data
     if data_path is not None:
         data_cfg = type(cfg.data)(**{**cfg.data.__dict__, "path": data_path})
@@ -135,13 +168,7 @@ def predict_split_disparities(
     model.eval()
     disps, gts = [], []
     for batch in tqdm(loader, desc="predicting", disable=not progress, dynamic_ncols=True):
-        image = batch[("color", 0, 0)].to(device)
-        disp = model.predict_depth(image)[0]
-        if post_process:
-            flipped = model.predict_depth(torch.flip(image, dims=[3]))[0]
-            disp = torch.from_numpy(
-                np.stack([post_process_disparity(d[0], f[0]) for d, f in zip(disp.cpu().numpy(), flipped.cpu().numpy())])
-            )[:, None]
+        disp = evaluation_disparity(model, batch[("color", 0, 0)].to(device), post_process)
         disps.append(disp[:, 0].float().cpu().numpy())
         if load_depth:
             gts.extend(g[0].numpy() for g in batch["depth_gt"])
@@ -167,7 +194,8 @@ def predict_disparities(
     batch_size: int = 8,
     post_process: bool = False,
 ) -> np.ndarray:
-    """(N, h, w) disparities of a checkpoint on ``split``'s test files (used by scripts/evaluate_depth.py)."""
+    """(N, h, w) evaluated disparities (:func:`evaluation_disparity`) of a checkpoint on ``split``'s test files
+    (used by scripts/evaluate_depth.py, whose ``--save_pred`` writes them: monodepth2's scaled disparities)."""
     model, cfg = load_checkpoint_model(checkpoint, device)
     disps, _ = predict_split_disparities(model, cfg, split, device, batch_size, post_process, data_path=data_path)
     return disps
@@ -237,8 +265,9 @@ def predict_images(
     """Predict depth for image files of any size and write three files per image into ``out_dir``.
 
     Each image is resized (antialiased bilinear, as the datasets do) to the checkpoint's training resolution;
-    the predicted disparity is resized back to the image's size (bilinear, ``align_corners=False``) and then
-    converted to depth by the depth network's rule (``disp_to_depth``), so depth is never interpolated.
+    the evaluated disparity (:func:`evaluation_disparity`, ``1 / disp_to_depth`` of the network output) is
+    resized back to the image's size (bilinear, ``align_corners=False``) and inverted, as the evaluator does,
+    so depth is never interpolated.
 
     * ``<stem>_depth.npy``: (H, W) float32 depth. Monocular models know depth only up to one scale per
       model: the values are in the network's relative units, not metres (multiply by a known scale, e.g. the
@@ -275,12 +304,12 @@ def predict_images(
         paths = images[start : start + batch_size]
         originals = [read_image(path) for path in paths]
         batch = torch.stack([resize_image(image, height, width) for image in originals]).to(device)
-        disps = model.predict_depth(batch)[0]
+        disps = evaluation_disparity(model, batch)
         for path, original, disp in zip(paths, originals, disps):
             size = tuple(original.shape[-2:])
             disp_full = F.interpolate(disp[None].float(), size=size, mode="bilinear", align_corners=False)
-            depth = model.depth_net.disp_to_depth(disp_full)[0, 0].cpu().numpy().astype(np.float32)
             disp_np = disp_full[0, 0].cpu().numpy()
+            depth = (1.0 / disp_np).astype(np.float32)
             colour = colorize_disparity(disp_np)
             rgb = (original.permute(1, 2, 0).numpy() * 255.0 + 0.5).clip(0, 255).astype(np.uint8)
             entry = {

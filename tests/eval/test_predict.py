@@ -17,6 +17,7 @@ from plgin_train.data.splits import read_split
 from plgin_train.eval.pose import evaluate_pose, load_gt_poses
 from plgin_train.eval.predict import (
     colorize_disparity,
+    evaluation_disparity,
     load_checkpoint_model,
     main,
     predict_disparities,
@@ -89,20 +90,98 @@ def _amplified_pose_checkpoint(trained_run: Path, path: Path, factor: float) -> 
     return _save_checkpoint(model, cfg, path)
 
 
-def test_predict_disparities_shape_and_values(trained_run, synthetic_raw_root):
-    """One disparity per test line at the model's 64x192, sigmoid range, and the first equals the network
-    run here on the first test image (read and resized independently)."""
-    split = synthetic_raw_root / "splits"
-    disps = predict_disparities(trained_run, str(synthetic_raw_root), str(split), "cpu", batch_size=4)
-    lines = read_split(split, "test")
-    assert disps.shape == (len(lines), HEIGHT, WIDTH)
-    assert np.all(np.isfinite(disps)) and disps.min() > 0 and disps.max() < 1
-    folder, frame, _ = lines[0].split()
-    image = read_image(synthetic_raw_root / folder / "image_02" / "data" / f"{int(frame):010d}.png")
-    model, _ = load_checkpoint_model(trained_run)
+def _constant_head_checkpoint(raw_root: Path, path: Path, depth: dict, bias: float) -> Path:
+    """A checkpoint whose scale-0 disparity head has zero weights and bias ``bias``: every pixel of the
+    network's scale-0 output is then ``sigmoid(bias)`` (resnet_depth) or ``alpha sigmoid(bias) + beta``
+    (dispnet), whatever the image."""
+    cfg = load_config(None, _overrides(raw_root, path.parent))
+    cfg.model.depth = depth
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    net = model.depth_net
+    head = net.decoder.disp_heads["0"][1] if depth["name"] == "resnet_depth" else net.disp_heads[-1]
     with torch.no_grad():
-        expected = model.predict_depth(resize_image(image, HEIGHT, WIDTH)[None])[0][0, 0].numpy()
-    np.testing.assert_allclose(disps[0], expected, atol=1e-5)
+        head.weight.zero_()
+        head.bias.fill_(bias)
+    return _save_checkpoint(model, cfg, path)
+
+
+@pytest.mark.parametrize(
+    "depth, bias, expected",
+    [
+        # sigmoid(0) = 1/2: 1/100 + (1/0.1 - 1/100) / 2 = 0.01 + 9.99 / 2 = 5.005 (depth 0.1998)
+        ({"name": "resnet_depth", "num_layers": 18}, 0.0, 5.005),
+        # the quickstart's range: 1/10 + (1/0.01 - 1/10) / 2 = 0.1 + 99.9 / 2 = 50.05
+        ({"name": "resnet_depth", "num_layers": 18, "min_depth": 0.01, "max_depth": 10.0}, 0.0, 50.05),
+        # sigmoid(ln 3) = 3/4: 1/100 + 9.99 * 3/4 = 7.5025
+        ({"name": "resnet_depth", "num_layers": 18}, float(np.log(3.0)), 7.5025),
+        # Zhou et al.: disp = 10 sigmoid(ln 3) + 0.01 = 7.51 and depth = 1 / disp, so the evaluated disparity
+        # is the network output itself
+        ({"name": "dispnet"}, float(np.log(3.0)), 7.51),
+    ],
+    ids=["resnet_default_range", "resnet_quickstart_range", "resnet_sigmoid_3_4", "dispnet"],
+)
+def test_evaluated_depth_is_the_networks_disp_to_depth(synthetic_raw_root, tmp_path, depth, bias, expected):
+    """The disparity handed to the evaluator is 1 / depth, with depth from the depth network's own rule
+    (monodepth2 converts its sigmoid with disp_to_depth before evaluating): for a network whose scale-0 output
+    is a known constant (see the parameters for the arithmetic) every pixel of every test image is that
+    number, at the model's resolution and one map per test line; the raw sigmoid (0.5 or 0.75) would be the
+    old, wrong value."""
+    checkpoint = _constant_head_checkpoint(synthetic_raw_root, tmp_path / "constant.pt", depth, bias)
+    split = synthetic_raw_root / "splits"
+    disps = predict_disparities(checkpoint, str(synthetic_raw_root), str(split), "cpu", batch_size=4)
+    assert disps.shape == (len(read_split(split, "test")), HEIGHT, WIDTH)
+    np.testing.assert_allclose(disps, expected, rtol=1e-6)
+
+
+def _ramp_network(model, monkeypatch, column_values: np.ndarray) -> None:
+    """Replace the depth network's forward by one whose scale-0 output is ``column_values`` in every row,
+    whatever the image (a network that does not mirror with its input, so that post-processing has work)."""
+    ramp = torch.tensor(column_values, dtype=torch.float32)
+
+    def forward(image: torch.Tensor) -> dict[int, torch.Tensor]:
+        return {0: ramp.expand(image.shape[0], 1, image.shape[2], -1).clone()}
+
+    monkeypatch.setattr(model.depth_net, "forward", forward)
+
+
+def test_evaluated_depth_spans_min_and_max_depth_and_post_processes_scaled_disparity(trained_run, monkeypatch):
+    """resnet_depth (min 0.1, max 100) whose sigmoid is the column ramp x = linspace(0, 1, W): disparity
+    1/100 + 9.99 x, so the first column has depth max_depth = 100 and the last min_depth = 0.1 (the raw ramp
+    would give infinite depth in column 0). Post-processing merges the *scaled* disparities d(x) and, for the
+    mirrored image (same ramp), d(1 - x) mirrored back: the left 5 % of the columns take d(1 - x), the right
+    5 % d(x), the middle (from 10 % to 90 %) their mean d(1/2) = 0.01 + 9.99 / 2 = 5.005 (monodepth2's
+    batch_post_process_disparity on its disp_to_depth output)."""
+    model, _ = load_checkpoint_model(trained_run)
+    x = np.linspace(0.0, 1.0, WIDTH)
+    _ramp_network(model, monkeypatch, x)
+    image = torch.rand(2, 3, HEIGHT, WIDTH)
+    with torch.no_grad():
+        plain = evaluation_disparity(model, image)[:, 0].numpy()
+        merged = evaluation_disparity(model, image, post_process=True)[:, 0].numpy()
+    scaled = 0.01 + 9.99 * x
+    np.testing.assert_allclose(plain, np.broadcast_to(scaled, plain.shape), rtol=1e-6)
+    assert 1.0 / plain[0, 0, 0] == pytest.approx(100.0, rel=1e-6)
+    assert 1.0 / plain[0, 0, -1] == pytest.approx(0.1, rel=1e-6)
+    left, right, middle = x <= 0.05, x >= 0.95, (x >= 0.1) & (x <= 0.9)
+    np.testing.assert_allclose(merged[..., left], np.broadcast_to((0.01 + 9.99 * (1 - x))[left], merged[..., left].shape), rtol=1e-6)
+    np.testing.assert_allclose(merged[..., right], np.broadcast_to(scaled[right], merged[..., right].shape), rtol=1e-6)
+    np.testing.assert_allclose(merged[..., middle], 5.005, rtol=1e-6)
+
+
+@pytest.mark.parametrize("depth", [{"name": "resnet_depth", "num_layers": 18}, {"name": "dispnet"}], ids=["resnet", "dispnet"])
+def test_test_time_and_validation_depth_agree(synthetic_raw_root, tmp_path, depth):
+    """Validation scores the model's ("depth", 0, 0) (model.forward); test, reproduce and the scripts score
+    1 / evaluation_disparity. On the same images, for both network families, they are the same depth."""
+    cfg = load_config(None, _overrides(synthetic_raw_root, tmp_path))
+    cfg.model.depth = depth
+    torch.manual_seed(0)
+    model = build_model(cfg).eval()
+    image = torch.rand(2, 3, HEIGHT, WIDTH)
+    with torch.no_grad():
+        outputs = model({("color_aug", f, 0): image for f in cfg.data.frame_ids})
+        tested = 1.0 / evaluation_disparity(model, image)
+    torch.testing.assert_close(tested, outputs[("depth", 0, 0)], rtol=1e-6, atol=0)
 
 
 def test_load_checkpoint_model_rebuilds_architecture_and_weights(trained_run):
