@@ -72,8 +72,9 @@ def min_reprojection(
         reprojection: (B, S, H, W) errors of the S warped sources.
         identity: (B, S', H, W) errors of the unwarped sources, or None to disable auto-masking.
         noise_std: standard deviation of the tie-break noise added to ``identity``.
-        average: average the reprojection errors over sources instead of taking their minimum (the identity
-            errors still compete with that average).
+        average: monodepth2's ``avg_reprojection``: average the reprojection errors over sources, and the
+            identity errors likewise, so the minimum is between the two averages (monodepth2
+            ``trainer.py::compute_losses``; the tie-break noise is added after averaging, as there).
 
     Returns:
         loss_map: (B, 1, H, W) per-pixel loss.
@@ -92,6 +93,8 @@ def min_reprojection(
             f"min_reprojection: identity {tuple(identity.shape)} does not match the batch and size of "
             f"reprojection {tuple(reprojection.shape)}"
         )
+    if average:
+        identity = identity.mean(1, keepdim=True)
     if noise_std > 0:
         identity = identity + noise_std * torch.randn_like(identity)
     loss_map, index = torch.cat([identity, reprojection], dim=1).min(1, keepdim=True)
@@ -113,7 +116,8 @@ class ReprojectionLoss(Loss):
         weight: multiplier of the total.
         ssim_weight: weight of SSIM against L1 in the photometric error.
         automask: compete with the identity (unwarped) errors, masking static pixels.
-        avg_reprojection: average the reprojection errors over sources instead of their minimum.
+        avg_reprojection: average the reprojection errors over sources instead of their minimum (and the
+            identity errors too, as monodepth2 does).
         tie_break_noise: standard deviation of the noise added to identity errors (global torch RNG).
         align_corners: pixel normalisation of the warp (see ``plgin_train.geometry.camera``); True is exact.
         frame_ids: frame offsets of the sample; every non-zero one is a source.

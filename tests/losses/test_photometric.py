@@ -73,7 +73,10 @@ def test_min_reprojection_hand_numbers():
     * no identity: min over sources [1, 2, 3], mask all ones;
     * automask: min over [identity, reprojection] = [0.5 (identity), 2 (reprojection), 2.5 (identity)],
       mask [0, 1, 0];
-    * average: reprojection mean [2.5, 3.5, 4.5], against identity -> [0.5, 3.5, 2.5], mask [0, 1, 0];
+    * average (monodepth2's avg_reprojection averages the identity errors too): reprojection mean
+      [2.5, 3.5, 4.5] against the identity mean [4.75, 9, 5.75] -> [2.5, 3.5, 4.5], mask [1, 1, 1] (a
+      per-source identity would have won pixels 0 and 2 with 0.5 and 2.5); with identity [[1, 9, 2], [2, 1, 4]],
+      mean [1.5, 5, 3] -> [1.5, 3.5, 3], mask [0, 1, 0] (per source it would be [1, 1, 2]);
       without identity -> [2.5, 3.5, 4.5].
     """
     reprojection = torch.tensor([[1.0, 5, 3], [4, 2, 6]]).reshape(1, 2, 1, 3)
@@ -85,7 +88,11 @@ def test_min_reprojection_hand_numbers():
     assert torch.equal(loss.flatten(), torch.tensor([0.5, 2, 2.5]))
     assert torch.equal(mask.flatten(), torch.tensor([0.0, 1, 0]))
     loss, mask = min_reprojection(reprojection, identity, average=True)
-    assert torch.equal(loss.flatten(), torch.tensor([0.5, 3.5, 2.5]))
+    assert torch.equal(loss.flatten(), torch.tensor([2.5, 3.5, 4.5]))
+    assert torch.equal(mask.flatten(), torch.tensor([1.0, 1, 1]))
+    other_identity = torch.tensor([[1.0, 9, 2], [2, 1, 4]]).reshape(1, 2, 1, 3)
+    loss, mask = min_reprojection(reprojection, other_identity, average=True)
+    assert torch.equal(loss.flatten(), torch.tensor([1.5, 3.5, 3.0]))
     assert torch.equal(mask.flatten(), torch.tensor([0.0, 1, 0]))
     loss, _ = min_reprojection(reprojection, average=True)
     assert torch.equal(loss.flatten(), torch.tensor([2.5, 3.5, 4.5]))
