@@ -4,7 +4,9 @@ Protocol (REFERENCE.md section 7), per test image:
 
 1. resize the predicted *disparity* to the ground-truth size with bilinear interpolation (``cv2.resize``,
    pixel centres at half-integers), then ``depth = 1 / disparity``;
-2. keep pixels with ``MIN_DEPTH < gt < MAX_DEPTH`` inside the Garg crop;
+2. keep pixels with ``MIN_DEPTH < gt < MAX_DEPTH`` inside the Garg crop (with the depth-annotated ground
+   truth of ``eigen_benchmark``: every pixel with ``gt > 0``, no crop, as monodepth2 does; see
+   :func:`plgin_train.eval.gt_export.evaluation_protocol`);
 3. median scaling ``ratio = median(gt) / median(pred)`` (monocular models), or a fixed ``scale_factor``
    (e.g. 5.4 for stereo-trained models); the ratios are reported as their median and the std of
    ``ratios / median``;
@@ -99,6 +101,7 @@ def evaluate_depth_maps(
     garg_crop: bool = True,
     min_depth: float = MIN_DEPTH,
     max_depth: float = MAX_DEPTH,
+    cap_gt: bool = True,
 ) -> dict[str, float]:
     """Evaluate predicted disparities against sparse ground truth with the Eigen protocol (module docstring).
 
@@ -110,6 +113,10 @@ def evaluate_depth_maps(
         median_scaling: per-image median scaling; otherwise every prediction is multiplied by ``scale_factor``.
         scale_factor: fixed scale, only with ``median_scaling=False``.
         garg_crop: restrict to the Garg crop.
+        min_depth, max_depth: the clamp of the scaled prediction and, with ``cap_gt``, the open range of
+            ground-truth depths that are scored.
+        cap_gt: score only ``min_depth < gt < max_depth``; False scores every ``gt > 0`` (monodepth2's
+            protocol for the depth-annotated ground truth).
 
     Returns:
         The mean of the seven metrics over images, ``n_images``, ``median_scale`` (the median of the
@@ -145,11 +152,12 @@ def evaluate_depth_maps(
         # cv2.resize works in the array's float type; the reference resizes float32 disparities.
         disp = disp.astype(np.float64 if disp.dtype == np.float64 else np.float32)
         pred_depth = 1.0 / cv2.resize(disp, (gt_width, gt_height), interpolation=cv2.INTER_LINEAR).astype(np.float64)
-        mask = (gt > min_depth) & (gt < max_depth)
+        mask = (gt > min_depth) & (gt < max_depth) if cap_gt else gt > 0
         if garg_crop:
             mask &= garg_crop_mask(gt_height, gt_width)
         if not mask.any():
-            raise ValueError(f"image {index}: no valid ground-truth pixel (in ({min_depth}, {max_depth}) and the crop)")
+            valid = f"in ({min_depth}, {max_depth})" if cap_gt else "> 0"
+            raise ValueError(f"image {index}: no valid ground-truth pixel ({valid} and the crop)")
         gt_valid = gt[mask].astype(np.float64)
         pred_valid = pred_depth[mask]
         if median_scaling:
@@ -336,8 +344,10 @@ def build_parser() -> argparse.ArgumentParser:
     source.add_argument("--checkpoint", help="run folder or checkpoint file to predict with")
     source.add_argument("--pred_disps", type=Path, help=".npy (N, h, w) disparities (1 / depth), one per test line")
     parser.add_argument("--gt", type=Path, help="ground-truth .npz (default: the export location of the split)")
-    parser.add_argument("--depth_source", choices=("lidar_x", "camera_z"), default="lidar_x",
-                        help="GT depth when exporting on the fly; lidar_x reproduces published numbers")
+    parser.add_argument("--depth_source", choices=("lidar_x", "camera_z", "annotated"), default=None,
+                        help="GT source (exported on the fly if missing) and so the protocol: lidar_x (default; "
+                             "published Eigen numbers), camera_z, or annotated (depth PNGs, value / 256, every "
+                             "gt > 0 without the Garg crop; the default for eigen_benchmark)")
     parser.add_argument("--rounding", choices=("monodepth2", "round"), default="monodepth2",
                         help="GT pixel rounding when exporting on the fly")
     parser.add_argument("--json", type=Path, help="write the metrics to this JSON file")
@@ -352,20 +362,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 def run_depth_evaluation(args: argparse.Namespace) -> dict:
     """Load or export the ground truth, obtain the disparities, evaluate; returns the JSON payload."""
-    from plgin_train.eval.gt_export import default_gt_path, export_gt_depths, load_gt_depths
+    from plgin_train.eval.gt_export import (
+        default_depth_source,
+        default_gt_path,
+        evaluation_protocol,
+        export_gt_depths,
+        load_gt_depths,
+    )
 
     if args.post_process and args.checkpoint is None:
         raise ValueError("--post_process needs --checkpoint (it predicts on flipped images)")
     if args.scale_factor != 1.0 and not args.no_median_scaling:
         raise ValueError("--scale_factor is only used with --no_median_scaling")
     n_lines = len(read_split(args.split, "test"))
-    gt_path = args.gt if args.gt is not None else default_gt_path(args.split, args.depth_source, args.rounding)
+    depth_source = args.depth_source or default_depth_source(args.split)
+    gt_path = args.gt if args.gt is not None else default_gt_path(args.split, depth_source, args.rounding)
     if not gt_path.is_file():
         if args.data_path is None:
             raise ValueError(f"ground truth {gt_path} does not exist; pass --data_path to export it")
         print(f"ground truth {gt_path} not found: exporting it from {args.data_path} "
-              f"(depth_source={args.depth_source}, rounding={args.rounding})")
-        export_gt_depths(args.data_path, args.split, gt_path, args.depth_source, args.rounding)
+              f"(depth_source={depth_source}, rounding={args.rounding})")
+        export_gt_depths(args.data_path, args.split, gt_path, depth_source, args.rounding)
     gt_depths = load_gt_depths(gt_path)
     if len(gt_depths) != n_lines:
         raise ValueError(f"{gt_path} holds {len(gt_depths)} maps but split '{args.split}' has {n_lines} test lines")
@@ -389,12 +406,14 @@ def run_depth_evaluation(args: argparse.Namespace) -> dict:
         np.save(args.save_pred, np.asarray(disps, dtype=np.float32))
 
     metrics = evaluate_depth_maps(
-        gt_depths, disps, median_scaling=not args.no_median_scaling, scale_factor=args.scale_factor
+        gt_depths, disps, median_scaling=not args.no_median_scaling, scale_factor=args.scale_factor,
+        **evaluation_protocol(depth_source),
     )
     return {
         "metrics": metrics,
         "split": str(args.split),
         "gt": str(gt_path),
+        "depth_source": depth_source,
         "prediction": str(args.checkpoint if args.checkpoint is not None else args.pred_disps),
         "median_scaling": not args.no_median_scaling,
         "post_process": bool(args.post_process),

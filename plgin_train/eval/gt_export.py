@@ -1,19 +1,27 @@
-"""Export the sparse ground-truth depth maps of a split's test lines from the raw Velodyne scans.
+"""Export the sparse ground-truth depth maps of a split's test lines: projected Velodyne scans or KITTI's
+depth-annotated PNGs.
 
 File format: one ``.npz`` (``np.savez_compressed``) holding one float32 (H, W) map per line of the split's
 ``test_files.txt``, under the keys ``"000000"``, ``"000001"``, ... in split order; no pickled objects.
 
-Two choices change the numbers (REFERENCE.md section 6, :func:`plgin_train.data.calib.velodyne_to_depth_map`):
+``depth_source`` picks where the depth comes from; for the Velodyne sources two choices change the numbers
+(REFERENCE.md section 6, :func:`plgin_train.data.calib.velodyne_to_depth_map`):
 
-* ``depth_source``: ``lidar_x`` (default) stores the Velodyne forward coordinate, as the legacy Eigen ground
-  truth behind published numbers does; it is ~0.27 m more than the camera depth. ``camera_z`` stores the
-  geometric depth along the rectified camera's optical axis.
+* ``lidar_x`` (the default of every split but ``eigen_benchmark``) stores the Velodyne forward coordinate, as
+  the legacy Eigen ground truth behind published numbers does; it is ~0.27 m more than the camera depth.
+  ``camera_z`` stores the geometric depth along the rectified camera's optical axis.
 * ``rounding``: ``monodepth2`` (default) shifts every point by the reference code's one pixel
   (``round(u) - 1``); ``round`` puts it at its nearest pixel.
+* ``annotated`` (the default of ``eigen_benchmark``): KITTI's improved ground truth, the depth-annotated
+  16-bit PNGs of the depth benchmark, ``depth = value / 256`` (0 = no depth), read from
+  ``<data_path>/<date>/<drive>_sync/proj_depth/groundtruth/image_02|03/<frame:010d>.png`` (monodepth2
+  ``export_gt_depth.py``: unzip ``data_depth_annotated.zip`` and move each drive's ``proj_depth`` into its
+  raw drive folder). ``rounding`` does not apply. monodepth2 scores this ground truth with another mask
+  (every ``gt > 0``, no Garg crop): see :func:`evaluation_protocol`.
 
 Use the defaults to compare with published tables; ``camera_z`` + ``round`` to measure a model against
-geometrically correct ground truth. Non-default choices get their own default file name so that the two
-never overwrite each other.
+geometrically correct Velodyne ground truth. Non-default choices get their own default file name so that no
+two ever overwrite each other.
 """
 
 from __future__ import annotations
@@ -24,20 +32,55 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from plgin_train.data.calib import DepthSource, Rounding, velodyne_to_depth_map
+from typing import Literal
+
+from PIL import Image
+
+from plgin_train.data.calib import Rounding, velodyne_to_depth_map
 from plgin_train.data.splits import parse_line, read_split, resolve_split
 
+#: Where ground-truth depth comes from (module docstring).
+GtSource = Literal["lidar_x", "camera_z", "annotated"]
+GT_SOURCES = ("lidar_x", "camera_z", "annotated")
 LEGACY_CHOICE = ("lidar_x", "monodepth2")
+#: Splits whose reference ground truth is the depth-annotated PNGs (monodepth2's ``eigen_benchmark``).
+ANNOTATED_SPLITS = ("eigen_benchmark",)
+#: KITTI's depth PNGs store ``depth * 256`` as 16-bit integers.
+ANNOTATED_DEPTH_SCALE = 256.0
+
+
+def default_depth_source(split: str | Path) -> GtSource:
+    """``annotated`` for a split folder named like one of ``ANNOTATED_SPLITS``, else ``lidar_x``."""
+    return "annotated" if resolve_split(split).name in ANNOTATED_SPLITS else "lidar_x"
+
+
+def evaluation_protocol(depth_source: GtSource) -> dict[str, bool]:
+    """The keyword arguments of :func:`plgin_train.eval.depth.evaluate_depth_maps` that monodepth2's
+    ``evaluate_depth.py`` uses with this ground truth.
+
+    Velodyne GT (the Eigen split): the Garg crop and ``1e-3 < gt < 80``. Annotated GT (``eigen_benchmark``):
+    every pixel with ``gt > 0``, no crop and no cap on the ground truth (the prediction is still clamped to
+    [1e-3, 80]).
+    """
+    if depth_source not in GT_SOURCES:
+        raise ValueError(f"unknown depth_source '{depth_source}' (expected one of {', '.join(GT_SOURCES)})")
+    annotated = depth_source == "annotated"
+    return {"garg_crop": not annotated, "cap_gt": not annotated}
 
 
 def default_gt_path(
-    split: str | Path, depth_source: DepthSource = "lidar_x", rounding: Rounding = "monodepth2"
+    split: str | Path, depth_source: GtSource | None = None, rounding: Rounding = "monodepth2"
 ) -> Path:
-    """``<split folder>/gt_depths.npz`` for the legacy choice, else ``gt_depths_<source>_<rounding>.npz``.
+    """``<split folder>/gt_depths.npz`` for the legacy Velodyne choice, ``gt_depths_annotated.npz`` for the
+    depth-annotated PNGs, else ``gt_depths_<source>_<rounding>.npz``.
 
-    The split folder is ``splits/<name>`` for a split name, or the folder itself for a path.
+    The split folder is ``splits/<name>`` for a split name, or the folder itself for a path; ``depth_source``
+    None means :func:`default_depth_source`.
     """
     folder = resolve_split(split)
+    depth_source = depth_source or default_depth_source(split)
+    if depth_source == "annotated":
+        return folder / "gt_depths_annotated.npz"
     if (depth_source, rounding) == LEGACY_CHOICE:
         return folder / "gt_depths.npz"
     return folder / f"gt_depths_{depth_source}_{rounding}.npz"
@@ -48,48 +91,78 @@ def velodyne_path(data_path: str | Path, folder: str, frame: int) -> Path:
     return Path(data_path) / folder / "velodyne_points" / "data" / f"{frame:010d}.bin"
 
 
+def annotated_path(data_path: str | Path, folder: str, frame: int, side: str) -> Path:
+    """``<data_path>/<folder>/proj_depth/groundtruth/image_02|03/<frame:010d>.png`` (``l`` -> 02, ``r`` -> 03;
+    monodepth2 always reads image_02, which is the same for its all-``l`` eigen_benchmark lines)."""
+    camera = "image_02" if side == "l" else "image_03"
+    return Path(data_path) / folder / "proj_depth" / "groundtruth" / camera / f"{frame:010d}.png"
+
+
+def read_annotated_depth(path: str | Path) -> np.ndarray:
+    """A depth-annotated KITTI PNG as (H, W) float32 metres: ``value / 256``, 0 where there is no depth.
+
+    Raises:
+        ValueError: the PNG is not a single-channel 16-bit image (the message names the file and its mode).
+    """
+    with Image.open(path) as image:
+        mode = image.mode
+        if mode not in ("I;16", "I;16B", "I"):
+            raise ValueError(f"{path}: expected a 16-bit single-channel depth PNG, got PIL mode {mode}")
+        values = np.asarray(image)
+    return (values.astype(np.float64) / ANNOTATED_DEPTH_SCALE).astype(np.float32)
+
+
 def export_gt_depths(
     data_path: str | Path,
     split: str | Path = "eigen",
     out: str | Path | None = None,
-    depth_source: DepthSource = "lidar_x",
+    depth_source: GtSource | None = None,
     rounding: Rounding = "monodepth2",
     progress: bool = True,
 ) -> Path:
-    """Project each test line's Velodyne scan into its camera (``l`` -> 2, ``r`` -> 3) and save the maps.
+    """Save each test line's ground truth: its Velodyne scan projected into its camera (``l`` -> 2, ``r`` -> 3),
+    or its depth-annotated PNG.
 
     Args:
         data_path: KITTI raw root (``<date>/<date>_drive_<NNNN>_sync/...`` and per-date calibration).
         split: split name or folder; its ``test_files.txt`` is read.
         out: output ``.npz``; default :func:`default_gt_path`.
-        depth_source: ``lidar_x`` or ``camera_z`` (module docstring).
-        rounding: ``monodepth2`` or ``round`` (module docstring).
+        depth_source: ``lidar_x``, ``camera_z`` or ``annotated`` (module docstring); None means
+            :func:`default_depth_source` (``annotated`` for ``eigen_benchmark``).
+        rounding: ``monodepth2`` or ``round`` (module docstring; Velodyne sources only).
         progress: show a tqdm bar.
 
     Returns:
         The written path.
 
     Raises:
-        FileNotFoundError: a scan is missing (checked for all lines before projecting any); names the path.
+        FileNotFoundError: a scan or PNG is missing (checked for all lines before reading any); names the path.
+        ValueError: an unknown choice, or a PNG that is not 16-bit (named).
     """
-    if depth_source not in ("lidar_x", "camera_z"):
-        raise ValueError(f"unknown depth_source '{depth_source}' (expected 'lidar_x' or 'camera_z')")
+    depth_source = depth_source or default_depth_source(split)
+    if depth_source not in GT_SOURCES:
+        raise ValueError(f"unknown depth_source '{depth_source}' (expected one of {', '.join(GT_SOURCES)})")
     if rounding not in ("monodepth2", "round"):
         raise ValueError(f"unknown rounding '{rounding}' (expected 'monodepth2' or 'round')")
     out = Path(out) if out is not None else default_gt_path(split, depth_source, rounding)
+    annotated = depth_source == "annotated"
     samples = []
     for index, line in enumerate(read_split(split, "test")):
         folder, frame, side = parse_line(line)
-        scan = velodyne_path(data_path, folder, frame)
-        if not scan.is_file():
-            raise FileNotFoundError(f"Velodyne scan of test line {index} ({line!r}) not found: {scan}")
+        source = annotated_path(data_path, folder, frame, side) if annotated else velodyne_path(data_path, folder, frame)
+        if not source.is_file():
+            what = "depth-annotated PNG" if annotated else "Velodyne scan"
+            raise FileNotFoundError(f"{what} of test line {index} ({line!r}) not found: {source}")
         calib_dir = Path(data_path) / Path(folder).parts[0]
-        samples.append((calib_dir, scan, 2 if side == "l" else 3))
+        samples.append((calib_dir, source, 2 if side == "l" else 3))
+    bar = tqdm(samples, desc=f"exporting {out.name}", unit="map", disable=not progress)
     maps = {
-        f"{index:06d}": velodyne_to_depth_map(calib_dir, scan, cam, depth_source, rounding)
-        for index, (calib_dir, scan, cam) in enumerate(
-            tqdm(samples, desc=f"exporting {out.name}", unit="scan", disable=not progress)
+        f"{index:06d}": (
+            read_annotated_depth(source)
+            if annotated
+            else velodyne_to_depth_map(calib_dir, source, cam, depth_source, rounding)
         )
+        for index, (calib_dir, source, cam) in enumerate(bar)
     }
     out.parent.mkdir(parents=True, exist_ok=True)
     # Written next to the target and renamed, so an interrupted export never leaves a truncated file behind.

@@ -15,7 +15,8 @@ A *row* is a config name: the path under ``configs/`` without ``.yaml`` (``monod
 2. **Evaluate** the newest checkpoint. Depth rows (``kitti_raw``): the Eigen protocol
    (:func:`plgin_train.eval.depth.evaluate_depth_maps`) on the config's ``eval.split`` (``eigen``) against the
    exported legacy ground truth ``gt_depths.npz`` (LiDAR x, monodepth2 rounding: the numbers published tables
-   use; exported on first use by :mod:`plgin_train.eval.gt_export`). Pose rows (``kitti_odom``): ATE over
+   use; exported on first use by :mod:`plgin_train.eval.gt_export`; an ``eigen_benchmark`` split is scored
+   against the depth-annotated PNGs with monodepth2's protocol for them). Pose rows (``kitti_odom``): ATE over
    5-frame snippets on sequences 09 and 10 (:func:`plgin_train.eval.pose.evaluate_pose_snippets`; Zhou et al.'s 5-frame network predicts each
    snippet directly, pairwise networks chain their 4 pair predictions).
 3. **Report** ``<out>/results.md`` (our numbers next to the paper's), ``<out>/results.json`` and
@@ -231,10 +232,17 @@ def evaluate_depth_row(
     short synthetic runs should be read against).
     """
     from plgin_train.eval.depth import evaluate_depth_maps
-    from plgin_train.eval.gt_export import default_gt_path, export_gt_depths, load_gt_depths
+    from plgin_train.eval.gt_export import (
+        default_depth_source,
+        default_gt_path,
+        evaluation_protocol,
+        export_gt_depths,
+        load_gt_depths,
+    )
     from plgin_train.eval.predict import predict_split_disparities
 
     root = settings.data_root("depth")
+    protocol = evaluation_protocol("camera_z")
     if settings.synthetic:
         cfg = replace(cfg, data=replace(cfg.data, path=str(root), gt_depth_source="camera_z", gt_rounding="round"))
         disps, gts = predict_split_disparities(model, cfg, str(root / "splits"), device, settings.eval_batch_size,
@@ -242,15 +250,17 @@ def evaluate_depth_row(
     else:
         cfg = replace(cfg, data=replace(cfg.data, path=str(root)))
         split = cfg.eval.split or "eigen"
-        gt_path = default_gt_path(split)
+        depth_source = default_depth_source(split)
+        protocol = evaluation_protocol(depth_source)
+        gt_path = default_gt_path(split, depth_source)
         if not gt_path.is_file():
-            print(f"exporting the legacy ground truth of split '{split}' to {gt_path}", flush=True)
-            export_gt_depths(root, split, gt_path, progress=settings.progress)
+            print(f"exporting the {depth_source} ground truth of split '{split}' to {gt_path}", flush=True)
+            export_gt_depths(root, split, gt_path, depth_source, progress=settings.progress)
         disps, _ = predict_split_disparities(model, cfg, split, device, settings.eval_batch_size,
                                              progress=settings.progress)
         gts = load_gt_depths(gt_path)
-    metrics: dict[str, Any] = evaluate_depth_maps(gts, disps)
-    metrics["constant_baseline"] = evaluate_depth_maps(gts, np.ones_like(disps))
+    metrics: dict[str, Any] = evaluate_depth_maps(gts, disps, **protocol)
+    metrics["constant_baseline"] = evaluate_depth_maps(gts, np.ones_like(disps), **protocol)
     return metrics
 
 

@@ -1,4 +1,5 @@
-"""Ground-truth export on the synthetic raw tree, checked against its dense true depth.
+"""Ground-truth export on the synthetic raw tree, checked against its dense true depth, and from
+depth-annotated 16-bit PNGs written by the tests.
 
 The synthetic tree (tests/conftest.py) is 64 x 192 with 10 test lines; its dense truth is the z-depth of the
 colour camera at pixel centres (sky = 0). Measured on it: camera_z + round GT differs from the dense truth by a
@@ -14,13 +15,21 @@ import re
 import shutil
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
+from PIL import Image
 
 from plgin_train.data.splits import parse_line, read_split
 from plgin_train.data.synthetic import load_dense_depth
 from plgin_train.eval.depth import evaluate_depth_maps, main
-from plgin_train.eval.gt_export import default_gt_path, export_gt_depths, load_gt_depths
+from plgin_train.eval.gt_export import (
+    default_depth_source,
+    default_gt_path,
+    evaluation_protocol,
+    export_gt_depths,
+    load_gt_depths,
+)
 
 CHOICES = (("camera_z", "round"), ("lidar_x", "round"), ("lidar_x", "monodepth2"))
 
@@ -135,3 +144,69 @@ def test_bad_choices_and_files(tmp_path: Path) -> None:
     np.savez(tmp_path / "gap.npz", **{"000000": np.zeros((2, 2)), "000002": np.zeros((2, 2))})
     with pytest.raises(ValueError, match="keys must be"):
         load_gt_depths(tmp_path / "gap.npz")
+
+
+ANNOTATED_FOLDER = "2011_09_26/2011_09_26_drive_0002_sync"
+
+
+def _write_annotated(root: Path, frame: int, values: np.ndarray, camera: str = "image_02") -> Path:
+    """A 16-bit depth PNG (KITTI's depth-annotated format, depth * 256) where gt_export looks for it."""
+    path = root / ANNOTATED_FOLDER / "proj_depth" / "groundtruth" / camera / f"{frame:010d}.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(values.astype(np.uint16)).save(path)
+    return path
+
+
+def _benchmark_split(tmp_path: Path, lines: list[str]) -> Path:
+    """A split folder named eigen_benchmark, so that its default ground truth is the annotated PNGs."""
+    split = tmp_path / "eigen_benchmark"
+    split.mkdir()
+    (split / "test_files.txt").write_text("".join(f"{line}\n" for line in lines))
+    return split
+
+
+def test_annotated_png_ground_truth_and_benchmark_protocol(tmp_path: Path) -> None:
+    """Two 2 x 3 PNGs with values [[0, 256, 512], [1024, 0, 25600]] (frame 5, left camera) and all 2560
+    (frame 7, right camera, image_03): the export is value / 256 = [[0, 1, 2], [4, 0, 100]] m and 10 m, 0 = no
+    depth. The prediction disparities [[1, 1, 0.5], [0.25, 1, 0.01]] are depths [[1, 1, 2], [4, 1, 100]]
+    (no resize, no median scaling). monodepth2's eigen_benchmark protocol scores every gt > 0 without the Garg
+    crop: gt [1, 2, 4, 100] against the prediction clamped to 80, [1, 2, 4, 80]: abs_rel = (20 / 100) / 4 =
+    0.05, sq_rel = (400 / 100) / 4 = 1, rmse = sqrt(400 / 4) = 10, a1 = 3/4 (100 / 80 = 1.25 is not < 1.25),
+    a2 = 1. The second image (gt 10, prediction 10) is exact, so the means are half of those, a1 7/8, a2 1.
+    The Eigen protocol would drop the 100 m pixel (gt < 80) and keep only the crop."""
+    first = _write_annotated(tmp_path / "raw", 5, np.array([[0, 256, 512], [1024, 0, 25600]]))
+    _write_annotated(tmp_path / "raw", 7, np.full((2, 3), 2560), camera="image_03")
+    assert cv2.imread(str(first), cv2.IMREAD_UNCHANGED).dtype == np.uint16  # really a 16-bit PNG
+    split = _benchmark_split(tmp_path, [f"{ANNOTATED_FOLDER} 5 l", f"{ANNOTATED_FOLDER} 7 r"])
+    assert default_depth_source(split) == "annotated" and default_depth_source("eigen") == "lidar_x"
+
+    out = export_gt_depths(tmp_path / "raw", split, progress=False)
+    assert out == split / "gt_depths_annotated.npz" == default_gt_path(split)
+    maps = load_gt_depths(out)
+    np.testing.assert_array_equal(maps[0], np.array([[0, 1, 2], [4, 0, 100]], dtype=np.float32))
+    np.testing.assert_array_equal(maps[1], np.full((2, 3), 10.0, dtype=np.float32))
+
+    disps = np.stack([np.array([[1, 1, 0.5], [0.25, 1, 0.01]]), np.full((2, 3), 0.1)]).astype(np.float32)
+    np.save(tmp_path / "disps.npy", disps)
+    result = main(["--data_path", str(tmp_path / "raw"), "--split", str(split), "--pred_disps",
+                   str(tmp_path / "disps.npy"), "--no_median_scaling"])
+    assert result["depth_source"] == "annotated" and result["gt"] == str(out)
+    metrics = result["metrics"]
+    for name, expected in {"abs_rel": 0.025, "sq_rel": 0.5, "rmse": 5.0, "a1": 0.875, "a2": 1.0}.items():
+        assert metrics[name] == pytest.approx(expected, rel=1e-6), name
+    assert evaluation_protocol("annotated") == {"garg_crop": False, "cap_gt": False}
+    eigen = evaluate_depth_maps(maps, disps, median_scaling=False, **evaluation_protocol("lidar_x"))
+    assert eigen["abs_rel"] == pytest.approx(0.0, abs=1e-7)  # the 100 m pixel is not scored there
+
+
+def test_annotated_png_errors_name_the_file(tmp_path: Path) -> None:
+    """A missing PNG names its path before anything is written; an 8-bit PNG is refused with its mode."""
+    split = _benchmark_split(tmp_path, [f"{ANNOTATED_FOLDER} 3 l"])
+    missing = tmp_path / "raw" / ANNOTATED_FOLDER / "proj_depth" / "groundtruth" / "image_02" / "0000000003.png"
+    with pytest.raises(FileNotFoundError, match=f"depth-annotated PNG of test line 0 .*{re.escape(str(missing))}"):
+        export_gt_depths(tmp_path / "raw", split, progress=False)
+    missing.parent.mkdir(parents=True)
+    Image.fromarray(np.zeros((2, 3), dtype=np.uint8)).save(missing)
+    with pytest.raises(ValueError, match=f"{re.escape(str(missing))}: expected a 16-bit .*mode L"):
+        export_gt_depths(tmp_path / "raw", split, progress=False)
+    assert not (split / "gt_depths_annotated.npz").exists()
