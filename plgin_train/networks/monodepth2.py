@@ -19,8 +19,14 @@ So both transforms map frame-0 camera points into the source camera (``plgin_tra
 chain pairs. Note that this is the inverse of the later camera's pose in the earlier camera's coordinates
 (KITTI ``poses/NN.txt`` stores poses, i.e. ``("T", later, earlier)``).
 
-``posecnn`` (monodepth2's alternative): one small CNN over all frames stacked, predicting ``("T", 0, f)``
-for every source directly (no inversion).
+``posecnn``: the architecture of monodepth2's alternative pose network (``networks/pose_cnn.py``), one small
+CNN over all frames stacked, predicting ``("T", 0, f)`` for every source directly (no inversion), as a
+multi-frame pose network. It is not monodepth2's PoseCNN training path: there (``trainer.py``,
+``generate_images_pred``) the predicted translation is multiplied by the mean inverse depth of each scale's
+depth map (a rule taken from Wang et al. 2018), so the motion differs per scale, and with all frames as input
+every source uses the first output slot (inverted for negative ids). Neither is reproduced: this framework
+has one ``("T", 0, f)`` per source shared by every scale and every loss (``plgin_train.schema``), and no
+config uses ``posecnn``.
 
 All networks take images in [0, 1] and normalise them with ``(x - 0.45) / 0.225``.
 """
@@ -181,7 +187,8 @@ class ResnetPoseNet(PoseNet):
 
 @NETWORKS.register("posecnn")
 class PoseCNN(PoseNet):
-    """monodepth2's "posecnn": one network over all frames, one motion per source.
+    """The network of monodepth2's "posecnn" (without its depth-scaled translation, see the module docstring):
+    one network over all frames, one motion per source.
 
     Input: the target then the sources, in the order of ``frame_ids`` (3 N channels). Seven stride-2
     convolutions (channels 16, 32, 64, 128, 256, 256, 256; kernels 7, 5, 3, 3, 3, 3, 3; padding k // 2;
