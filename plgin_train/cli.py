@@ -1,10 +1,16 @@
-"""Command line: ``python -m plgin_train --config FILE.yaml [dotted.key=value ...]``."""
+"""Command line: ``python -m plgin_train --config FILE.yaml [dotted.key=value ...]``.
+
+Exit status: 0 after training, 2 for a config error, 1 for any other anticipated error (a missing or corrupt
+file, a bad calibration, a run stopped by non-finite steps; ``plgin_train.errors``), each reported as one
+line on stderr; ``--debug`` shows the traceback instead.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
+from plgin_train.errors import INTERRUPTED_STATUS, USER_ERRORS, add_debug_flag, one_line
 from plgin_train.registry import ConfigError
 
 EPILOG = """\
@@ -34,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--config", required=True, help="YAML config file (see configs/)")
     parser.add_argument("--print-config", action="store_true", help="print the resolved config as YAML and exit")
     parser.add_argument("--no-progress", action="store_true", help="disable progress bars")
-    parser.add_argument("--debug", action="store_true", help="show full tracebacks instead of one-line errors")
+    add_debug_flag(parser)
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="dotted config overrides")
     return parser
 
@@ -46,20 +52,27 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = load_config(args.config, args.overrides)
     except ConfigError as error:
-        print(f"config error: {error}", file=sys.stderr)
+        if args.debug:
+            raise
+        print(f"config error: {one_line(error)}", file=sys.stderr)
         return 2
     if args.print_config:
         print(dump_config(cfg), end="")
         return 0
-    from plgin_train.trainer import NonFiniteLossError, train
+    from plgin_train.trainer import train
 
     try:
         results = train(cfg, progress=not args.no_progress)
-    except (ConfigError, FileNotFoundError, NonFiniteLossError, OSError, ValueError) as error:
+    except USER_ERRORS as error:
         if args.debug:
             raise
-        print(f"error: {error}", file=sys.stderr)
+        print(f"error: {one_line(error)}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print("interrupted (train.resume=auto continues from the last checkpoint)", file=sys.stderr)
+        return INTERRUPTED_STATUS
     if "test" in results:
         from plgin_train.eval.depth import format_depth_row
 

@@ -9,8 +9,9 @@ Every key has one commented default below; a YAML file only overrides. Loading o
 3. Command-line overrides ``dotted.key=value`` (value parsed as a YAML scalar or list):
    ``train.lr=2e-4 data.frame_ids=[0,-2,-1,1,2] losses.0.weight=0.5 model.depth.num_layers=50``.
 4. Validation: unknown keys fail with the dotted path and the closest valid key, wrong types fail with the
-   expected type, unknown registry names list the registered names, and registry entries (networks,
-   losses) are checked against the keyword parameters of the registered class.
+   expected type, sizes, counts, rates and steps outside their range (``train.batch_size=0``, a NaN
+   learning rate) fail naming the key and the range, unknown registry names list the registered names,
+   and registry entries (networks, losses) are checked against the keyword parameters of the registered class.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import inspect
+import math
 import types
 import typing
 from dataclasses import dataclass, field
@@ -385,6 +387,54 @@ def validate_registries(cfg: Config) -> None:
         raise ConfigError("'losses': at least one loss entry is needed")
 
 
+#: Settings that must be at least 1 (sizes, counts, rates that divide or repeat something).
+AT_LEAST_ONE = (
+    "data.height", "data.width", "data.synthetic.height", "data.synthetic.width", "data.synthetic.drives",
+    "data.synthetic.frames", "train.batch_size", "train.epochs", "train.max_nonfinite_steps", "eval.batch_size",
+    "output.log_every", "output.keep_checkpoints",
+)
+#: Settings that must be >= 0 (0 means "off", "no limit" or "the default", see each key's comment).
+NON_NEGATIVE = (
+    "data.scale_crop", "train.max_steps", "train.weight_decay", "train.scheduler_step", "train.grad_clip",
+    "train.num_workers", "val.every", "val.max_batches", "val.batch_size", "output.image_every",
+    "output.checkpoint_every",
+)
+#: Settings that must be > 0.
+POSITIVE = ("train.lr", "train.scheduler_gamma")
+
+
+def validate_values(cfg: Config) -> None:
+    """Check the numeric ranges of sizes, counts, rates and steps (the tables above) and of the Adam betas.
+
+    Raises:
+        ConfigError: naming the dotted key, the allowed range and the value (NaN and inf are out of range).
+    """
+
+    def value_of(where: str) -> Any:
+        node: Any = cfg
+        for part in where.split("."):
+            node = getattr(node, part)
+        return node
+
+    for where in AT_LEAST_ONE:
+        if not value_of(where) >= 1:
+            raise ConfigError(f"'{where}': must be at least 1, got {value_of(where)!r}")
+    for where in NON_NEGATIVE:
+        value = value_of(where)
+        if not (math.isfinite(value) and value >= 0):
+            raise ConfigError(f"'{where}': must be a finite number >= 0 (0 = off or the default, see the key's comment), got {value!r}")
+    for where in POSITIVE:
+        value = value_of(where)
+        if not (math.isfinite(value) and value > 0):
+            raise ConfigError(f"'{where}': must be a finite number > 0, got {value!r}")
+    betas = cfg.train.betas
+    if len(betas) != 2 or not all(0 <= beta < 1 for beta in betas):
+        raise ConfigError(f"'train.betas': must be two numbers in [0, 1), got {betas!r}")
+    scales = cfg.model.scales
+    if not scales or min(scales) < 0 or len(set(scales)) != len(scales):
+        raise ConfigError(f"'model.scales': must be distinct integers >= 0, got {scales!r}")
+
+
 def _check_choice(value: str, choices: tuple[str, ...], where: str) -> None:
     if value not in choices:
         raise ConfigError(f"'{where}': expected one of {', '.join(repr(c) for c in choices)}, got {value!r}")
@@ -395,7 +445,8 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
     """Load defaults <- YAML chain <- overrides and validate (see the module docstring).
 
     Raises:
-        ConfigError: naming the dotted key for unknown keys, wrong types and unknown registry names.
+        ConfigError: naming the dotted key for unknown keys, wrong types, values out of range and unknown
+            registry names.
     """
     tree = load_yaml_chain(path) if path is not None else {}
     for text in overrides or []:
@@ -407,6 +458,7 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
         if key in tree:
             raise ConfigError(f"'{key}' is only valid at the top of a YAML file")
     cfg = _from_dict(Config, tree, "")
+    validate_values(cfg)
     if check_registries:
         validate_registries(cfg)
     return cfg
@@ -419,6 +471,7 @@ def config_to_dict(cfg: Config) -> dict:
 def config_from_dict(data: dict, check_registries: bool = True) -> Config:
     """Rebuild a Config from ``config_to_dict`` output (e.g. the copy saved in a checkpoint)."""
     cfg = _from_dict(Config, copy.deepcopy(data), "")
+    validate_values(cfg)
     if check_registries:
         validate_registries(cfg)
     return cfg

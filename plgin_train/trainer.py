@@ -7,7 +7,14 @@ Determinism and exact resume (CPU): the data order comes from a sampler seeded b
 that can start mid-epoch; each sample's augmentation is drawn from an RNG seeded by
 ``(train.seed, epoch, index)``, independent of worker processes; model-side randomness (tie-break noise,
 WCL grid offsets) uses the global torch RNG, whose state is saved in every checkpoint. So training
-2 x 10 steps with a resume in between equals 20 steps straight.
+2 x 10 steps with a resume in between equals 20 steps straight. Checkpoints hold tensors and plain values
+only and load with ``weights_only=True`` (``plgin_train.checkpoint``); ``train.resume=auto`` skips a corrupt
+newest checkpoint for the previous readable one, saying so.
+
+Non-finite steps: a step whose loss, sampling grid (``NonFiniteGridError``, raised before ``grid_sample``
+where a NaN grid would give finite samples and a crashing backward on the CPU) or gradients are not finite is
+skipped and counted, with a message naming the loss term, the warp input or the parameters; after
+``train.max_nonfinite_steps`` such steps in a row training stops (``NonFiniteLossError``).
 
 Distributed data parallel: launched by ``torchrun --nproc_per_node=N -m plgin_train --config ...``
 (NCCL on CUDA, gloo on CPU). Each process loads ``train.batch_size`` samples per step, so the effective
@@ -32,23 +39,41 @@ from torch import nn
 from torch.utils.data import DataLoader, Dataset, Sampler
 from tqdm import tqdm
 
+from plgin_train.checkpoint import (
+    CheckpointError,
+    capture_rng_state,
+    read_checkpoint,
+    remove_stale_temporaries,
+    restore_rng_state,
+    write_checkpoint,
+)
 from plgin_train.config import Config, config_to_dict, save_config
 from plgin_train.data.build import build_dataset, ensure_synthetic
+from plgin_train.errors import ReportedError
+from plgin_train.geometry.camera import NonFiniteGridError
 from plgin_train.losses import Loss, build_loss
 from plgin_train.model import DepthPoseModel, build_model
 from plgin_train.networks.monodepth2 import count_parameters
+from plgin_train.registry import ConfigError
 
 
 # ------------------------------------------------------------------------------------------------ helpers
 def resolve_device(name: str, local_rank: int = 0) -> torch.device:
-    """``auto`` -> CUDA when available else CPU; ``cuda`` under DDP -> the process's local GPU."""
+    """``auto`` -> CUDA when available else CPU; ``cuda`` under DDP -> the process's local GPU.
+
+    Raises:
+        ConfigError: ``cuda`` without a CUDA device, or ``cuda:N`` beyond the devices present.
+    """
     if name == "auto":
         name = "cuda" if torch.cuda.is_available() else "cpu"
     if name.startswith("cuda"):
         if not torch.cuda.is_available():
-            raise RuntimeError("train.device is 'cuda' but no CUDA device is available (use train.device=cpu)")
+            raise ConfigError(f"'train.device': {name!r} but no CUDA device is available (use train.device=cpu)")
         if name == "cuda":
             name = f"cuda:{local_rank}"
+        index = torch.device(name).index or 0
+        if index >= torch.cuda.device_count():
+            raise ConfigError(f"'train.device': {name!r} but only {torch.cuda.device_count()} CUDA device(s) exist")
     return torch.device(name)
 
 
@@ -139,7 +164,7 @@ def colormap(disp: torch.Tensor) -> torch.Tensor:
     return torch.stack([red, green, blue])
 
 
-class NonFiniteLossError(RuntimeError):
+class NonFiniteLossError(ReportedError, RuntimeError):
     """Training stopped after too many consecutive non-finite steps."""
 
 
@@ -274,11 +299,19 @@ class Trainer:
 
     # ------------------------------------------------------------------------------------------- losses
     def compute_losses(self, batch: dict, outputs: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor], dict]:
-        """Sum every loss term. Returns (total, {"loss/term": value}, {"_aux": tensors for images})."""
+        """Sum every loss term. Returns (total, {"loss/term": value}, {"_aux": tensors for images}).
+
+        Raises:
+            NonFiniteGridError: a loss met a non-finite sampling grid; the message starts with the loss label.
+        """
         terms: dict[str, torch.Tensor] = {}
         aux: dict[str, torch.Tensor] = {}
         for label, loss in zip(self.loss_names, self.losses):
-            for key, value in loss(batch, outputs).items():
+            try:
+                values = loss(batch, outputs)
+            except NonFiniteGridError as error:
+                raise NonFiniteGridError(f"{label}: {error}") from None
+            for key, value in values.items():
                 if key.startswith("_"):
                     aux[key] = value
                 else:
@@ -286,48 +319,72 @@ class Trainer:
         total = torch.stack([v.float() for v in terms.values()]).sum()
         return total, terms, aux
 
-    def train_step(self, batch: dict) -> tuple[bool, torch.Tensor, dict, dict, dict]:
-        """One optimiser step. Returns (applied, total, terms, outputs, aux); a non-finite step is skipped."""
+    def train_step(self, batch: dict) -> tuple[bool, torch.Tensor, dict, dict, dict, str]:
+        """One optimiser step; a non-finite step is skipped (no parameter or optimiser state changes).
+
+        Returns:
+            (applied, total, terms, outputs, aux, problem): ``problem`` says what was not finite in a skipped
+            step (the loss terms, the warp input behind a sampling grid, or the parameters whose gradients
+            went bad), else "".
+        """
         self.net.train()
         autocast = (
             torch.autocast(device_type="cuda", dtype=self.amp_dtype) if self.amp_dtype is not None else nullcontext()
         )
-        with autocast:
-            outputs = self.net(batch, self.needs)
-            total, terms, aux = self.compute_losses(batch, outputs)
+        problem = ""
+        try:
+            with autocast:
+                outputs = self.net(batch, self.needs)
+                total, terms, aux = self.compute_losses(batch, outputs)
+        except NonFiniteGridError as error:
+            # Backward through grid_sample with a non-finite grid can crash the process (CPU), so the step
+            # ends here, before any backward.
+            outputs, terms, aux = {}, {}, {}
+            total = torch.tensor(float("nan"), device=self.device)
+            problem = str(error)
         finite = torch.isfinite(total.detach()).float()
-        self.optimizer.zero_grad(set_to_none=True)
-        if bool(finite):
-            self.scaler.scale(total).backward()
         if self.distributed:
+            # Before backward: every process skips or steps together (DDP reduces gradients in backward).
             dist.all_reduce(finite, op=dist.ReduceOp.MIN)
+        self.optimizer.zero_grad(set_to_none=True)
         applied = bool(finite)
         if applied:
+            self.scaler.scale(total).backward()
             self.scaler.unscale_(self.optimizer)
             clip = self.cfg.train.grad_clip if self.cfg.train.grad_clip > 0 else float("inf")
             norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), clip)
-            if not torch.isfinite(norm):
-                applied = False
-                terms["_grad"] = norm
-            else:
+            if torch.isfinite(norm):
                 self.scaler.step(self.optimizer)
                 self.scaler.update()
+            else:
+                applied = False
+                problem = self._describe_bad_gradients()
+                if self.scaler.is_enabled():
+                    self.scaler.update()  # fp16: lower the loss scale after the overflow, as a skipped scaler.step would
+        elif not problem:
+            bad = [key for key, value in terms.items() if not torch.isfinite(value.detach()).all()]
+            problem = f"non-finite loss ({', '.join(bad)})" if bad else "non-finite loss on another process"
         if not applied:
             self.optimizer.zero_grad(set_to_none=True)
-        return applied, total.detach(), terms, outputs, aux
+        return applied, total.detach(), terms, outputs, aux, problem
 
-    def _handle_nonfinite(self, terms: dict) -> None:
+    def _describe_bad_gradients(self) -> str:
+        """Which parameters have non-finite gradients (after a finite loss), for the skipped-step message."""
+        named = [(name, p) for name, p in self.model.named_parameters() if p.grad is not None]
+        bad = [name for name, p in named if not torch.isfinite(p.grad).all()]
+        shown = ", ".join(bad[:3]) + (", ..." if len(bad) > 3 else "")
+        return f"non-finite gradients with a finite loss in {len(bad)} of {len(named)} parameters ({shown})"
+
+    def _handle_nonfinite(self, problem: str) -> None:
         self.nonfinite_total += 1
         self.nonfinite_run += 1
-        bad = [k for k, v in terms.items() if not torch.isfinite(v.detach()).all()]
-        culprit = ", ".join(bad) if bad else "gradients"
         if self.is_main:
-            tqdm.write(f"step {self.step}: non-finite loss ({culprit}); step skipped "
+            tqdm.write(f"step {self.step}: {problem}; step skipped "
                        f"({self.nonfinite_run} in a row, {self.nonfinite_total} in total)")
         if self.nonfinite_run >= self.cfg.train.max_nonfinite_steps:
             raise NonFiniteLossError(
                 f"training stopped: {self.nonfinite_run} consecutive non-finite steps at step {self.step}; "
-                f"the term that went bad: {culprit}"
+                f"the last: {problem}"
             )
 
     # --------------------------------------------------------------------------------------------- loop
@@ -339,8 +396,11 @@ class Trainer:
     def train(self) -> dict:
         """Run (or resume) training; returns the last validation metrics (and test metrics if asked)."""
         cfg = self.cfg
+        if self.is_main:
+            for path in remove_stale_temporaries(self.checkpoint_dir):
+                print(f"removed {path}: a checkpoint write interrupted by an earlier run")
         if cfg.train.resume:
-            self.load_checkpoint(self.find_resume_checkpoint(cfg.train.resume))
+            self.load_resume_checkpoint(cfg.train.resume)
         if self.is_main:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             save_config(cfg, self.out_dir / "config.yaml")
@@ -364,10 +424,10 @@ class Trainer:
             tick, images = time.perf_counter(), 0
             for batch in self.train_loader:
                 batch = to_device(batch, self.device)
-                applied, total, terms, outputs, aux = self.train_step(batch)
+                applied, total, terms, outputs, aux, problem = self.train_step(batch)
                 self.batch_in_epoch += 1
                 if not applied:
-                    self._handle_nonfinite(terms)
+                    self._handle_nonfinite(problem)
                     bar.update(1)
                     continue
                 self.nonfinite_run = 0
@@ -452,7 +512,11 @@ class Trainer:
                 break
             batch = to_device(batch, self.device)
             outputs = self.model(batch, self.needs)
-            total, terms, _ = self.compute_losses(batch, outputs)
+            try:
+                total, terms, _ = self.compute_losses(batch, outputs)
+            except NonFiniteGridError as error:
+                tqdm.write(f"validation @ step {self.step}: batch {i} skipped: {error}")
+                continue
             sums["loss"] = sums.get("loss", 0.0) + float(total)
             for key, value in terms.items():
                 if not key.startswith("_"):
@@ -500,6 +564,7 @@ class Trainer:
         return self.out_dir / "checkpoints"
 
     def state_dict(self) -> dict:
+        """Everything exact resume needs, as tensors and plain values (``plgin_train.checkpoint``)."""
         return {
             "model": self.model.state_dict(),
             "optimizer": self.optimizer.state_dict(),
@@ -509,12 +574,7 @@ class Trainer:
             "epoch": self.epoch,
             "batch_in_epoch": self.batch_in_epoch,
             "nonfinite_total": self.nonfinite_total,
-            "rng": {
-                "torch": torch.get_rng_state(),
-                "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
-                "numpy": np.random.get_state(),
-                "python": random.getstate(),
-            },
+            "rng": capture_rng_state(),
             "config": config_to_dict(self.cfg),
         }
 
@@ -523,43 +583,69 @@ class Trainer:
         if not self.is_main:
             return None
         self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
-        path = self.checkpoint_dir / f"step_{self.step:08d}.pt"
-        tmp = path.with_suffix(".pt.tmp")
-        torch.save(self.state_dict(), tmp)
-        os.replace(tmp, path)
+        path = write_checkpoint(self.state_dict(), self.checkpoint_dir / f"step_{self.step:08d}.pt")
         keep = max(1, self.cfg.output.keep_checkpoints)
         for old in sorted(self.checkpoint_dir.glob("step_*.pt"))[:-keep]:
             old.unlink()
         return path
 
-    def find_resume_checkpoint(self, resume: str) -> Path:
-        """``auto`` -> newest checkpoint of output.dir; a run folder -> its newest; a file -> itself."""
+    def load_resume_checkpoint(self, resume: str) -> Path:
+        """Resume from ``train.resume``: ``auto`` (output.dir), a run folder, or a checkpoint file.
+
+        For ``auto`` and run folders the newest readable ``checkpoints/step_*.pt`` is used: an unreadable newer
+        one (e.g. damaged on disk) is reported and skipped. A file is used as given.
+
+        Raises:
+            FileNotFoundError: nothing to resume from.
+            CheckpointError: the file (or every checkpoint of the folder) cannot be read or does not fit.
+        """
         target = self.out_dir if resume == "auto" else Path(resume).expanduser()
         if target.is_file():
+            self.load_checkpoint(target)
             return target
-        found = sorted((target / "checkpoints").glob("step_*.pt")) if target.is_dir() else []
+        found = sorted((target / "checkpoints").glob("step_*.pt"), reverse=True) if target.is_dir() else []
         if not found:
             raise FileNotFoundError(f"train.resume={resume!r}: no checkpoints/step_*.pt under {target}")
-        return found[-1]
+        for path in found:
+            try:
+                state = read_checkpoint(path, map_location=self.device, required=RESUME_KEYS)
+            except CheckpointError as error:
+                if self.is_main:
+                    print(f"train.resume={resume!r}: {error}; trying the previous checkpoint", flush=True)
+                continue
+            self.load_state(state, path)
+            return path
+        raise CheckpointError(f"train.resume={resume!r}: none of the {len(found)} checkpoints under {target} is readable")
 
     def load_checkpoint(self, path: Path) -> None:
-        """Restore everything ``state_dict`` saved, so training continues exactly where it stopped."""
-        state = torch.load(path, map_location=self.device, weights_only=False)
-        self.model.load_state_dict(state["model"])
-        self.optimizer.load_state_dict(state["optimizer"])
+        """Restore everything ``state_dict`` saved, so training continues exactly where it stopped.
+
+        Raises:
+            CheckpointError: see ``plgin_train.checkpoint.read_checkpoint``, or the file does not fit this model.
+        """
+        self.load_state(read_checkpoint(path, map_location=self.device, required=RESUME_KEYS), path)
+
+    def load_state(self, state: dict, path: Path) -> None:
+        """Apply a checkpoint read from ``path`` (named in messages)."""
+        try:
+            self.model.load_state_dict(state["model"])
+            self.optimizer.load_state_dict(state["optimizer"])
+        except (RuntimeError, ValueError) as error:
+            first = str(error).strip().splitlines()[0]
+            raise CheckpointError(f"{path} does not fit this config's model or optimiser: {first}") from None
         self.scheduler.load_state_dict(state["scheduler"])
         self.scaler.load_state_dict(state["scaler"])
         self.step, self.epoch = state["step"], state["epoch"]
         self.batch_in_epoch = state["batch_in_epoch"]
         self.nonfinite_total = state["nonfinite_total"]
-        rng = state["rng"]
-        torch.set_rng_state(rng["torch"].cpu())
-        if rng["cuda"] and torch.cuda.is_available():
-            torch.cuda.set_rng_state_all([s.cpu() for s in rng["cuda"]])
-        np.random.set_state(rng["numpy"])
-        random.setstate(rng["python"])
+        restore_rng_state(state["rng"])
         if self.is_main:
             print(f"resumed from {path} at step {self.step} (epoch {self.epoch + 1}, batch {self.batch_in_epoch})")
+
+
+#: Keys a checkpoint needs for ``train.resume`` (inference needs only ``model`` and ``config``).
+RESUME_KEYS = ("model", "optimizer", "scheduler", "scaler", "step", "epoch", "batch_in_epoch", "nonfinite_total",
+               "rng", "config")
 
 
 def train(cfg: Config, progress: bool = True) -> dict[str, Any]:

@@ -32,8 +32,10 @@ from torch.utils.data import DataLoader
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from plgin_train.checkpoint import CheckpointError, read_checkpoint  # noqa: E402
 from plgin_train.config import load_config  # noqa: E402
 from plgin_train.data.build import build_dataset, ensure_synthetic  # noqa: E402
+from plgin_train.errors import add_debug_flag, one_line_errors  # noqa: E402
 from plgin_train.trainer import Trainer, to_device  # noqa: E402
 from plgin_train.registry import ConfigError  # noqa: E402
 
@@ -49,15 +51,12 @@ def wcl_index(name: str) -> int | None:
 
 def load_weights(trainer: Trainer, path: Path) -> None:
     """The model weights of a training checkpoint (``checkpoints/step_*.pt``), nothing else."""
-    if not path.is_file():
-        raise SystemExit(f"bench_train: --weights {path}: no such file")
-    state = torch.load(path, map_location=trainer.device, weights_only=False)
-    if not isinstance(state, dict) or "model" not in state:
-        raise SystemExit(f"bench_train: --weights {path}: not a training checkpoint (no 'model' entry)")
+    state = read_checkpoint(path, map_location=trainer.device, required=("model",))
     try:
         trainer.model.load_state_dict(state["model"])
     except RuntimeError as error:
-        raise SystemExit(f"bench_train: --weights {path} does not fit this config's model: {error}") from None
+        first = str(error).strip().splitlines()[0]
+        raise CheckpointError(f"--weights {path} does not fit this config's model: {first}") from None
 
 
 def bench_config(name: str, args: argparse.Namespace, extra: list[str]) -> dict:
@@ -81,7 +80,7 @@ def bench_config(name: str, args: argparse.Namespace, extra: list[str]) -> dict:
     try:
         cfg = load_config(REPO / "configs" / f"{name}.yaml", overrides)
     except ConfigError as error:
-        raise SystemExit(f"bench_train: config {name}: {error} (--overrides apply to every config)") from None
+        raise ConfigError(f"config {name}: {error} (--overrides apply to every config)") from None
     trainer = Trainer(cfg, progress=False)
     if args.weights:
         load_weights(trainer, Path(args.weights))
@@ -133,7 +132,14 @@ def main() -> None:
     parser.add_argument("--weights", default=None,
                         help="start every config from the model weights of this training checkpoint")
     parser.add_argument("--overrides", nargs="*", default=[], help="extra dotted overrides for every config")
+    add_debug_flag(parser)
     args = parser.parse_args()
+    with one_line_errors(args.debug):
+        run(args)
+
+
+def run(args: argparse.Namespace) -> None:
+    """Print the step and data-loader tables."""
     if args.threads is not None:
         torch.set_num_threads(args.threads)
 

@@ -73,6 +73,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from plgin_train.data import synthetic  # noqa: E402
+from plgin_train.errors import add_debug_flag, one_line_errors  # noqa: E402
 from plgin_train.losses.wasserstein import (  # noqa: E402
     keops_available,
     sinkhorn_cost,
@@ -225,7 +226,7 @@ def cell_worker(method: str, inputs: str, output: str, iters: int, device: str, 
     """One cell in a fresh process: warm up on a tiny cloud, then time one forward + backward."""
     torch.set_num_threads(threads)
     device = torch.device(device)
-    data = torch.load(inputs)
+    data = torch.load(inputs, weights_only=True)
     x = data["x"].float().to(device).requires_grad_(True)
     y = data["y"].float().to(device).requires_grad_(True)
 
@@ -279,7 +280,7 @@ def loss_call_worker(backend: str, inputs: str, iters: int, device: str, threads
 
     torch.set_num_threads(threads)
     device = torch.device(device)
-    data = torch.load(inputs)
+    data = torch.load(inputs, weights_only=True)
     loss = WassersteinConsistencyLoss(weight=0.5, eps=EPS, n_iters=iters, n_c=16, n_r=4, backend=backend)
 
     def leaves() -> tuple[dict, dict, list]:
@@ -435,7 +436,7 @@ def run_cell(method: str, inputs: str, iters: int, args: argparse.Namespace, lim
                 process.join()
                 return {"note": f"killed after {limit:.0f} s"}
     process.join()
-    outcome.update(torch.load(output))
+    outcome.update(torch.load(output, weights_only=True))
     os.remove(output)
     return outcome
 
@@ -451,12 +452,23 @@ def accuracy(outcome: dict, ref: dict | None) -> tuple[str, str]:
     return f"{100 * error:.2f} %", f"{cosine:.3f}"
 
 
+def device_argument(text: str) -> str:
+    """``--device``: a torch device name that exists on this machine."""
+    try:
+        device = torch.device(text)
+    except RuntimeError:
+        raise argparse.ArgumentTypeError(f"not a device name: {text!r} (cpu, cuda or cuda:N)") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise argparse.ArgumentTypeError(f"{text!r}: no CUDA device is available")
+    return text
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sizes", type=int, nargs="+", default=sorted(GRIDS), choices=sorted(GRIDS))
     parser.add_argument("--batches", type=int, nargs="+", default=[4, 12])
     parser.add_argument("--backends", nargs="+", default=list(METHODS), choices=METHODS)
-    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--device", type=device_argument, default="cpu")
     parser.add_argument("--threads", type=int, default=1, help="intra-op threads (1: reproducible on a shared CPU)")
     parser.add_argument("--iters", type=int, default=100)
     parser.add_argument("--time_limit", type=float, default=120.0)
@@ -465,7 +477,14 @@ def main() -> None:
     parser.add_argument("--reference_limit", type=float, default=240.0)
     parser.add_argument("--cache", default=str(REPO / "data" / "bench_wcl_cache"), help="reference cache folder")
     parser.add_argument("--loss_call", action="store_true", help="time one WCL loss call per backend instead")
+    add_debug_flag(parser)
     args = parser.parse_args()
+    with one_line_errors(args.debug):
+        run(args)
+
+
+def run(args: argparse.Namespace) -> None:
+    """Print the engine table (or the loss-call table with ``--loss_call``)."""
     torch.set_num_threads(args.threads)
     if args.loss_call:
         print(f"torch {torch.__version__}, device {args.device}, {args.threads} thread(s), "
@@ -486,7 +505,7 @@ def main() -> None:
             x_all, y_all = x_all.float().double(), y_all.float().double()
             cached = Path(args.cache) / f"reference_{n}_{max(args.batches)}_{args.reference_iters}.pt"
             if cached.exists():
-                ref = torch.load(cached)
+                ref = torch.load(cached, weights_only=True)
             else:
                 ref = reference(x_all, y_all, args.reference_iters, args.reference_limit, device)
                 cached.parent.mkdir(parents=True, exist_ok=True)

@@ -13,6 +13,7 @@ import argparse
 from collections.abc import Sequence
 from pathlib import Path
 
+from plgin_train.errors import add_debug_flag, one_line_errors
 from plgin_train.eval.gt_export import export_gt_depths
 
 
@@ -27,11 +28,10 @@ def main(argv: Sequence[str] | None = None) -> Path:
                              "camera_z: depth along the camera's optical axis")
     parser.add_argument("--rounding", choices=("monodepth2", "round"), default="monodepth2",
                         help="monodepth2: the reference's round(u) - 1 pixel shift; round: nearest pixel")
+    add_debug_flag(parser)
     args = parser.parse_args(argv)
-    try:
+    with one_line_errors(args.debug):
         out = export_gt_depths(args.data_path, args.split, args.out, args.depth_source, args.rounding)
-    except (ValueError, FileNotFoundError) as exc:
-        raise SystemExit(f"error: {exc}") from exc
     print(f"wrote {out}")
     return out
 

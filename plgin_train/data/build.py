@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Sequence
 import yaml
 from torch.utils.data import Dataset
 
-from plgin_train.data.splits import read_split, resolve_split, split_file
+from plgin_train.data.splits import SplitLineError, read_split_lines, resolve_split, split_file
 from plgin_train.registry import ConfigError, Registry
 
 if TYPE_CHECKING:
@@ -86,29 +86,35 @@ def build_dataset(
         frame_ids: override ``cfg.frame_ids`` (evaluation only needs the target, ``[0]``).
         split: override ``cfg.split``.
         scales: pyramid scales to produce.
+
+    Raises:
+        SplitLineError: a malformed line, named by the split file and its line number.
     """
     folder = resolve_split_folder(split or cfg.split, cfg.path)
-    filenames = read_split(folder, mode)
-    if not filenames:
+    lines = read_split_lines(folder, mode)
+    if not lines:
         raise ValueError(f"split file {split_file(folder, mode)} is empty")
-    return DATASETS.build(
-        cfg.dataset,
-        dict(
-            root=str(Path(cfg.path).expanduser()),
-            filenames=filenames,
-            height=cfg.height,
-            width=cfg.width,
-            frame_ids=list(frame_ids if frame_ids is not None else cfg.frame_ids),
-            scales=list(scales),
-            png=cfg.png,
-            is_train=is_train,
-            color_jitter=cfg.color_jitter,
-            flip=cfg.flip,
-            scale_crop=cfg.scale_crop,
-            load_depth=load_depth,
-            depth_source=cfg.gt_depth_source,
-            depth_rounding=cfg.gt_rounding,
-            intrinsics_convention=cfg.intrinsics_convention,
-        ),
-        where="data.dataset",
+    settings = dict(
+        root=str(Path(cfg.path).expanduser()),
+        filenames=[text for _, text in lines],
+        height=cfg.height,
+        width=cfg.width,
+        frame_ids=list(frame_ids if frame_ids is not None else cfg.frame_ids),
+        scales=list(scales),
+        png=cfg.png,
+        is_train=is_train,
+        color_jitter=cfg.color_jitter,
+        flip=cfg.flip,
+        scale_crop=cfg.scale_crop,
+        load_depth=load_depth,
+        depth_source=cfg.gt_depth_source,
+        depth_rounding=cfg.gt_rounding,
+        intrinsics_convention=cfg.intrinsics_convention,
     )
+    try:
+        return DATASETS.build(cfg.dataset, settings, where="data.dataset")
+    except SplitLineError as error:  # the dataset knows the line's position, this function its file
+        if error.index is None:
+            raise
+        number = lines[error.index][0]
+        raise SplitLineError(f"{split_file(folder, mode)} line {number}: {error.reason}", reason=error.reason) from None

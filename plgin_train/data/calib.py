@@ -9,6 +9,11 @@ File formats (KITTI raw devkit): text lines ``KEY: v1 v2 ...``.
 * ``<date>/calib_velo_to_cam.txt``: ``R`` (3x3), ``T`` (3) Velodyne -> unrectified camera 0.
 * ``<date>/calib_imu_to_velo.txt``: ``R``, ``T`` IMU -> Velodyne.
 * odometry ``sequences/NN/calib.txt``: ``P0..P3`` (3x4) and ``Tr`` (3x4, Velodyne -> camera 0).
+
+Every value the code uses is checked when it is read (:func:`require`): present, numeric (a line that is not
+is reported with its number and text), of the right size and finite; projection matrices must also be
+pinhole (:func:`require_projection`: ``fx, fy > 0`` and a last row ``0 0 1``), so a bad file fails when the
+dataset is built, naming the file and the key, instead of as NaN losses or a singular matrix mid-training.
 """
 
 from __future__ import annotations
@@ -23,24 +28,41 @@ Rounding = Literal["round", "monodepth2"]
 
 
 class CalibrationError(ValueError):
-    """A calibration file is missing, unreadable or lacks a key; the message names the file."""
+    """A calibration file is missing, unreadable, lacks a key or holds a bad value; the message names the file."""
 
 
-def read_calib_file(path: str | Path) -> dict[str, np.ndarray]:
-    """Parse a KITTI calibration text file into ``{key: float64 array}``; non-numeric values are skipped."""
+class CalibrationData(dict):
+    """``{key: float64 array}`` of one calibration file, plus the lines that are not numbers.
+
+    Attributes:
+        non_numeric: ``{key: (line number, line text)}`` of the ``KEY: ...`` lines whose values are not all
+            numbers (``calib_time`` legitimately; any other key the code needs is reported by :func:`require`).
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.non_numeric: dict[str, tuple[int, str]] = {}
+
+
+def read_calib_file(path: str | Path) -> CalibrationData:
+    """Parse a KITTI calibration text file into ``{key: float64 array}`` (non-numeric lines: see ``CalibrationData``)."""
     path = Path(path)
     if not path.is_file():
         raise CalibrationError(f"calibration file not found: {path}")
-    data: dict[str, np.ndarray] = {}
-    with open(path) as handle:
-        for line_no, line in enumerate(handle, 1):
-            if ":" not in line:
-                continue
-            key, value = line.split(":", 1)
-            try:
-                data[key.strip()] = np.array([float(v) for v in value.split()], dtype=np.float64)
-            except ValueError:
-                continue  # e.g. calib_time: 09-Jan-2012 13:57:47
+    data = CalibrationData()
+    try:
+        with open(path) as handle:
+            lines = list(handle)
+    except (OSError, UnicodeDecodeError) as error:
+        raise CalibrationError(f"cannot read calibration file {path}: {error}") from None
+    for line_no, line in enumerate(lines, 1):
+        if ":" not in line:
+            continue
+        key, value = line.split(":", 1)
+        try:
+            data[key.strip()] = np.array([float(v) for v in value.split()], dtype=np.float64)
+        except ValueError:
+            data.non_numeric[key.strip()] = (line_no, line.strip())  # e.g. calib_time: 09-Jan-2012 13:57:47
     if not data:
         raise CalibrationError(f"no numeric calibration entries in {path}")
     return data
@@ -59,13 +81,39 @@ def write_calib_file(path: str | Path, entries: dict[str, np.ndarray | str]) -> 
 
 
 def require(calib: dict[str, np.ndarray], key: str, size: int, path: str | Path) -> np.ndarray:
-    """Return ``calib[key]`` checking it exists and has ``size`` numbers."""
+    """Return ``calib[key]`` checking it exists, is numeric, has ``size`` numbers and all are finite."""
+    non_numeric = getattr(calib, "non_numeric", {})
+    if key in non_numeric:
+        line_no, text = non_numeric[key]
+        raise CalibrationError(f"{path} line {line_no}: key '{key}' holds a value that is not a number: {text!r}")
     if key not in calib:
         raise CalibrationError(f"{path}: missing key '{key}' (found: {', '.join(sorted(calib))})")
     value = calib[key]
     if value.size != size:
         raise CalibrationError(f"{path}: key '{key}' has {value.size} values, expected {size}")
+    if not np.all(np.isfinite(value)):
+        raise CalibrationError(f"{path}: key '{key}' holds non-finite values (NaN or inf): {value.tolist()}")
     return value
+
+
+def require_projection(calib: dict[str, np.ndarray], key: str, path: str | Path) -> np.ndarray:
+    """A (3, 4) projection matrix ``calib[key]`` whose 3x3 part is a pinhole K (see :func:`check_pinhole`)."""
+    projection = require(calib, key, 12, path).reshape(3, 4)
+    check_pinhole(projection[:, :3], f"{path}: key '{key}'")
+    return projection
+
+
+def check_pinhole(K: np.ndarray, where: str) -> None:
+    """Check that a 3x3 intrinsics matrix is an invertible pinhole camera: ``fx > 0``, ``fy > 0``, last row ``0 0 1``.
+
+    That is what the geometry assumes (``plgin_train.geometry.camera.project`` reads depth from the last
+    row); anything else (``fx = 0``, a zero row) is singular or not a camera and is reported with ``where``.
+    """
+    fx, fy = K[0, 0], K[1, 1]
+    if not (fx > 0 and fy > 0):
+        raise CalibrationError(f"{where}: not a camera matrix: fx = {fx:g}, fy = {fy:g} (both must be > 0)")
+    if not np.allclose(K[2], (0.0, 0.0, 1.0), rtol=0.0, atol=1e-9):
+        raise CalibrationError(f"{where}: not a pinhole projection: the last row of K is {K[2].tolist()}, expected [0, 0, 1]")
 
 
 def raw_projection(calib_dir: str | Path, cam: int = 2) -> tuple[np.ndarray, tuple[int, int]]:
@@ -76,8 +124,10 @@ def raw_projection(calib_dir: str | Path, cam: int = 2) -> tuple[np.ndarray, tup
     """
     path = Path(calib_dir) / "calib_cam_to_cam.txt"
     cam2cam = read_calib_file(path)
-    p_rect = require(cam2cam, f"P_rect_0{cam}", 12, path).reshape(3, 4)
+    p_rect = require_projection(cam2cam, f"P_rect_0{cam}", path)
     width, height = require(cam2cam, f"S_rect_0{cam}", 2, path)
+    if not (width >= 1 and height >= 1):
+        raise CalibrationError(f"{path}: key 'S_rect_0{cam}' must be a positive image size, got {width:g} x {height:g}")
     return p_rect, (int(round(height)), int(round(width)))
 
 
@@ -99,7 +149,7 @@ def velo_to_image_matrix(calib_dir: str | Path, cam: int = 2) -> tuple[np.ndarra
     velo_to_cam0[:3, 3] = require(velo2cam, "T", 3, velo2cam_path)
     r_rect = np.eye(4)
     r_rect[:3, :3] = require(cam2cam, "R_rect_00", 9, cam2cam_path).reshape(3, 3)
-    p_rect = require(cam2cam, f"P_rect_0{cam}", 12, cam2cam_path).reshape(3, 4)
+    p_rect = require_projection(cam2cam, f"P_rect_0{cam}", cam2cam_path)
     width, height = require(cam2cam, f"S_rect_0{cam}", 2, cam2cam_path)
     velo2cam_rect = r_rect @ velo_to_cam0
     return p_rect @ velo2cam_rect, velo2cam_rect, (int(round(height)), int(round(width)))
@@ -174,7 +224,7 @@ def velodyne_to_depth_map(
 def read_odometry_calib(path: str | Path) -> dict[str, np.ndarray]:
     """Odometry ``calib.txt``: ``{"P0".."P3": (3, 4), "Tr": (4, 4)}`` (Tr = Velodyne -> camera 0)."""
     calib = read_calib_file(path)
-    out = {f"P{i}": require(calib, f"P{i}", 12, path).reshape(3, 4) for i in range(4)}
+    out = {f"P{i}": require_projection(calib, f"P{i}", path) for i in range(4)}
     if "Tr" in calib:
         tr = np.eye(4)
         tr[:3] = require(calib, "Tr", 12, path).reshape(3, 4)
@@ -187,9 +237,15 @@ def read_odometry_poses(path: str | Path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"odometry poses not found: {path}")
-    values = np.loadtxt(path, dtype=np.float64, ndmin=2)
+    try:
+        values = np.loadtxt(path, dtype=np.float64, ndmin=2)
+    except ValueError as error:  # numpy names the line and the text it could not read
+        raise ValueError(f"{path}: expected 12 numbers per line (a 3x4 pose): {error}") from None
     if values.shape[1] != 12:
         raise ValueError(f"{path}: expected 12 numbers per line, got {values.shape[1]}")
+    bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
+    if bad.size:
+        raise ValueError(f"{path} line {bad[0] + 1}: non-finite pose values (NaN or inf)")
     poses = np.tile(np.eye(4), (len(values), 1, 1))
     poses[:, :3, :] = values.reshape(-1, 3, 4)
     return poses

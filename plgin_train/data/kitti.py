@@ -44,7 +44,7 @@ from plgin_train.data.calib import (
     read_odometry_poses,
     velodyne_to_depth_map,
 )
-from plgin_train.data.splits import parse_line
+from plgin_train.data.splits import SplitLineError, parse_line
 
 Item = dict[Any, torch.Tensor]
 
@@ -112,8 +112,10 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
             calibration files are readable.
 
     Raises:
-        ValueError: a bad argument or a malformed split line.
-        FileNotFoundError: ``check_files`` found missing files (the count and the first few paths).
+        ValueError: a bad argument.
+        SplitLineError: a malformed split line (its number among ``filenames`` and its text).
+        CalibrationError: a calibration file is missing, unreadable or holds a bad value (file and key).
+        FileNotFoundError: ``check_files`` found missing files (how many distinct files and the first few).
     """
 
     #: Whether ``load_depth`` (Velodyne ``depth_gt``) is available.
@@ -230,11 +232,13 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
             folder, frame, side = parse_line(line)
             return self._parse_folder(folder, line), frame, side
         except ValueError as error:
-            raise ValueError(f"{type(self).__name__}: split line {number}: {error}") from None
+            raise SplitLineError(
+                f"{type(self).__name__}: split line {number}: {error}", index=number - 1, reason=str(error)
+            ) from None
 
     def _check_files(self) -> None:
         listing = _DirectoryListing()
-        missing: list[str] = []
+        missing: dict[str, None] = {}  # distinct paths in first-seen order: neighbouring lines share frames
         bad_lines = 0
         for folder, frame, side in self.samples:
             paths = [self.image_path(folder, frame + f, side) for f in self.frame_ids]
@@ -242,11 +246,12 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
             absent = [p for p in paths if not listing.exists(p)]
             if absent:
                 bad_lines += 1
-                missing.extend(absent)
+                missing.update(dict.fromkeys(absent))
         if missing:
+            first = list(missing)[:5]
             raise FileNotFoundError(
-                f"{bad_lines} of {len(self.samples)} split lines reference missing files ({len(missing)} missing "
-                f"files under {self.root}; first: {', '.join(missing[:5])})"
+                f"{bad_lines} of {len(self.samples)} split lines reference missing files ({len(missing)} distinct "
+                f"missing files under {self.root}; first: {', '.join(first)})"
             )
 
     # ----------------------------------------------------------------------------------------------- items

@@ -5,6 +5,9 @@
 
 ``data.split`` is either a name under the project's ``splits/`` folder (``eigen_zhou``, ``eigen``, ``odom``...)
 or a path to a folder holding ``train_files.txt`` / ``val_files.txt`` / ``test_files.txt``.
+
+A malformed line is reported as ``<split file> line <N>: '<text>': <what is wrong>`` (:class:`SplitLineError`),
+with ``N`` the line's number in the file (blank lines count).
 """
 
 from __future__ import annotations
@@ -13,6 +16,23 @@ from pathlib import Path
 
 #: The standard KITTI splits shipped with the project.
 SPLITS_DIR = Path(__file__).resolve().parents[2] / "splits"
+
+LINE_FORMAT = "'<folder> <frame> [l|r]'"
+
+
+class SplitLineError(ValueError):
+    """A malformed split line.
+
+    Attributes:
+        index: the line's position among the non-empty lines given to the dataset (0-based), when known,
+            so that the caller holding the file can name its line number.
+        reason: the message without any location.
+    """
+
+    def __init__(self, message: str, index: int | None = None, reason: str | None = None) -> None:
+        super().__init__(message)
+        self.index = index
+        self.reason = reason if reason is not None else message
 
 
 def resolve_split(split: str | Path, splits_dir: str | Path = SPLITS_DIR) -> Path:
@@ -40,18 +60,48 @@ def split_file(split: str | Path, mode: str, splits_dir: str | Path = SPLITS_DIR
     return path
 
 
+def read_split_lines(split: str | Path, mode: str, splits_dir: str | Path = SPLITS_DIR) -> list[tuple[int, str]]:
+    """``(line number, stripped text)`` of the non-empty lines of a split's ``<mode>_files.txt``.
+
+    Raises:
+        FileNotFoundError: see :func:`split_file`.
+        SplitLineError: a line is not ``<folder> <frame> [l|r]`` (:func:`parse_line`); names the file and line.
+    """
+    path = split_file(split, mode, splits_dir)
+    try:
+        with open(path) as handle:
+            lines = [(number, line.strip()) for number, line in enumerate(handle, 1) if line.strip()]
+    except UnicodeDecodeError as error:
+        raise SplitLineError(f"{path}: not a text split file ({error})") from None
+    for number, text in lines:
+        try:
+            parse_line(text)
+        except ValueError as error:
+            raise SplitLineError(f"{path} line {number}: {error}", reason=str(error)) from None
+    return lines
+
+
 def read_split(split: str | Path, mode: str, splits_dir: str | Path = SPLITS_DIR) -> list[str]:
-    """Non-empty, stripped lines of a split's ``<mode>_files.txt``."""
-    with open(split_file(split, mode, splits_dir)) as handle:
-        return [line.strip() for line in handle if line.strip()]
+    """Non-empty, stripped lines of a split's ``<mode>_files.txt`` (checked as in :func:`read_split_lines`)."""
+    return [text for _, text in read_split_lines(split, mode, splits_dir)]
 
 
 def parse_line(line: str) -> tuple[str, int, str]:
-    """Split ``"<folder> <frame> <side>"`` into ``(folder, frame, side)``; side defaults to ``l``."""
+    """Split ``"<folder> <frame> <side>"`` into ``(folder, frame, side)``; side defaults to ``l``.
+
+    Raises:
+        ValueError: the line is malformed; the message quotes it and says what is wrong.
+    """
     parts = line.split()
     if len(parts) not in (2, 3):
-        raise ValueError(f"malformed split line {line!r}: expected '<folder> <frame> [l|r]'")
+        raise ValueError(f"{line!r}: expected {LINE_FORMAT}, got {len(parts)} fields")
     side = parts[2] if len(parts) == 3 else "l"
     if side not in ("l", "r"):
-        raise ValueError(f"malformed split line {line!r}: side must be 'l' or 'r'")
-    return parts[0], int(parts[1]), side
+        raise ValueError(f"{line!r}: the side must be 'l' or 'r', got {side!r}")
+    try:
+        frame = int(parts[1])
+    except ValueError:
+        raise ValueError(f"{line!r}: the frame must be an integer, got {parts[1]!r} (expected {LINE_FORMAT})") from None
+    if frame < 0:
+        raise ValueError(f"{line!r}: the frame must be >= 0, got {frame}")
+    return parts[0], frame, side

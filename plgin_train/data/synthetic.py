@@ -61,6 +61,7 @@ import numpy as np
 from tqdm import tqdm
 
 from plgin_train.data.calib import write_calib_file
+from plgin_train.errors import USER_ERRORS, add_debug_flag, one_line
 
 #: The raw date folder used for every drive.
 DATE = "2011_09_26"
@@ -1113,6 +1114,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--overwrite", action="store_true", help="replace an earlier output of this generator")
     parser.add_argument("--no-progress", action="store_true")
+    add_debug_flag(parser)
     args = parser.parse_args(argv)
     generate = generate_raw if args.kind == "raw" else generate_odom
     count = {"n_drives" if args.kind == "raw" else "n_sequences": args.drives}
@@ -1120,8 +1122,15 @@ def main(argv: list[str] | None = None) -> int:
         root = generate(args.out, height=args.height, width=args.width, n_frames=args.frames, seed=args.seed,
                         workers=args.workers, progress=not args.no_progress, overwrite=args.overwrite, **count)
     except SyntheticDataError as error:
-        print(f"error: {error}", file=sys.stderr)
+        if args.debug:
+            raise
+        print(f"error: {one_line(error)}", file=sys.stderr)
         return 2
+    except USER_ERRORS as error:  # e.g. an output folder that cannot be written
+        if args.debug:
+            raise
+        print(f"error: {one_line(error)}", file=sys.stderr)
+        return 1
     print(root)
     return 0
 

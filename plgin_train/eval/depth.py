@@ -29,6 +29,7 @@ import torch
 import torch.nn.functional as F
 
 from plgin_train.data.splits import read_split
+from plgin_train.errors import ReportedError, add_debug_flag, one_line_errors
 
 MIN_DEPTH = 1e-3
 MAX_DEPTH = 80.0
@@ -293,7 +294,7 @@ def format_depth_row(metrics: dict[str, float]) -> str:
     return f"{header}\n{row}"
 
 
-class PredictorUnavailable(RuntimeError):
+class PredictorUnavailable(ReportedError, RuntimeError):
     """``plgin_train.eval.predict`` (checkpoint inference) is missing or lacks the requested function."""
 
 
@@ -346,6 +347,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--scale_factor", type=float, default=1.0, help="fixed scale with --no_median_scaling")
     parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     parser.add_argument("--batch_size", type=int, default=16)
+    add_debug_flag(parser)
     return parser
 
 
@@ -403,13 +405,11 @@ def run_depth_evaluation(args: argparse.Namespace) -> dict:
 def main(argv: Sequence[str] | None = None) -> dict:
     """``scripts/evaluate_depth.py``: print the table row, optionally write JSON; returns the JSON payload.
 
-    Input errors exit with their message (``SystemExit``) instead of a traceback.
+    Input errors exit with one line (``plgin_train.errors``) instead of a traceback.
     """
     args = build_parser().parse_args(argv)
-    try:
+    with one_line_errors(args.debug):
         result = run_depth_evaluation(args)
-    except (ValueError, FileNotFoundError, KeyError, PredictorUnavailable) as exc:
-        raise SystemExit(f"error: {exc}") from exc
     metrics = result["metrics"]
     print(format_depth_row(metrics))
     if result["median_scaling"]:

@@ -19,6 +19,8 @@ never overwrite each other.
 from __future__ import annotations
 
 import os
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -105,7 +107,16 @@ def load_gt_depths(path: str | Path) -> list[np.ndarray]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"ground-truth depth file not found: {path}")
-    with np.load(path, allow_pickle=False) as archive:
+    try:
+        archive = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as error:  # truncated, corrupt or pickled
+        raise ValueError(f"{path} is not a readable ground-truth .npz (truncated or corrupt: {error})") from None
+    if not isinstance(archive, np.lib.npyio.NpzFile):
+        raise ValueError(
+            f"{path} holds one array of shape {archive.shape}, not a ground-truth .npz archive of (H, W) maps "
+            "keyed '000000', '000001', ... (scripts/export_gt_depth.py writes one)"
+        )
+    with archive:
         keys = sorted(archive.files)
         if keys == ["data"]:
             raise ValueError(
@@ -115,7 +126,10 @@ def load_gt_depths(path: str | Path) -> list[np.ndarray]:
         expected = [f"{index:06d}" for index in range(len(keys))]
         if keys != expected:
             raise ValueError(f"{path}: keys must be '000000'..'{len(keys) - 1:06d}' in order, got {keys[:5]}...")
-        maps = [archive[key].astype(np.float32, copy=False) for key in keys]
+        try:
+            maps = [archive[key].astype(np.float32, copy=False) for key in keys]
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as error:
+            raise ValueError(f"{path} is not a readable ground-truth .npz (truncated or corrupt: {error})") from None
     for key, depth in zip(keys, maps):
         if depth.ndim != 2:
             raise ValueError(f"{path}: map '{key}' has shape {depth.shape}, expected (H, W)")

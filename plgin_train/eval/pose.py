@@ -26,9 +26,13 @@ from pathlib import Path
 import numpy as np
 
 from plgin_train.data.calib import read_odometry_poses
-from plgin_train.eval.depth import PredictorUnavailable, checkpoint_predictor, resolve_device
+from plgin_train.errors import add_debug_flag, one_line_errors
+from plgin_train.eval.depth import checkpoint_predictor, resolve_device
 
 SNIPPET_LENGTH = 5
+#: Largest deviation accepted in a predicted pose: max |R^T R - I|, |det R - 1| and |last row - (0, 0, 0, 1)|.
+#: float32 network output composed in float64 stays near 1e-6; a non-rigid matrix is off by O(1).
+RIGID_TOLERANCE = 1e-3
 
 
 def _sequence_name(sequence: str | int) -> str:
@@ -50,6 +54,56 @@ def _check_transforms(name: str, transforms: np.ndarray) -> np.ndarray:
     if not np.all(np.isfinite(transforms)):
         raise ValueError(f"{name} contains NaN or inf")
     return transforms
+
+
+def check_rigid(name: str, transforms: np.ndarray, tolerance: float = RIGID_TOLERANCE) -> None:
+    """Reject (..., 4, 4) matrices that are not rigid motions (orthonormal R with det +1, last row 0 0 0 1).
+
+    Raises:
+        ValueError: naming the first offending matrix by index and what is wrong with it.
+    """
+    rotations = transforms[..., :3, :3]
+    orthonormality = np.abs(np.swapaxes(rotations, -1, -2) @ rotations - np.eye(3)).max(axis=(-1, -2))
+    determinant = np.linalg.det(rotations)
+    last_row = np.abs(transforms[..., 3, :] - (0.0, 0.0, 0.0, 1.0)).max(axis=-1)
+    checks = (  # (deviation, value shown, message)
+        (orthonormality, orthonormality, "its rotation part is not orthonormal (max |R^T R - I| = {:.3g})"),
+        (np.abs(determinant - 1), determinant, "its rotation part has determinant {:.3g}, not +1"),
+        (last_row, last_row, "its last row is not 0 0 0 1 (max deviation {:.3g})"),
+    )
+    for deviation, value, text in checks:
+        bad = np.argwhere(deviation > tolerance)
+        if len(bad):
+            index = tuple(int(i) for i in bad[0])
+            where = ", ".join(map(str, index))
+            raise ValueError(f"{name}[{where}] is not a rigid motion: " + text.format(value[index]))
+
+
+def load_predicted_poses(path: str | Path) -> np.ndarray:
+    """Read ``--pred_poses``: an ``.npy`` of (N - 1, 4, 4) relative poses or (S, L, 4, 4) snippets.
+
+    Raises:
+        FileNotFoundError: no file at ``path``.
+        ValueError: not a readable ``.npy`` (an ``.npz``, text, pickled data), not numbers, or another shape;
+            the message says what was expected and what was found.
+    """
+    path = Path(path)
+    expected = "an .npy of (N-1, 4, 4) relative poses inv(P_t) @ P_t+1 (or (S, L, 4, 4) snippet poses)"
+    if not path.is_file():
+        raise FileNotFoundError(f"--pred_poses file not found: {path}")
+    try:
+        loaded = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError) as error:
+        raise ValueError(f"--pred_poses {path}: expected {expected}; cannot read it as .npy ({error})") from None
+    if isinstance(loaded, np.lib.npyio.NpzFile):
+        with loaded:
+            keys = ", ".join(loaded.files[:5]) or "none"
+        raise ValueError(f"--pred_poses {path}: expected {expected}, found an .npz archive (keys: {keys})")
+    if not np.issubdtype(loaded.dtype, np.number) or np.issubdtype(loaded.dtype, np.complexfloating):
+        raise ValueError(f"--pred_poses {path}: expected {expected}, found {loaded.dtype} values")
+    if not (loaded.ndim in (3, 4) and loaded.shape[-2:] == (4, 4)):
+        raise ValueError(f"--pred_poses {path}: expected {expected}, found shape {loaded.shape}")
+    return loaded.astype(np.float64)
 
 
 def relative_poses(poses: np.ndarray) -> np.ndarray:
@@ -111,6 +165,7 @@ def evaluate_pose(
     """
     gt_poses = _check_transforms("gt_poses", gt_poses)
     pred_relatives = _check_transforms("pred_relatives", pred_relatives)
+    check_rigid("pred_relatives", pred_relatives)
     if snippet_length < 2:
         raise ValueError(f"snippet_length must be at least 2, got {snippet_length}")
     if len(pred_relatives) != len(gt_poses) - 1:
@@ -144,6 +199,7 @@ def build_parser() -> argparse.ArgumentParser:
     source.add_argument("--pred_poses", type=Path, help=".npy (N-1, 4, 4) relative poses inv(P_t) @ P_t+1")
     parser.add_argument("--json", type=Path, help="write the result to this JSON file")
     parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    add_debug_flag(parser)
     return parser
 
 
@@ -167,6 +223,9 @@ def evaluate_pose_snippets(gt_poses: np.ndarray, snippet_poses: np.ndarray) -> d
     snippet_poses = np.asarray(snippet_poses, dtype=np.float64)
     if snippet_poses.ndim != 4 or snippet_poses.shape[2:] != (4, 4):
         raise ValueError(f"snippet_poses must be (S, L, 4, 4), got shape {snippet_poses.shape}")
+    if not np.all(np.isfinite(snippet_poses)):
+        raise ValueError("snippet_poses contains NaN or inf")
+    check_rigid("snippet_poses", snippet_poses)
     count, length = snippet_poses.shape[:2]
     if count != len(gt_poses) - length + 1:
         raise ValueError(
@@ -192,9 +251,7 @@ def run_pose_evaluation(args: argparse.Namespace) -> dict:
         predict_snippet_poses = checkpoint_predictor("predict_snippet_poses")
         pred = predict_snippet_poses(args.checkpoint, str(args.data_path), args.sequence, resolve_device(args.device))
     else:
-        if not args.pred_poses.is_file():
-            raise FileNotFoundError(f"--pred_poses file not found: {args.pred_poses}")
-        pred = np.load(args.pred_poses, allow_pickle=False)
+        pred = load_predicted_poses(args.pred_poses)
     metrics = evaluate_pose_snippets(gt_poses, pred) if np.ndim(pred) == 4 else evaluate_pose(gt_poses, pred)
     return {
         "metrics": metrics,
@@ -206,13 +263,11 @@ def run_pose_evaluation(args: argparse.Namespace) -> dict:
 def main(argv: Sequence[str] | None = None) -> dict:
     """``scripts/evaluate_pose.py``: print ATE mean and std, optionally write JSON; returns the JSON payload.
 
-    Input errors exit with their message (``SystemExit``) instead of a traceback.
+    Input errors exit with one line (``plgin_train.errors``) instead of a traceback.
     """
     args = build_parser().parse_args(argv)
-    try:
+    with one_line_errors(args.debug):
         result = run_pose_evaluation(args)
-    except (ValueError, FileNotFoundError, PredictorUnavailable) as exc:
-        raise SystemExit(f"error: {exc}") from exc
     metrics = result["metrics"]
     print(
         f"sequence {result['sequence']}: ATE {metrics['ate_mean']:.4f} +- {metrics['ate_std']:.4f} m "

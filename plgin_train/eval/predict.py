@@ -1,8 +1,8 @@
 """Running trained models: load a checkpoint, predict depth of a split or of any images, predict ego-motion.
 
 A checkpoint (``checkpoints/step_*.pt`` written by the trainer) stores the resolved config, so the
-architecture and the input resolution come from it; a run folder means its newest checkpoint. Checkpoints are
-pickles (they hold RNG states): load only files you trust.
+architecture and the input resolution come from it; a run folder means its newest checkpoint. Checkpoints load
+with ``weights_only=True`` (``plgin_train.checkpoint``): a file holding pickled objects is refused, not run.
 
 Depth
     :func:`predict_disparities` / :func:`evaluate_model_depth` run a split's ``test_files.txt`` at the model's
@@ -48,11 +48,14 @@ from PIL import Image
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from plgin_train.checkpoint import CheckpointError, read_checkpoint
 from plgin_train.config import Config, config_from_dict
 from plgin_train.data.augment import resize_image
 from plgin_train.data.build import build_dataset
 from plgin_train.data.kitti import KittiOdomDataset, read_image
+from plgin_train.errors import add_debug_flag, one_line_errors
 from plgin_train.model import DepthPoseModel, build_model
+from plgin_train.registry import ConfigError
 
 #: File suffixes :func:`predict_images` picks up in a folder (case-insensitive).
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -83,20 +86,23 @@ def load_checkpoint_model(path: str | Path, device: str | torch.device = "cpu") 
 
     Raises:
         FileNotFoundError: see :func:`resolve_checkpoint`.
-        ValueError: the file cannot be read by ``torch.load`` or lacks ``model`` / ``config``.
+        CheckpointError: (a ``ValueError``) the file is unreadable, unsafe or foreign, lacks ``model`` /
+            ``config``, or its weights do not fit the architecture of its own config.
     """
     file = resolve_checkpoint(path)
+    state = read_checkpoint(file, required=("model", "config"))
     try:
-        state = torch.load(file, map_location="cpu", weights_only=False)
-    except Exception as error:  # torch.load raises pickle, zip and runtime errors for foreign files
-        raise ValueError(f"{file} is not a plgin-train checkpoint (torch.load failed: {error})") from None
-    if not isinstance(state, dict) or "config" not in state or "model" not in state:
-        raise ValueError(f"{file} is not a plgin-train checkpoint (missing 'config' or 'model')")
-    cfg = config_from_dict(state["config"])
+        cfg = config_from_dict(state["config"])
+    except ConfigError as error:
+        raise CheckpointError(f"{file}: its saved config is not valid for this version: {error}") from None
     for spec in (cfg.model.depth, cfg.model.pose):
         spec.pop("pretrained", None)  # the weights come from the checkpoint, not ImageNet
     model = build_model(cfg)
-    model.load_state_dict(state["model"])
+    try:
+        model.load_state_dict(state["model"])
+    except RuntimeError as error:
+        first = str(error).strip().splitlines()[0]
+        raise CheckpointError(f"{file}: the weights do not fit the model of its saved config: {first}") from None
     return model.to(device).eval(), cfg
 
 
@@ -562,18 +568,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
     parser.add_argument("--batch_size", type=int, default=8, help="images per network pass")
     parser.add_argument("--no_progress", action="store_true", help="no progress bar")
+    add_debug_flag(parser)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``scripts/predict.py``; input errors exit with their message (``SystemExit``) instead of a traceback."""
+    """``scripts/predict.py``; input errors exit with one line (``plgin_train.errors``) instead of a traceback."""
     args = build_parser().parse_args(argv)
-    try:
+    with one_line_errors(args.debug):
         written = predict_images(
             args.checkpoint, args.input, args.out, args.device, args.batch_size, progress=not args.no_progress
         )
-    except (FileNotFoundError, OSError, ValueError) as exc:
-        raise SystemExit(f"error: {exc}") from exc
     print(f"wrote depth, colour map and side-by-side image of {len(written)} image(s) to {args.out}")
     print("depth (<name>_depth.npy) is relative: a monocular model knows depth only up to one unknown scale")
     return 0

@@ -42,11 +42,12 @@ import numpy as np
 import torch
 import yaml
 
+from plgin_train.checkpoint import read_checkpoint
 from plgin_train.config import Config, DataConfig, SyntheticConfig, load_config, load_yaml_chain
+from plgin_train.errors import USER_ERRORS, add_debug_flag, one_line
 from plgin_train.eval.depth import METRIC_NAMES
 from plgin_train.eval.pose import evaluate_pose_snippets, load_gt_poses
 from plgin_train.model import DepthPoseModel
-from plgin_train.registry import ConfigError
 
 #: The project's config folder; row names are paths under it without ``.yaml``.
 CONFIGS_DIR = Path(__file__).resolve().parents[2] / "configs"
@@ -194,7 +195,7 @@ def newest_checkpoint(run_dir: Path) -> Path | None:
 
 def checkpoint_step(path: Path) -> int:
     """The optimiser steps a checkpoint was saved after."""
-    return int(torch.load(path, map_location="cpu", weights_only=False)["step"])
+    return int(read_checkpoint(path, required=("step",))["step"])
 
 
 def train_row(row: str, kind: str, settings: Reproduction) -> Path:
@@ -489,6 +490,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
     parser.add_argument("--eval_batch_size", type=int, default=8, help="images per evaluation batch")
     parser.add_argument("--no_progress", action="store_true", help="no progress bars")
+    add_debug_flag(parser)
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides for every row")
     return parser
 
@@ -528,8 +530,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             settings.data_root(kind)
         paper = load_paper_results()
         results = [run_row(row, settings) for row in rows]
-    except (ConfigError, FileNotFoundError, ValueError, OSError) as error:
-        print(f"error: {error}", file=sys.stderr)
+    except USER_ERRORS as error:
+        if args.debug:
+            raise
+        print(f"error: {one_line(error)}", file=sys.stderr)
         return 1
     written = write_report(results, paper, settings.out, settings.synthetic)
     print(written[0].read_text())

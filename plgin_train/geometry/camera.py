@@ -23,6 +23,11 @@ given to ``pixels_to_grid`` and ``grid_sample``, which ``warp_image`` guarantees
   not reproduced.
 * ``align_corners=False``: ``x_n = (2 u + 1) / W - 1``; grid ``-1`` / ``+1`` are the outer image edges.
 
+Non-finite input: ``warp_image`` raises :class:`NonFiniteGridError` (naming the non-finite inputs) rather than
+sample with a NaN grid, because ``grid_sample`` with ``padding_mode="border"`` on the CPU maps NaN
+coordinates to finite samples (the loss looks finite) and its backward then crashes the process (PyTorch's
+open bug with border padding and NaN grids). The trainer treats the error as a non-finite step.
+
 Intrinsics may be given as ``(B, 3, 3)`` or as the ``(B, 4, 4)`` homogeneous form of the batch schema; only the
 upper-left 3x3 block is used (the 4x4 form is ``[[K3, 0], [0, 1]]``). Every function works for any batch size,
 and device and dtype follow the inputs.
@@ -35,6 +40,29 @@ import torch.nn.functional as F
 from torch import Tensor
 
 _PADDING_MODES = ("zeros", "border", "reflection")
+
+
+class NonFiniteGridError(FloatingPointError):
+    """A sampling grid holds NaN; the message names the function and the inputs that were not finite."""
+
+
+def check_grid(grid: Tensor, where: str, inputs: dict[str, Tensor]) -> None:
+    """Raise :class:`NonFiniteGridError` if ``grid`` holds a NaN.
+
+    Infinite coordinates are let through: they come from finite points on the camera plane (z = 0), which
+    ``grid_sample`` clamps like any point outside the image (forward and backward stay finite) and the
+    losses mask as invalid; only NaN breaks ``grid_sample`` (module docstring).
+
+    Args:
+        grid: (B, H, W, 2) sampling grid about to be given to ``grid_sample``.
+        where: the caller, for the message.
+        inputs: the tensors the grid was computed from, by name; the message lists the non-finite ones.
+    """
+    if not bool(torch.isnan(grid).any()):
+        return
+    bad = [name for name, value in inputs.items() if not bool(torch.isfinite(value).all())]
+    source = f"non-finite {', '.join(bad)}" if bad else "finite inputs (0 / 0 in the projection)"
+    raise NonFiniteGridError(f"{where}: NaN in the sampling grid, from {source}")
 
 
 def _intrinsic_block(matrix: Tensor, name: str, batch: int) -> Tensor:
@@ -186,6 +214,9 @@ def warp_image(
         valid: (B, 1, H, W) 1 where the target pixel lands inside the source image area
         (``-0.5 <= u <= W_s - 0.5``, ``-0.5 <= v <= H_s - 0.5``) in front of the source camera (z > 0), else 0;
         source dtype.
+
+    Raises:
+        NonFiniteGridError: the grid holds a NaN (module docstring); names the non-finite inputs.
     """
     if source.dim() != 4:
         raise ValueError(f"warp_image: source must have shape (B, C, H, W), got {tuple(source.shape)}")
@@ -197,6 +228,8 @@ def warp_image(
     points = transform_points(T_target_to_source, backproject(depth, inv_K))
     pixels, z = project(points, K)
     grid = pixels_to_grid(pixels, height, width, align_corners)
+    inputs = {"depth": depth, "T_target_to_source": T_target_to_source, "K": K, "inv_K": inv_K}
+    check_grid(grid, "warp_image", inputs)
     warped = F.grid_sample(
         source, grid.to(source.dtype), mode="bilinear", padding_mode=padding_mode, align_corners=align_corners
     )

@@ -110,7 +110,7 @@ def test_load_checkpoint_model_rebuilds_architecture_and_weights(trained_run):
     the configured ones; the model is in eval mode."""
     files = sorted((trained_run / "checkpoints").glob("step_*.pt"))
     assert [f.name for f in files] == ["step_00000000.pt"]
-    saved = torch.load(files[-1], map_location="cpu", weights_only=False)["model"]
+    saved = torch.load(files[-1], map_location="cpu", weights_only=True)["model"]
     model, cfg = load_checkpoint_model(trained_run)
     assert type(model.depth_net).__name__ == "ResnetDepthNet" and type(model.pose_net).__name__ == "ResnetPoseNet"
     assert (cfg.data.height, cfg.data.width) == (HEIGHT, WIDTH)
