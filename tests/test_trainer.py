@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import socket
 import subprocess
@@ -15,6 +16,7 @@ import torch.multiprocessing as mp
 from plgin_train.cli import main
 from plgin_train.config import load_config
 from plgin_train.losses import LOSSES, Loss
+from plgin_train.checkpoint import CheckpointError
 from plgin_train.trainer import NonFiniteLossError, ResumableSampler, Trainer
 
 REPO = Path(__file__).resolve().parents[1]
@@ -32,6 +34,39 @@ class NanAfterLoss(Loss):
         self.calls += 1
         value = outputs[("disp", 0, 0)].mean() * self.weight
         return {"bad_term": value * float("nan") if self.calls > self.start else value}
+
+
+@LOSSES.register("test_nan_pose")
+class NanPoseLoss(Loss):
+    """Test-only loss, listed before the photometric loss: at its call ``at`` it puts a NaN in the translation of
+    every predicted pose (what a diverging pose network produces) and adds no term of its own."""
+
+    def __init__(self, *, weight: float = 1.0, at: int = 1):
+        super().__init__()
+        self.weight, self.at, self.calls = weight, at, 0
+
+    def forward(self, batch, outputs):
+        self.calls += 1
+        if self.calls == self.at:
+            for key in [k for k in outputs if isinstance(k, tuple) and k[0] == "T"]:
+                pose = outputs[key].clone()
+                pose[:, 0, 3] = float("nan")
+                outputs[key] = pose
+        return {}
+
+
+@LOSSES.register("test_nan_grad")
+class NanGradLoss(Loss):
+    """Test-only loss ``sqrt(d - d.detach())`` of the disparity: its value is exactly 0 (finite) and its gradient
+    1 / (2 sqrt(0)) = inf, which back-propagates into inf and NaN parameter gradients."""
+
+    def __init__(self, *, weight: float = 1.0):
+        super().__init__()
+        self.weight = weight
+
+    def forward(self, batch, outputs):
+        disp = outputs[("disp", 0, 0)]
+        return {"zero": torch.sqrt(disp - disp.detach()).mean() * self.weight}
 
 
 def tiny_overrides(root: Path, out: Path, *extra: str) -> list[str]:
@@ -72,6 +107,9 @@ def test_resume_equals_straight_run(synthetic_raw_root, tmp_path):
     resumed.train()
     assert resumed.step == 10
     torch.testing.assert_close(parameters(resumed), parameters(straight), rtol=1e-5, atol=1e-6)
+    # every checkpoint opens without unpickling objects (issue 14, item 6)
+    for path in (tmp_path / "b" / "checkpoints").glob("step_*.pt"):
+        assert torch.load(path, map_location="cpu", weights_only=True)["step"] in (5, 10)
     # and the run actually moved the weights (the comparison is not between two untouched models)
     assert not torch.allclose(parameters(first), parameters(straight))
     assert (tmp_path / "b" / "config.yaml").is_file()
@@ -86,6 +124,78 @@ def test_nonfinite_steps_are_skipped_then_stop_names_the_term(synthetic_raw_root
     with pytest.raises(NonFiniteLossError, match="3 consecutive non-finite steps at step 2.*test_nan_after/bad_term"):
         trainer.train()
     assert trainer.step == 2 and trainer.nonfinite_total == 3
+
+
+def test_resume_auto_falls_back_past_a_corrupt_checkpoint(synthetic_raw_root, tmp_path, capsys):
+    """Checkpoints at steps 1 and 2, then step 2 truncated (a damaged file) and a stale step_3 temporary (a kill
+    mid-write): resume=auto says so, resumes from step 1 and deletes the temporary; resume=FILE on the damaged
+    file is an error naming it, reported by the CLI as one line with exit status 1."""
+    out = tmp_path / "run"
+    first = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, out, "train.max_steps=2", "output.checkpoint_every=1")), progress=False)
+    first.train()
+    checkpoints = out / "checkpoints"
+    newest = checkpoints / "step_00000002.pt"
+    damaged = tmp_path / "damaged.pt"
+    damaged.write_bytes(newest.read_bytes()[:1000])
+    newest.write_bytes(damaged.read_bytes())
+    stale = checkpoints / "step_00000003.pt.tmp"
+    stale.write_bytes(b"half of a checkpoint")
+    capsys.readouterr()
+    resumed = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, out, "train.max_steps=3", "train.resume=auto")), progress=False)
+    resumed.train()
+    printed = capsys.readouterr().out
+    assert f"removed {stale}" in printed and not stale.exists()
+    assert f"{newest} is not a plgin-train checkpoint: not a readable torch.save file" in printed
+    assert "trying the previous checkpoint" in printed
+    assert f"resumed from {checkpoints / 'step_00000001.pt'} at step 1" in printed
+    assert resumed.step == 3
+
+    with pytest.raises(CheckpointError, match=f"{damaged} is not a plgin-train checkpoint"):
+        Trainer(load_config(None, tiny_overrides(synthetic_raw_root, out, f"train.resume={damaged}")), progress=False).train()
+    config = tmp_path / "tiny.yaml"
+    config.write_text("{}\n")
+    status = main(["--config", str(config), "--no-progress", *tiny_overrides(synthetic_raw_root, out, f"train.resume={damaged}")])
+    err = capsys.readouterr().err
+    assert status == 1 and err.startswith(f"error: {damaged} is not a plgin-train checkpoint") and err.count("\n") == 1
+
+
+def test_nan_pose_is_a_skipped_step_not_a_crash(synthetic_raw_root, tmp_path):
+    """A NaN pose translation for one step, on the CPU with the photometric loss's border padding, used to
+    end the process with a segmentation fault in backward; now that step is skipped, reported naming the warp
+    input, counted, and training goes on (in a subprocess, so that a crash fails this test, not the session)."""
+    overrides = tiny_overrides(
+        synthetic_raw_root, tmp_path / "nan_pose", "train.max_steps=4", "train.max_nonfinite_steps=2",
+        "losses=[{name: test_nan_pose, at: 2}, {name: monodepth2_photometric}]",
+    )
+    code = (
+        "import json, sys\n"
+        "import tests.test_trainer\n"
+        "from plgin_train.config import load_config\n"
+        "from plgin_train.trainer import Trainer\n"
+        "result = Trainer(load_config(None, json.loads(sys.argv[1])), progress=False).train()\n"
+        "print('RESULT', json.dumps({'step': result['step'], 'nonfinite': result['nonfinite_steps']}))\n"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", code, json.dumps(overrides)], cwd=REPO, capture_output=True, text=True, timeout=300,
+        env={**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"},
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "step 1: monodepth2_photometric: warp_image: NaN in the sampling grid, from non-finite T_target_to_source" in run.stdout
+    assert "step skipped (1 in a row, 1 in total)" in run.stdout
+    result = json.loads(run.stdout.split("RESULT", 1)[1])
+    assert result == {"step": 4, "nonfinite": 1}
+
+
+def test_nan_gradient_with_finite_loss_names_the_parameters(synthetic_raw_root, tmp_path):
+    overrides = tiny_overrides(
+        synthetic_raw_root, tmp_path / "nan_grad", "train.max_steps=3", "train.max_nonfinite_steps=1",
+        "losses=[{name: test_nan_grad}]",
+    )
+    trainer = Trainer(load_config(None, overrides), progress=False)
+    # Every parameter the loss reaches (the depth network's, less the unused coarse-scale heads) has a bad gradient.
+    expected = r"1 consecutive non-finite steps at step 0; the last: non-finite gradients with a finite loss in (\d+) of \1 parameters \(depth_net\.encoder\.conv1\.weight, "
+    with pytest.raises(NonFiniteLossError, match=expected):
+        trainer.train()
 
 
 def test_sampler_shards_and_resumes():
