@@ -129,3 +129,29 @@ def test_network_entry_overrides_merge_into_the_default_entry_unless_renamed():
     assert cfg.model.depth == {"name": "resnet_depth", "num_layers": 50}
     cfg = load_config(None, ["model.depth={name: dispnet, batch_norm: true}"])
     assert cfg.model.depth == {"name": "dispnet", "batch_norm": True}
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("train.batch_size=0", r"'train\.batch_size': must be at least 1, got 0"),
+        ("train.epochs=-1", r"'train\.epochs': must be at least 1, got -1"),
+        ("data.height=0", r"'data\.height': must be at least 1, got 0"),
+        ("output.keep_checkpoints=0", r"'output\.keep_checkpoints': must be at least 1"),
+        ("train.max_nonfinite_steps=0", r"'train\.max_nonfinite_steps': must be at least 1"),
+        ("train.max_steps=-5", r"'train\.max_steps': must be a finite number >= 0 .*got -5"),
+        ("val.every=-1", r"'val\.every': must be a finite number >= 0"),
+        ("train.grad_clip=.inf", r"'train\.grad_clip': must be a finite number >= 0 .*got inf"),
+        ("train.lr=0", r"'train\.lr': must be a finite number > 0, got 0\.0"),
+        ("train.lr=.nan", r"'train\.lr': must be a finite number > 0, got nan"),
+        ("train.betas=[0.9, 1.0]", r"'train\.betas': must be two numbers in \[0, 1\)"),
+        ("model.scales=[0, 0]", r"'model\.scales': must be distinct integers >= 0"),
+    ],
+)
+def test_out_of_range_values_fail_at_load_time(override: str, message: str) -> None:
+    """Sizes, counts, rates and steps are range-checked when the config is loaded (train.batch_size=0 used to
+    end in a ZeroDivisionError inside the sampler)."""
+    with pytest.raises(ConfigError, match=message):
+        load_config(None, [override], check_registries=False)
+    # the boundary values are accepted
+    load_config(None, ["train.max_steps=0", "val.every=0", "train.batch_size=1"], check_registries=False)
