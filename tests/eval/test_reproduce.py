@@ -127,6 +127,9 @@ def test_snippet_ate_of_ground_truth_is_zero_and_matches_evaluate_pose():
     upper = np.zeros((4, 4))
     upper[:3] = 1.0  # perturb R and t, keep the last row [0, 0, 0, 1]
     noisy = relative_poses(gt) + np.random.default_rng(1).normal(0, 0.05, (11, 4, 4)) * upper
+    # Predictions must be rigid motions: replace each perturbed R by its nearest rotation (U V^T of its SVD).
+    u, _, vt = np.linalg.svd(noisy[:, :3, :3])
+    noisy[:, :3, :3] = u @ vt
     ours = evaluate_pose_snippets(gt, _chain(noisy))
     reference = evaluate_pose(gt, noisy)
     assert ours["ate_mean"] == pytest.approx(reference["ate_mean"], rel=1e-12)
