@@ -216,14 +216,18 @@ class ScaleCrop:
 def sample_scale_crop(
     height: int, width: int, max_extra: float, generator: torch.Generator | None = None
 ) -> ScaleCrop:
-    """Draw one factor ``f`` uniform in [1, 1 + max_extra] (same for both axes) and a uniform crop offset.
+    """Draw Zhou et al.'s scale-crop: factors ``f_x`` then ``f_y``, each uniform in [1, 1 + max_extra] and
+    independent (both references draw the two axes separately), then a uniform crop offset (row, column).
 
-    The upscaled size is ``round(f * height) x round(f * width)``; the intrinsics follow those actual sizes.
+    The upscaled size is ``round(f_y * height) x round(f_x * width)`` and the intrinsics follow those actual
+    sizes. The references truncate the size (``int``) and scale K by the drawn factors, which differ from the
+    actual size ratio by up to one pixel over the image (< 1/height relative); here K matches the image.
     """
     if max_extra < 0:
         raise ValueError(f"scale_crop must be >= 0, got {max_extra}")
-    factor = 1.0 + _uniform(0.0, max_extra, generator)
-    up_height, up_width = round(height * factor), round(width * factor)
+    factor_x = 1.0 + _uniform(0.0, max_extra, generator)
+    factor_y = 1.0 + _uniform(0.0, max_extra, generator)
+    up_height, up_width = round(height * factor_y), round(width * factor_x)
     top = int(torch.randint(0, up_height - height + 1, (), generator=generator))
     left = int(torch.randint(0, up_width - width + 1, (), generator=generator))
     return ScaleCrop(up_height, up_width, top, left, height, width)

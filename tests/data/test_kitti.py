@@ -380,13 +380,17 @@ def test_scale_crop_intrinsics_analytic(raw_root: Path, raw_lines: list[str], co
 
 
 def test_sample_scale_crop_bounds() -> None:
-    """One factor in [1, 1 + extra] for both axes and a crop inside the upscaled image."""
+    """Each factor in [1, 1 + extra] and a crop inside the upscaled image; the two axes are drawn independently
+    (as both Zhou et al. references do), so their ratios spread over the whole range: with independent
+    uniform factors the mean |f_x - f_y| is extra / 3 = 0.05, while one shared factor would give ~0."""
     generator = torch.Generator().manual_seed(5)
-    for _ in range(100):
+    gaps = []
+    for _ in range(200):
         crop = augment.sample_scale_crop(HEIGHT, WIDTH, 0.15, generator)
         assert HEIGHT <= crop.up_height <= round(HEIGHT * 1.15) and WIDTH <= crop.up_width <= round(WIDTH * 1.15)
-        assert abs(crop.up_height / HEIGHT - crop.up_width / WIDTH) < 1.0 / HEIGHT
         assert 0 <= crop.top <= crop.up_height - HEIGHT and 0 <= crop.left <= crop.up_width - WIDTH
+        gaps.append(abs(crop.up_height / HEIGHT - crop.up_width / WIDTH))
+    assert 0.04 < sum(gaps) / len(gaps) < 0.06
 
 
 def blob_centroid(image: torch.Tensor) -> tuple[float, float]:

@@ -34,9 +34,10 @@ def hand_example(scale: int = 0) -> tuple[dict, dict]:
     """2x4 images at ``scale`` with f = 4 there, depth Z = 4: a translation tx = +-1 shifts samples by
     f tx / Z = +-1 pixel.
 
-    target [3, 1, 4, 0.5]; source +1 [0, 1, 3, 6] sampled at u + 1 with border padding -> [1, 3, 6, 6];
-    source -1 constant 2 -> 2 everywhere. For scale > 0, ("K", 0) holds the finer intrinsics f = 4 * 2^scale,
-    which the loss must not use at this scale."""
+    target [3, 1, 4, 0.5]; source +1 [0, 1, 3, 6] sampled at u + 1 -> [1, 3, 6, (u = 4: outside)];
+    source -1 constant 2 sampled at u - 1 -> [(u = -1: outside), 2, 2, 2]. The image spans
+    -0.5 <= u <= 3.5, so exactly one column per source is out of view. For scale > 0, ("K", 0) holds the
+    finer intrinsics f = 4 * 2^scale, which the loss must not use at this scale."""
     K = intrinsics(4.0, 2, 4)
     batch = {
         ("color", 0, scale): rows([3, 1, 4, 0.5]),
@@ -58,24 +59,41 @@ def hand_example(scale: int = 0) -> tuple[dict, dict]:
 
 @pytest.mark.parametrize("scale", [0, 1])
 def test_one_pixel_shift_by_hand(scale: int):
-    """|[1, 3, 6, 6] - [3, 1, 4, 0.5]| = [2, 2, 2, 5.5], mean 2.875; |2 - [3, 1, 4, 0.5]| = [1, 1, 2, 1.5],
-    mean 1.375; the sum over sources is 4.25, times weight 2 = 8.5. The same at scale 1 with ("K", 1)."""
+    """On [0, 1] images (pixel_scale 1): source +1 gives |[1, 3, 6] - [3, 1, 4]| = [2, 2, 2] and its last
+    column is out of view (0), mean 6 / 4 = 1.5; source -1 gives |2 - [1, 4, 0.5]| = [1, 2, 1.5] with its first
+    column out of view, mean 4.5 / 4 = 1.125. Sum over sources 2.625. The references' [-1, 1] images double
+    every difference: 5.25 (default pixel_scale 2), times weight 2 = 10.5. The same at scale 1 with ("K", 1)."""
     batch, outputs = hand_example(scale)
+    unit = ViewSynthesisL1(use_explainability=False, pixel_scale=1.0, scales=(scale,))(batch, outputs)
+    assert torch.allclose(unit["view_synthesis"], torch.tensor(2.625, dtype=torch.float64), atol=1e-9)
     plain = ViewSynthesisL1(use_explainability=False, scales=(scale,))(batch, outputs)
-    assert torch.allclose(plain["view_synthesis"], torch.tensor(4.25, dtype=torch.float64), atol=1e-9)
-    assert torch.allclose(plain["_warped"], rows([2, 2, 2, 2]), atol=1e-9)  # source -1 comes first
+    assert torch.allclose(plain["view_synthesis"], torch.tensor(5.25, dtype=torch.float64), atol=1e-9)
+    assert torch.allclose(plain["_warped"][..., 1:], rows([2, 2, 2]), atol=1e-9)  # source -1 comes first
     weighted = ViewSynthesisL1(weight=2.0, use_explainability=False, scales=(scale,))(batch, outputs)
-    assert torch.allclose(weighted["view_synthesis"], torch.tensor(8.5, dtype=torch.float64), atol=1e-9)
+    assert torch.allclose(weighted["view_synthesis"], torch.tensor(10.5, dtype=torch.float64), atol=1e-9)
+
+
+def test_out_of_view_pixels_get_no_error_and_no_gradient():
+    """A translation of 8 pixels moves every target pixel out of a 4-pixel-wide source: the loss is 0 (not the
+    border-padded error) and the depth gets no gradient."""
+    batch, outputs = hand_example()
+    outputs[("T", 0, 1)] = outputs[("T", 0, -1)] = translation_x(8.0)
+    depth = outputs[("depth", 0, 0)].clone().requires_grad_()
+    outputs[("depth", 0, 0)] = depth
+    loss = ViewSynthesisL1(use_explainability=False, scales=(0,))(batch, outputs)["view_synthesis"]
+    assert loss.item() == 0.0
+    loss.backward()
+    assert depth.grad.abs().sum().item() == 0.0
 
 
 def test_explainability_mask_weights_pixels_by_hand():
-    """Mask 0.5 on source +1 halves its 2.875 -> 1.4375; mask [1, 0, 0, 1] on source -1 keeps errors 1 and 1.5
-    of [1, 1, 2, 1.5]: (1 + 1.5) / 4 = 0.625. Total 2.0625."""
+    """Mask 0.5 on source +1 halves its 1.5 -> 0.75; mask [1, 0, 0, 1] on source -1 keeps only the last of its
+    errors [0 (out of view), 1, 2, 1.5]: 1.5 / 4 = 0.375. Sum 1.125, doubled for [-1, 1] images: 2.25."""
     batch, outputs = hand_example()
     outputs[("exp_mask", 1, 0)] = torch.full((1, 1, 2, 4), 0.5, dtype=torch.float64)
     outputs[("exp_mask", -1, 0)] = torch.tensor([1.0, 0, 0, 1], dtype=torch.float64).expand(1, 1, 2, 4)
     masked = ViewSynthesisL1(scales=(0,))(batch, outputs)
-    assert torch.allclose(masked["view_synthesis"], torch.tensor(2.0625, dtype=torch.float64), atol=1e-9)
+    assert torch.allclose(masked["view_synthesis"], torch.tensor(2.25, dtype=torch.float64), atol=1e-9)
 
 
 def random_pyramid(seed: int = 0) -> tuple[dict, dict]:
@@ -143,6 +161,8 @@ def test_zhou_errors():
         ViewSynthesisL1(frame_ids=(0,))
     with pytest.raises(ValueError, match="scales must not be empty"):
         ExplainabilityRegularizer(scales=())
+    with pytest.raises(ValueError, match="pixel_scale must be positive"):
+        ViewSynthesisL1(pixel_scale=0.0)
     batch, outputs = hand_example()
     with pytest.raises(KeyError, match=r"outputs has no key \('exp_mask', -1, 0\)"):
         ViewSynthesisL1(scales=(0,))(batch, outputs)
