@@ -48,7 +48,8 @@ class DataConfig:
     width: int = 640  # training image width
     frame_ids: list[int] = field(default_factory=lambda: [0, -1, 1])  # target first, then source offsets
     png: bool = False  # images are .png (True) or .jpg (monodepth2's JPEG-converted KITTI, False)
-    color_jitter: bool = True  # brightness/contrast/saturation 0.8-1.2, hue 0.1, p = 0.5 (training only)
+    color_jitter: bool = True  # colour augmentation in jitter_style (training only)
+    jitter_style: str = "monodepth2"  # monodepth2 (b/c/s 0.8-1.2, hue 0.1, p 0.5, network inputs only) | vid2depth | gordon (their readers' operations, on the loss images too)
     flip: bool = True  # horizontal flip with p = 0.5, principal point mirrored (training only)
     scale_crop: float = 0.0  # Zhou et al.'s random scale in [1, 1 + scale_crop] then crop back; 0 = off
     intrinsics_convention: str = "monodepth2"  # K scaling on resize/flip: monodepth2 (plain multiply) | pixel_centre (exact)

@@ -4,7 +4,9 @@ Batch (what a dataset item holds; the DataLoader adds the leading batch dimensio
 -----------------------------------------------------------------------------------
 ``("color", f, s)``      (B, 3, H/2^s, W/2^s) float in [0, 1]: frame offset ``f`` (0 = target, -1, 1, ...)
                          at pyramid scale ``s``, **not colour-augmented** (flip and scale-crop are geometric
-                         and do apply). Targets of the photometric losses and sources that get warped.
+                         and do apply), except with ``data.jitter_style`` vid2depth or gordon, whose readers
+                         augment the one stack that networks and losses share. Targets of the photometric
+                         losses and sources that get warped.
 ``("color_aug", f, s)``  same shape: colour-jittered copy; the only thing fed to networks.
 ``("K", s)``             (B, 4, 4) intrinsics of the image at scale ``s`` (pixel units, KITTI P_rect
                          scaled to the training size and divided by 2^s; principal point mirrored on flip).

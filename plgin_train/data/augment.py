@@ -6,6 +6,22 @@ The draws are separated from their application (``sample_*`` returns plain param
 the intrinsics functions are deterministic) so that one draw is applied identically to every frame and
 pyramid scale of a sample, and so that tests can apply explicit parameters.
 
+Colour augmentation styles (``JitterStyle``), each as its reference's reader does it
+-------------------------------------------------------------------------------
+* ``"monodepth2"``: torchvision's ``ColorJitter`` (brightness, contrast, saturation 0.8-1.2, hue +-0.1, in a
+  random order) with p = 0.5, on the network inputs only (``color_aug``); the losses see un-jittered images.
+* ``"vid2depth"`` (``reader.py``'s ``augment_image_colorspace``, from monodepth): always applied,
+  ``clip(x ** gamma * brightness * colour_c, 0, 1)`` with gamma in [0.8, 1.2], brightness in [0.5, 2.0] and one
+  factor per RGB channel in [0.8, 1.2].
+* ``"gordon"`` (depth_from_video_in_the_wild ``reader.py``): four steps in this fixed order, each applied with
+  p = 0.5 independently: brightness ``x + delta``, delta in [-0.1, 0.1]; contrast ``(x - m_c) f + m_c``,
+  f in [0.85, 1.15], ``m_c`` the channel's mean over the whole sample (the reader adjusts the strip of all
+  frames at once); saturation: HSV saturation times f in [0.85, 1.15], clipped to 1; hue: HSV hue shifted by
+  delta in [-0.1, 0.1] turns; then one clip to [0, 1].
+
+vid2depth and Gordon et al. augment the one image stack that feeds both the networks and the losses, so in
+those styles the jittered images replace ``color`` as well as ``color_aug`` (``jitters_loss_images``).
+
 Pixel-coordinate conventions of the intrinsics (``IntrinsicsConvention``)
 -----------------------------------------------------------------------
 An image of width ``W`` resized to ``W' = r W`` with an area-consistent filter (bilinear with
@@ -28,7 +44,7 @@ Cropping shifts the principal point by the crop offset in both conventions.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, Union
 
 import torch
 import torch.nn.functional as F
@@ -36,12 +52,32 @@ import torchvision.transforms.v2.functional as TF
 
 IntrinsicsConvention = Literal["monodepth2", "pixel_centre"]
 CONVENTIONS: tuple[str, ...] = ("monodepth2", "pixel_centre")
+JitterStyle = Literal["monodepth2", "vid2depth", "gordon"]
+JITTER_STYLES: tuple[str, ...] = ("monodepth2", "vid2depth", "gordon")
 
 #: monodepth2's colour-jitter ranges.
 BRIGHTNESS = (0.8, 1.2)
 CONTRAST = (0.8, 1.2)
 SATURATION = (0.8, 1.2)
 HUE = (-0.1, 0.1)
+
+#: vid2depth's colour-augmentation ranges (reader.py).
+VID2DEPTH_GAMMA = (0.8, 1.2)
+VID2DEPTH_BRIGHTNESS = (0.5, 2.0)
+VID2DEPTH_CHANNEL = (0.8, 1.2)
+
+#: Gordon et al.'s ranges (depth_from_video_in_the_wild reader.py) and the probability of each step.
+GORDON_BRIGHTNESS_DELTA = 0.1
+GORDON_CONTRAST = (0.85, 1.15)
+GORDON_SATURATION = (0.85, 1.15)
+GORDON_HUE_DELTA = 0.1
+GORDON_STEP_PROBABILITY = 0.5
+
+
+def check_jitter_style(style: str) -> None:
+    """Raise ValueError unless ``style`` is one of ``JITTER_STYLES``."""
+    if style not in JITTER_STYLES:
+        raise ValueError(f"unknown jitter_style '{style}' (expected one of {', '.join(JITTER_STYLES)})")
 
 
 def check_convention(convention: str) -> None:
@@ -153,6 +189,9 @@ class ColorJitterParams:
     hue: float
     order: tuple[int, ...] = (0, 1, 2, 3)
 
+    #: monodepth2 jitters the network inputs only.
+    jitters_loss_images = False
+
 
 def _uniform(low: float, high: float, generator: torch.Generator | None) -> float:
     return float(torch.empty(()).uniform_(low, high, generator=generator))
@@ -176,19 +215,8 @@ def sample_color_jitter(
     )
 
 
-def apply_color_jitter(image: torch.Tensor, params: ColorJitterParams) -> torch.Tensor:
-    """Jitter RGB images in [0, 1].
-
-    Brightness multiplies; contrast blends with the image's mean grey level (one mean per image); saturation
-    blends with the per-pixel grey level (ITU-R 601 luma, ``0.2989 R + 0.587 G + 0.114 B``); hue rotates the
-    HSV hue by ``hue`` turns. Each step clamps to [0, 1].
-
-    Args:
-        image: (3, H, W) or (N, 3, H, W) float in [0, 1]; with N images each gets the same factors.
-
-    Returns:
-        Same shape and dtype.
-    """
+def _apply_monodepth2_jitter(image: torch.Tensor, params: ColorJitterParams) -> torch.Tensor:
+    """Jitter RGB images in [0, 1] like torchvision's ``ColorJitter`` (see ``apply_color_jitter``)."""
     operations = (
         lambda x: TF.adjust_brightness(x, params.brightness),
         lambda x: TF.adjust_contrast(x, params.contrast),
@@ -198,6 +226,117 @@ def apply_color_jitter(image: torch.Tensor, params: ColorJitterParams) -> torch.
     for index in params.order:
         image = operations[index](image)
     return image
+
+
+@dataclass(frozen=True)
+class Vid2DepthColorParams:
+    """One draw of vid2depth's colour augmentation: ``clip(x ** gamma * brightness * channel_c, 0, 1)``."""
+
+    gamma: float
+    brightness: float
+    channel: tuple[float, float, float]
+
+    #: vid2depth's reader augments the stack the losses also read.
+    jitters_loss_images = True
+
+
+def sample_vid2depth_color(generator: torch.Generator | None = None) -> Vid2DepthColorParams:
+    """Draw gamma, brightness, then the three channel factors, uniformly from vid2depth's ranges."""
+    gamma = _uniform(*VID2DEPTH_GAMMA, generator)
+    brightness = _uniform(*VID2DEPTH_BRIGHTNESS, generator)
+    channel = tuple(_uniform(*VID2DEPTH_CHANNEL, generator) for _ in range(3))
+    return Vid2DepthColorParams(gamma=gamma, brightness=brightness, channel=channel)  # type: ignore[arg-type]
+
+
+def _apply_vid2depth_color(image: torch.Tensor, params: Vid2DepthColorParams) -> torch.Tensor:
+    channel = torch.tensor(params.channel, dtype=image.dtype, device=image.device).reshape(3, 1, 1)
+    return (image.pow(params.gamma) * params.brightness * channel).clamp(0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class GordonColorParams:
+    """One draw of Gordon et al.'s colour augmentation; None = that step was not applied (p = 0.5 each)."""
+
+    brightness_delta: float | None
+    contrast: float | None
+    saturation: float | None
+    hue_delta: float | None
+
+    #: Gordon et al.'s reader augments the stack the losses also read.
+    jitters_loss_images = True
+
+
+def sample_gordon_color(generator: torch.Generator | None = None) -> GordonColorParams:
+    """For brightness, contrast, saturation, hue in turn: a coin with p = 0.5, then the factor if applied."""
+
+    def step(low: float, high: float) -> float | None:
+        applied = float(torch.rand((), generator=generator)) < GORDON_STEP_PROBABILITY
+        return _uniform(low, high, generator) if applied else None
+
+    return GordonColorParams(
+        brightness_delta=step(-GORDON_BRIGHTNESS_DELTA, GORDON_BRIGHTNESS_DELTA),
+        contrast=step(*GORDON_CONTRAST),
+        saturation=step(*GORDON_SATURATION),
+        hue_delta=step(-GORDON_HUE_DELTA, GORDON_HUE_DELTA),
+    )
+
+
+def scale_hsv_saturation(image: torch.Tensor, factor: float) -> torch.Tensor:
+    """Multiply the HSV saturation of RGB pixels by ``factor`` (clipped to 1), keeping hue and value.
+
+    In HSV every channel is ``c = V (1 - S k_c)`` with ``V = max_c`` and ``k_c`` a function of the hue only,
+    so the new channel is ``V - (V - c) S' / S`` with ``S = (V - min_c) / V`` and ``S' = min(S factor, 1)``;
+    grey pixels (``S = 0``) are unchanged. This is TF's ``adjust_saturation`` without the HSV round trip.
+
+    Args:
+        image: (..., 3, H, W) RGB.
+    """
+    value = image.amax(dim=-3, keepdim=True)
+    chroma = value - image.amin(dim=-3, keepdim=True)
+    saturation = chroma / value.clamp_min(1e-12)
+    ratio = torch.where(saturation > 0, (saturation * factor).clamp_max(1.0) / saturation.clamp_min(1e-12), 1.0)
+    return value - (value - image) * ratio
+
+
+def _apply_gordon_color(image: torch.Tensor, params: GordonColorParams) -> torch.Tensor:
+    # Intermediate values are not clipped (TF's random_brightness and adjust_contrast do not clip); one clip
+    # at the end, as the reader does.
+    if params.brightness_delta is not None:
+        image = image + params.brightness_delta
+    if params.contrast is not None:
+        frames = image if image.dim() == 4 else image[None]
+        mean = frames.mean(dim=(0, 2, 3), keepdim=True)
+        image = ((frames - mean) * params.contrast + mean).reshape(image.shape)
+    if params.saturation is not None:
+        image = scale_hsv_saturation(image, params.saturation)
+    if params.hue_delta is not None:
+        image = TF.adjust_hue(image.clamp(0.0, 1.0), params.hue_delta)
+    return image.clamp(0.0, 1.0)
+
+
+JitterParams = Union[ColorJitterParams, Vid2DepthColorParams, GordonColorParams]
+
+
+def apply_color_jitter(image: torch.Tensor, params: JitterParams) -> torch.Tensor:
+    """Colour-augment RGB images in [0, 1] with one draw of any style (see the module docstring).
+
+    monodepth2 (``ColorJitterParams``): brightness multiplies; contrast blends with the image's mean grey
+    level (one mean per image); saturation blends with the per-pixel grey level (ITU-R 601 luma,
+    ``0.2989 R + 0.587 G + 0.114 B``); hue rotates the HSV hue by ``hue`` turns; each step clamps to [0, 1].
+    vid2depth and Gordon et al.: the formulas of their parameter classes. Gordon's contrast mean is taken
+    over all N images together (the frames of one sample), as its reader adjusts them as one strip.
+
+    Args:
+        image: (3, H, W) or (N, 3, H, W) float in [0, 1]; with N images each gets the same factors.
+
+    Returns:
+        Same shape and dtype.
+    """
+    if isinstance(params, Vid2DepthColorParams):
+        return _apply_vid2depth_color(image, params)
+    if isinstance(params, GordonColorParams):
+        return _apply_gordon_color(image, params)
+    return _apply_monodepth2_jitter(image, params)
 
 
 @dataclass(frozen=True)
@@ -244,7 +383,7 @@ class Augmentation:
     """The augmentation of one sample; ``Augmentation()`` is none (evaluation)."""
 
     flip: bool = False
-    jitter: ColorJitterParams | None = None
+    jitter: JitterParams | None = None
     scale_crop: ScaleCrop | None = None
 
 
@@ -255,21 +394,29 @@ def sample_augmentation(
     flip: bool,
     color_jitter: bool,
     scale_crop: float,
+    jitter_style: JitterStyle = "monodepth2",
     flip_probability: float = 0.5,
     jitter_probability: float = 0.5,
     generator: torch.Generator | None = None,
 ) -> Augmentation:
-    """Draw a sample's augmentation: flip (p = 0.5), then jitter (p = 0.5, then its factors), then scale-crop.
+    """Draw a sample's augmentation: flip (p = 0.5), then the colour draw, then scale-crop.
 
     Args:
         height, width: training size.
         flip: allow horizontal flips.
-        color_jitter: allow colour jitter.
+        color_jitter: allow colour augmentation.
         scale_crop: maximal extra scale of Zhou's scale-crop; 0 disables it.
+        jitter_style: ``monodepth2`` (jitter with p = ``jitter_probability``), ``vid2depth`` (always) or
+            ``gordon`` (each of its four steps with p = 0.5); see the module docstring.
     """
+    check_jitter_style(jitter_style)
     do_flip = flip and float(torch.rand((), generator=generator)) < flip_probability
-    jitter = None
-    if color_jitter and float(torch.rand((), generator=generator)) < jitter_probability:
+    jitter: JitterParams | None = None
+    if color_jitter and jitter_style == "vid2depth":
+        jitter = sample_vid2depth_color(generator)
+    elif color_jitter and jitter_style == "gordon":
+        jitter = sample_gordon_color(generator)
+    elif color_jitter and float(torch.rand((), generator=generator)) < jitter_probability:
         jitter = sample_color_jitter(generator=generator)
     crop = sample_scale_crop(height, width, scale_crop, generator) if scale_crop > 0 else None
     return Augmentation(flip=do_flip, jitter=jitter, scale_crop=crop)

@@ -103,6 +103,7 @@ def build_dataset(
             png=cfg.png,
             is_train=is_train,
             color_jitter=cfg.color_jitter,
+            jitter_style=cfg.jitter_style,
             flip=cfg.flip,
             scale_crop=cfg.scale_crop,
             load_depth=load_depth,

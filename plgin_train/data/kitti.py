@@ -13,7 +13,9 @@ Processing of one item, in this order:
    is resized from scale 0 (never chained from scale ``s - 1``);
 3. a flip mirrors every image of every frame and scale (``torch.flip`` along the width) and ``depth_gt``;
 4. ``color_aug`` is the colour jitter of each ``color`` image with one draw of factors per sample
-   (``color_aug`` is ``color`` without jitter);
+   (``color_aug`` is ``color`` without jitter); with ``jitter_style`` vid2depth or gordon, whose readers
+   augment the one stack that networks and losses share, the frames read in step 1 are augmented instead
+   (one draw for all frames), so ``color`` and ``color_aug`` are both the augmented images;
 5. K: the calibration's 3x3 part (the baseline column of ``P_rect`` is ignored), taken at the calibration's
    image size and scaled to the training size, shifted by the crop, mirrored on flip, scaled by 1/2^s,
    following ``intrinsics_convention`` (``plgin_train.data.augment``).
@@ -34,7 +36,7 @@ import torch
 from PIL import Image
 
 from plgin_train.data import augment
-from plgin_train.data.augment import Augmentation, IntrinsicsConvention
+from plgin_train.data.augment import Augmentation, IntrinsicsConvention, JitterStyle
 from plgin_train.data.build import DATASETS
 from plgin_train.data.calib import (
     DepthSource,
@@ -100,7 +102,9 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
         scales: pyramid scales.
         png: images are ``.png`` (else ``.jpg``, monodepth2's converted raw data).
         is_train: enable the augmentations below (all off otherwise).
-        color_jitter: monodepth2's colour jitter with p = 0.5 (``color_aug`` only).
+        color_jitter: colour augmentation in ``jitter_style``.
+        jitter_style: ``monodepth2`` (p = 0.5, ``color_aug`` only), ``vid2depth`` or ``gordon`` (their
+            readers' operations, also applied to ``color``); see ``plgin_train.data.augment``.
         flip: horizontal flip with p = 0.5.
         scale_crop: Zhou et al.'s random scale in [1, 1 + scale_crop] and crop back; 0 disables.
         load_depth: add ``depth_gt`` from the Velodyne scan (raw only).
@@ -131,6 +135,7 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
         png: bool = False,
         is_train: bool = False,
         color_jitter: bool = True,
+        jitter_style: JitterStyle = "monodepth2",
         flip: bool = True,
         scale_crop: float = 0.0,
         load_depth: bool = False,
@@ -147,6 +152,7 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
         self.ext = ".png" if png else ".jpg"
         self.is_train = is_train
         self.color_jitter = color_jitter
+        self.jitter_style = jitter_style
         self.flip = flip
         self.scale_crop = float(scale_crop)
         self.load_depth = load_depth
@@ -217,6 +223,7 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
         if self.depth_rounding not in _ROUNDINGS:
             raise ValueError(f"{name}: unknown depth_rounding '{self.depth_rounding}' (expected {_ROUNDINGS})")
         augment.check_convention(self.intrinsics_convention)
+        augment.check_jitter_style(self.jitter_style)
         if self.load_depth and not self.has_depth:
             raise ValueError(f"{name}: load_depth=True is not supported (this dataset has no depth_gt)")
         if self.load_depth and self.is_train and self.scale_crop > 0:
@@ -264,6 +271,7 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
             flip=self.flip,
             color_jitter=self.color_jitter,
             scale_crop=self.scale_crop,
+            jitter_style=self.jitter_style,
             generator=generator,
         )
 
@@ -281,6 +289,13 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
         folder, frame, side = self.samples[index]
         originals = {f: read_image(self.image_path(folder, frame + f, side)) for f in self.frame_ids}
         item: Item = {"index": torch.tensor(index, dtype=torch.int64)}
+        network_jitter = augmentation.jitter
+        if network_jitter is not None and network_jitter.jitters_loss_images:
+            # vid2depth's and Gordon et al.'s readers augment the stored frames before any resampling, and
+            # networks and losses both read the result.
+            stacked = augment.apply_color_jitter(torch.stack([originals[f] for f in self.frame_ids]), network_jitter)
+            originals = dict(zip(self.frame_ids, stacked))
+            network_jitter = None
 
         for f, image in originals.items():
             if crop:
@@ -293,7 +308,7 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
 
         for s in self.scales:
             colors = torch.stack([item[("color", f, s)] for f in self.frame_ids])
-            jittered = augment.apply_color_jitter(colors, augmentation.jitter) if augmentation.jitter else colors
+            jittered = augment.apply_color_jitter(colors, network_jitter) if network_jitter else colors
             for f, image in zip(self.frame_ids, jittered):
                 item[("color_aug", f, s)] = image
 
