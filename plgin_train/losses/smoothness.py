@@ -9,6 +9,7 @@ from torch import Tensor
 
 from plgin_train.losses.build import LOSSES, Loss
 from plgin_train.losses.common import check_scales, fetch
+from plgin_train.schema import DEPTH_ALL_FRAMES
 
 #: Keeps the mean normalisation finite for an all-zero disparity.
 MEAN_NORMALIZE_EPS = 1e-7
@@ -73,17 +74,21 @@ def second_order_smoothness(disp: Tensor) -> Tensor:
 
 @LOSSES.register("edge_aware_smoothness")
 class EdgeAwareSmoothness(Loss):
-    """monodepth2's smoothness term on the target disparity.
+    """monodepth2's smoothness term, on the target disparity or on every frame's.
 
-    Per scale ``s``: ``edge_aware_smoothness(d_s, ("color", 0, s))`` with ``d_s = ("disp", 0, s)``, divided by
-    its per-image spatial mean when ``mean_normalize`` (so the term cannot be lowered by shrinking the
-    disparity), multiplied by ``weight / 2^s`` when ``scale_decay``; the result is the mean over scales. That
-    matches monodepth2, whose total is the mean over scales of ``photometric_s + 1e-3 / 2^s * smooth_s``.
+    Per scale ``s`` and frame ``f``: ``edge_aware_smoothness(d, ("color", f, s))`` with ``d = ("disp", f, s)``,
+    divided by its per-image spatial mean when ``mean_normalize`` (so the term cannot be lowered by shrinking
+    the disparity), multiplied by ``weight / 2^s`` when ``scale_decay``. The frames' terms are **summed**
+    (``all_frames``: every frame of ``frame_ids``, as vid2depth's ``build_loss`` does for each image of its
+    sequence; otherwise frame 0 only) and the result is the mean over scales. With frame 0 only this matches
+    monodepth2, whose total is the mean over scales of ``photometric_s + 1e-3 / 2^s * smooth_s``.
 
     Args:
         weight: multiplier (of scale 0 when ``scale_decay``).
         mean_normalize: divide each disparity map by its spatial mean (+1e-7) first.
         scale_decay: weight scale ``s`` by ``1 / 2^s``.
+        all_frames: sum the term over every frame of ``frame_ids`` (needs depth for every frame).
+        frame_ids: frame offsets of the sample (used with ``all_frames``).
         scales: scales of the disparity pyramid used.
     """
 
@@ -93,6 +98,8 @@ class EdgeAwareSmoothness(Loss):
         weight: float = 1e-3,
         mean_normalize: bool = True,
         scale_decay: bool = True,
+        all_frames: bool = False,
+        frame_ids: Sequence[int] = (0, -1, 1),
         scales: Sequence[int] = (0, 1, 2, 3),
     ) -> None:
         super().__init__()
@@ -100,18 +107,22 @@ class EdgeAwareSmoothness(Loss):
         self.weight = weight
         self.mean_normalize = mean_normalize
         self.scale_decay = scale_decay
+        self.frames = list(dict.fromkeys([0, *frame_ids])) if all_frames else [0]
+        # The requirement depends on a constructor argument, so the instance attribute shadows the class one.
+        self.needs = frozenset({DEPTH_ALL_FRAMES}) if all_frames else frozenset()
 
     def forward(self, batch: dict, outputs: dict) -> dict[str, Tensor]:
         """Returns ``{"smoothness": weighted scalar}``."""
         terms = []
         for scale in self.scales:
-            disp = fetch(outputs, ("disp", 0, scale), "outputs", "edge_aware_smoothness")
-            image = fetch(batch, ("color", 0, scale), "batch", "edge_aware_smoothness")
-            if self.mean_normalize:
-                disp = disp / (disp.mean(dim=(2, 3), keepdim=True) + MEAN_NORMALIZE_EPS)
             scale_weight = self.weight / 2**scale if self.scale_decay else self.weight
-            terms.append(scale_weight * edge_aware_smoothness(disp, image))
-        return {"smoothness": torch.stack(terms).mean()}
+            for f in self.frames:
+                disp = fetch(outputs, ("disp", f, scale), "outputs", "edge_aware_smoothness")
+                image = fetch(batch, ("color", f, scale), "batch", "edge_aware_smoothness")
+                if self.mean_normalize:
+                    disp = disp / (disp.mean(dim=(2, 3), keepdim=True) + MEAN_NORMALIZE_EPS)
+                terms.append(scale_weight * edge_aware_smoothness(disp, image))
+        return {"smoothness": torch.stack(terms).sum() / len(self.scales)}
 
 
 @LOSSES.register("second_order_smoothness")

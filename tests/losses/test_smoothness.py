@@ -14,6 +14,7 @@ from plgin_train.losses.smoothness import (
     edge_aware_smoothness,
     second_order_smoothness,
 )
+from plgin_train.schema import DEPTH_ALL_FRAMES
 
 
 def coordinates(height: int, width: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -89,6 +90,22 @@ def test_edge_aware_module_mean_normalize_and_scale_decay():
     assert torch.allclose(result["smoothness"], torch.tensor(expected, dtype=torch.float64), atol=1e-9)
     plain = EdgeAwareSmoothness(weight=weight, mean_normalize=False, scale_decay=False, scales=(0, 1))(batch, outputs)
     assert torch.allclose(plain["smoothness"], torch.tensor(weight * 0.25, dtype=torch.float64))
+
+
+def test_all_frames_sums_every_frame_like_vid2depth():
+    """vid2depth adds the term of every frame of the sequence. Raw disparities on flat images, 3x4, scale 0:
+    frame 0 d = 0.1 u (term 0.1), frame -1 d = 0.2 v (0.2), frame 1 d = 0.3 u + 0.4 v (0.7); weight 0.05:
+    0.05 (0.1 + 0.2 + 0.7) = 0.05. Frame 0 only: 0.005. The instance then needs depth for every frame."""
+    u, v = coordinates(3, 4)
+    outputs = {("disp", 0, 0): 0.1 * u, ("disp", -1, 0): 0.2 * v, ("disp", 1, 0): 0.3 * u + 0.4 * v}
+    batch = {("color", f, 0): flat_image(3, 4) for f in (0, -1, 1)}
+    options = dict(weight=0.05, mean_normalize=False, frame_ids=(0, -1, 1), scales=(0,))
+    every = EdgeAwareSmoothness(all_frames=True, **options)
+    assert every.needs == frozenset({DEPTH_ALL_FRAMES})
+    assert torch.allclose(every(batch, outputs)["smoothness"], torch.tensor(0.05, dtype=torch.float64))
+    target = EdgeAwareSmoothness(**options)
+    assert target.needs == frozenset()
+    assert torch.allclose(target(batch, outputs)["smoothness"], torch.tensor(0.005, dtype=torch.float64))
 
 
 def test_mean_normalize_makes_term_scale_invariant():
