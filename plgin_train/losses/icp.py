@@ -1,33 +1,42 @@
 """vid2depth's ICP consistency loss (Mahjourian et al. 2018) with a pure PyTorch point-to-point ICP.
 
-``icp`` aligns one cloud to another: nearest-neighbour correspondences (difference-form distances, chunked),
-a closed-form weighted rigid fit (Kabsch / SVD with the reflection fix, in float64), repeated ``n_iters``
-times. No compiled op is needed (vid2depth's PCL op is notoriously hard to build).
+``icp`` aligns one cloud to another like the PCL ``IterativeClosestPoint`` that vid2depth's op wraps:
+nearest-neighbour correspondences without a distance limit (difference-form distances, chunked brute force),
+a closed-form rigid fit (Kabsch / SVD with the reflection fix, in float64), ``n_iters`` = 10 iterations (PCL's
+default maximum), and residuals from the correspondences of the last iteration with the final transform
+(PCL's ``correspondences_``). No compiled op is needed (vid2depth's PCL op is notoriously hard to build).
 
-``ICPLoss`` follows REFERENCE.md section 3 with the framework's frames: the target frame 0 and each source
-frame f form an adjacent pair, used in one direction as in vid2depth (so only ``("T", 0, f)`` is needed).
-The target cloud ``Q_0`` is moved into frame f by the predicted ego-motion ``("T", 0, f)`` and aligned by ICP
-to the source cloud ``Q_f``; ICP returns the correction ``T'`` and the
-residuals ``r = q_c(p) - T'(p)``. The loss is ``weight * sum_s (1/2^s) sum_f (mean|T'| + mean|r|)``, where
-``|T'|`` is the 6-vector (axis-angle, translation) of the correction (zero = identity).
+``ICPLoss`` follows vid2depth's ``model.py``: every frame has a depth, and for every **ordered** pair of
+adjacent frames (source i, target j), i.e. both directions of each neighbour pair (4 pairs for frames
+(-1, 0, 1)), the target cloud ``Q_j`` (every pixel of ``("depth", j, s)`` back-projected) is moved by the
+ego-motion ``("T", j, i)`` and aligned by ICP to the source cloud ``Q_i``; ICP returns the correction ``T'``
+as vid2depth's 6-vector ``(tx, ty, tz, rx, ry, rz)`` and the residuals ``r = q_c(p) - T'(p)``. The loss is
+``weight * sum_s (1/2^s) sum_pairs (mean|T'| + mean|r|)``, so every frame's depth gets a gradient.
 
-Gradient rule (vid2depth): the correspondences and the ICP solve are constants (computed under ``no_grad``).
+Gradient rule, as vid2depth's ``icp_grad.py`` (the ICP op is not differentiated):
 
-* Residual term: ``r = q_c - T'(p)`` with ``T'`` and the matched source points ``q_c`` constant and the moved
-  target points ``p = T_{0->f} Q_0`` differentiable, so the gradient ``-dL/dr`` reaches ``p`` and, through it,
-  the depth of frame 0 and the ego-motion. The source cloud ``Q_f`` receives nothing.
-* Transform term: the correction measures how far the ego-motion is from the one ICP prefers. If the
-  ego-motion is perturbed on the left, ``T_{0->f} <- exp(d) T_{0->f}``, the correction becomes
-  ``T' exp(-d)``, i.e. its 6-vector changes by ``-d`` to first order in ``d`` and ``T'``. The term is
-  evaluated as ``mean|xi' - d(T_{0->f})|``, where ``d(T)`` is the left-perturbation 6-vector of the
-  ego-motion, ``vee(T T_detached^-1)`` (skew part of the rotation block, translation column), whose value is
-  exactly zero and whose derivative is that of the perturbation. The value is ``mean|xi'|`` and the gradient
-  ``-sign(xi') / (6 B)`` reaches only the ego-motion (straight-through), not the depths.
+* Residual term: the gradient of ``r`` goes to the **un-moved** target cloud ``Q_j`` with an identity
+  Jacobian, ``dL/dQ_j = -dL/dr`` (neither the ego-motion's rotation nor ``T'`` enters it); the ego-motion and
+  the source cloud receive nothing from this term.
+* Transform term: the gradient of ``T'`` goes to the ego-motion's 6-vector with an identity Jacobian,
+  ``dL/d(ego) = -dL/dT'``. Here the ego-motion is a matrix, so its 6-vector is recovered as
+  ``(t, rx, ry, rz)`` with ``R = Rx Ry Rz`` (``matrix_to_euler``), which inverts PoseExpNet's pose vector
+  exactly: the network's outputs receive ``-sign(T') / (6 B)``. The depths receive nothing from this term.
 
-The clouds are subsampled on the sparse grid of the WCL (every ``n_c``-th row and ``n_r``-th column, random
-offsets redrawn at every call, the same grid for both clouds) so that the ``N x N`` nearest-neighbour search
-stays tractable: 32 x 104 = 3,328 points per cloud at 128 x 416 with the default (4, 4). ``n_c = n_r = 1``
-uses every pixel, like vid2depth.
+Remaining differences from vid2depth:
+
+* Poses: vid2depth's network predicts the motion between consecutive frames and negates the 6-vector for
+  the opposite direction; here the pose network's ``("T", 0, f)`` is used as it is and ``("T", f, 0)`` is its
+  exact inverse (``model.reverse_pose: invert``). The two agree to first order in the motion; the transform
+  term's gradient reaches the inverted poses through the inversion (``-R^T`` on the translation instead of
+  ``-I``). Pairs between two non-zero frames (5-frame samples) compose ``("T", 0, i) ("T", j, 0)``.
+* The correction's angles are read from ``T'`` with vid2depth's own decomposition (``rx = atan2(R21, R22)``,
+  ``ry = atan2(-R20, hypot(R21, R22))``, ``rz = atan2(R10, R00)``), as in its kernel; PCL may also stop
+  before 10 iterations on its convergence tests, which are not reproduced.
+* Density: vid2depth uses every pixel of every scale (53,248 points at 128 x 416), the default here
+  (``n_c = n_r = 1``). The brute-force nearest-neighbour search is quadratic in that number (PCL uses a
+  k-d tree); ``n_c``, ``n_r`` > 1 subsample both clouds on the WCL's sparse grid (random offsets redrawn at
+  every call, the same grid for both clouds) for cheaper runs, which changes the result (FIDELITY.md).
 """
 
 from __future__ import annotations
@@ -37,12 +46,12 @@ from typing import Sequence
 import torch
 from torch import Tensor
 
-from plgin_train.geometry.camera import backproject, transform_points
-from plgin_train.geometry.pose import invert_transform, matrix_to_axis_angle
+from plgin_train.geometry.camera import backproject
+from plgin_train.geometry.pose import matrix_to_euler
 from plgin_train.losses.build import LOSSES, Loss
 from plgin_train.losses.common import check_frame_ids, check_grid, draw_grid_offsets, fetch, full_precision, sample_grid
 from plgin_train.losses.wasserstein import squared_distances
-from plgin_train.schema import DEPTH_ALL_FRAMES
+from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
 
 #: Upper bound on the (B, chunk, M) distance block held at once by the nearest-neighbour search.
 _NN_BLOCK_ELEMENTS = 1 << 22
@@ -120,15 +129,15 @@ def icp(source: Tensor, target: Tensor, n_iters: int = 10, max_distance: float |
     """Point-to-point ICP: the rigid correction that moves ``source`` onto ``target``, and the residuals.
 
     Each iteration matches every transformed source point to its nearest target point and refits the rigid
-    transform from the original source to the matches. After the last fit the matches are recomputed for the
-    final transform. The transform and the matches carry no gradient; the residual is computed with autograd
-    from them, so its gradient reaches ``source`` (and ``target``, through the matched points, unless the
-    caller detaches it).
+    transform from the original source to the matches. As in PCL, the residuals use the matches of the last
+    iteration (found before its fit) with the final transform; with ``n_iters = 0`` the transform is the
+    identity and the matches are the plain nearest neighbours. Nothing here carries a gradient (the callers
+    choose the gradient rule).
 
     Args:
         source: (B, N, 3) cloud to move (vid2depth: the target-frame cloud moved by the ego-motion).
         target: (B, M, 3) fixed cloud (vid2depth: the source-frame cloud).
-        n_iters: number of match-and-fit iterations (0: identity transform, plain nearest-neighbour residuals).
+        n_iters: number of match-and-fit iterations.
         max_distance: pairs farther apart are unmatched: excluded from the fit, residual zero. None (vid2depth)
             matches every point.
 
@@ -145,95 +154,113 @@ def icp(source: Tensor, target: Tensor, n_iters: int = 10, max_distance: float |
         raise ValueError(f"icp: n_iters must be >= 0, got {n_iters}")
     if max_distance is not None and not max_distance > 0:
         raise ValueError(f"icp: max_distance must be positive or None, got {max_distance}")
+    source, target = source.detach(), target.detach()
 
     def match(transform: Tensor) -> tuple[Tensor, Tensor]:
-        index, distance = nearest_neighbours(_apply(transform, source.detach()), target.detach())
+        index, distance = nearest_neighbours(_apply(transform, source), target)
+        matched = torch.gather(target, 1, index.unsqueeze(2).expand(-1, -1, 3))
         if max_distance is None:
-            return index, torch.ones_like(distance)
-        return index, (distance <= max_distance**2).to(distance.dtype)
+            return matched, torch.ones_like(distance)
+        return matched, (distance <= max_distance**2).to(distance.dtype)
 
     with torch.no_grad():
         transform = torch.eye(4, dtype=source.dtype, device=source.device).repeat(source.shape[0], 1, 1)
-        for _ in range(n_iters):
-            index, weight = match(transform)
-            matched = torch.gather(target.detach(), 1, index.unsqueeze(2).expand(-1, -1, 3))
-            fitted, valid = rigid_fit(source.detach(), matched, weight)
+        matched, weight = match(transform)
+        for iteration in range(n_iters):
+            if iteration > 0:
+                matched, weight = match(transform)
+            fitted, valid = rigid_fit(source, matched, weight)
             transform = torch.where(valid[:, None, None], fitted.to(source.dtype), transform)
-        index, weight = match(transform)
-    matched = torch.gather(target, 1, index.unsqueeze(2).expand(-1, -1, 3))
-    residual = (matched - _apply(transform, source)) * weight.unsqueeze(2)
+        residual = (matched - _apply(transform, source)) * weight.unsqueeze(2)
     return transform, residual
 
 
-def transform_to_vector(transform: Tensor) -> Tensor:
-    """(B, 6) vector ``(axis-angle, translation)`` of a (B, 4, 4) rigid transform; zero for the identity."""
-    return torch.cat([matrix_to_axis_angle(transform[:, :3, :3]), transform[:, :3, 3]], dim=1)
+def vid2depth_transform_vector(transform: Tensor) -> Tensor:
+    """(B, 6) ``(tx, ty, tz, rx, ry, rz)`` of a (B, 4, 4) rigid transform, decomposed as vid2depth's kernel does.
 
-
-def left_perturbation(transform: Tensor) -> Tensor:
-    """Zero-valued (B, 6) vector whose derivative is the left-perturbation coordinates of ``transform``.
-
-    ``D = T T_detached^-1`` equals the identity; for ``T = exp(d) T_0`` its rotation block is
-    ``I + [d_w]_x`` and its translation ``d_t`` to first order, so ``(vee(skew(D_R)), D_t)`` has derivative
-    ``d``. Its value (zero up to rounding) is subtracted so that the result is exactly zero.
-
-    Args:
-        transform: (B, 4, 4) differentiable rigid transform.
-
-    Returns:
-        (B, 6) zeros carrying the gradient path ``(d_w, d_t)``.
+    ``rx = atan2(R21, R22)``, ``ry = atan2(-R20, hypot(R21, R22))``, ``rz = atan2(R10, R00)`` (the angles of
+    ``R = Rz Ry Rx``); zero for the identity, and equal to the rotation vector to first order.
     """
-    delta = transform @ invert_transform(transform.detach())
-    R = delta[:, :3, :3]
-    rotation = 0.5 * torch.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], dim=1)
-    vector = torch.cat([rotation, delta[:, :3, 3]], dim=1)
-    return vector - vector.detach()
+    R = transform[:, :3, :3]
+    rx = torch.atan2(R[:, 2, 1], R[:, 2, 2])
+    ry = torch.atan2(-R[:, 2, 0], torch.hypot(R[:, 2, 1], R[:, 2, 2]))
+    rz = torch.atan2(R[:, 1, 0], R[:, 0, 0])
+    return torch.cat([transform[:, :3, 3], torch.stack([rx, ry, rz], dim=1)], dim=1)
+
+
+def ego_motion_vector(transform: Tensor) -> Tensor:
+    """(B, 6) ``(tx, ty, tz, rx, ry, rz)`` with ``R = Rx Ry Rz``: PoseExpNet's pose vector of the transform.
+
+    Differentiable; the exact inverse of ``euler_pose_vec_to_transform`` away from gimbal lock, so a
+    gradient on it is a gradient on the pose network's 6 outputs.
+    """
+    return torch.cat([transform[:, :3, 3], matrix_to_euler(transform[:, :3, :3])], dim=1)
 
 
 def icp_consistency(
-    moved_target: Tensor, source_cloud: Tensor, ego_motion: Tensor, n_iters: int = 10
+    target_cloud: Tensor, source_cloud: Tensor, ego_motion: Tensor, n_iters: int = 10
 ) -> tuple[Tensor, Tensor]:
-    """vid2depth's two ICP terms for one pair (see the module docstring for the gradient rule).
+    """vid2depth's two ICP terms for one pair, with its gradient rule (see the module docstring).
 
     Args:
-        moved_target: (B, N, 3) target-frame cloud moved into the source frame by ``ego_motion``.
+        target_cloud: (B, N, 3) un-moved cloud of the target frame (receives the residual term's gradient).
         source_cloud: (B, M, 3) source-frame cloud (receives no gradient).
-        ego_motion: (B, 4, 4) the transform that moved the target cloud (receives the transform term's
-            gradient).
+        ego_motion: (B, 4, 4) transform mapping target-camera points into the source camera (receives the
+            transform term's gradient, on its 6-vector ``ego_motion_vector``).
         n_iters: ICP iterations.
 
     Returns:
-        transform_term: scalar ``mean|xi'|`` over batch and the 6 components.
+        transform_term: scalar ``mean|T'|`` over batch and the 6 components.
         residual_term: scalar ``mean|r|`` over batch, points and coordinates.
     """
-    correction, residual = icp(moved_target, source_cloud.detach(), n_iters)
-    xi = transform_to_vector(correction.detach())
-    transform_term = (xi - left_perturbation(ego_motion)).abs().mean()
-    return transform_term, residual.abs().mean()
+    moved = _apply(ego_motion.detach(), target_cloud.detach())
+    correction, residual = icp(moved, source_cloud, n_iters)
+    xi = vid2depth_transform_vector(correction)
+    # Straight-through terms: the values are those of T' and r; the derivatives are -I on the ego-motion's
+    # 6-vector and on the un-moved target points respectively (vid2depth's icp_grad.py).
+    ego = ego_motion_vector(ego_motion)
+    transform_term = (xi - (ego - ego.detach())).abs().mean()
+    residual_term = (residual - (target_cloud - target_cloud.detach())).abs().mean()
+    return transform_term, residual_term
+
+
+def adjacent_pairs(frame_ids: Sequence[int]) -> list[tuple[int, int]]:
+    """``(target, source)`` for both directions of every pair of neighbouring frame ids, in temporal order.
+
+    ``(0, -1, 1)`` gives ``[(-1, 0), (0, -1), (0, 1), (1, 0)]``.
+    """
+    ordered = sorted(frame_ids)
+    pairs = []
+    for earlier, later in zip(ordered, ordered[1:]):
+        pairs += [(earlier, later), (later, earlier)]
+    return pairs
 
 
 @LOSSES.register("icp")
 class ICPLoss(Loss):
-    """``weight * sum_s (1/2^s) sum_f (mean|T'| + mean|r|)`` over the sources ``f`` and the chosen scales.
+    """``weight * sum_s (1/2^s) sum_{(j, i)} (mean|T'| + mean|r|)`` over the ordered adjacent pairs.
+
+    Target ``j`` and source ``i`` run over ``adjacent_pairs(frame_ids)``; the pair's ego-motion is
+    ``("T", j, i)``, taken from the outputs or composed as ``("T", 0, i) @ ("T", j, 0)``.
 
     Args:
         weight: icp_weight (vid2depth: 0.1).
-        n_iters: ICP iterations per pair.
-        n_c: vertical grid interval in rows for subsampling both clouds.
-        n_r: horizontal grid interval in columns.
-        frame_ids: frame ids of the batch; 0 is the target, every other id a source.
+        n_iters: ICP iterations per pair (PCL's default maximum, 10).
+        n_c: vertical grid interval in rows for subsampling both clouds (1: every pixel, like vid2depth).
+        n_r: horizontal grid interval in columns (1: every pixel).
+        frame_ids: frame ids of the batch; they must contain 0 and at least one other frame.
         scales: depth scales ``s`` to evaluate, each with ``("inv_K", s)`` (vid2depth: all four).
     """
 
-    needs = frozenset({DEPTH_ALL_FRAMES})
+    needs = frozenset({DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS})
 
     def __init__(
         self,
         *,
         weight: float = 0.1,
         n_iters: int = 10,
-        n_c: int = 4,
-        n_r: int = 4,
+        n_c: int = 1,
+        n_r: int = 1,
         frame_ids: Sequence[int] = (0, -1, 1),
         scales: Sequence[int] = (0, 1, 2, 3),
     ) -> None:
@@ -244,14 +271,15 @@ class ICPLoss(Loss):
         self.scales = tuple(scales)
         if not self.scales or any(s < 0 for s in self.scales):
             raise ValueError(f"icp: scales must be a non-empty list of scales >= 0, got {list(self.scales)}")
-        self.sources = check_frame_ids(frame_ids, "icp")
+        check_frame_ids(frame_ids, "icp")
+        self.pairs = adjacent_pairs(frame_ids)
         self.weight = weight
         self.n_iters = n_iters
         self.n_c = n_c
         self.n_r = n_r
 
     def forward(self, batch: dict, outputs: dict) -> dict[str, Tensor]:
-        """Returns ``{"icp": weighted loss}``; reads ``("depth", f, s)``, ``("T", 0, f)`` and ``("inv_K", s)``."""
+        """Returns ``{"icp": weighted loss}``; reads ``("depth", f, s)``, ``("T", a, b)`` and ``("inv_K", s)``."""
         total = None
         for s in self.scales:
             inv_K = full_precision(fetch(batch, ("inv_K", s), "batch", "icp"))
@@ -260,20 +288,28 @@ class ICPLoss(Loss):
             total = term if total is None else total + term
         return {"icp": self.weight * total}
 
+    def _pose(self, outputs: dict, target: int, source: int) -> Tensor:
+        """``("T", target, source)``, composed through frame 0 when the model does not output it."""
+        if ("T", target, source) in outputs or 0 in (target, source):
+            return full_precision(fetch(outputs, ("T", target, source), "outputs", "icp"))
+        to_zero = full_precision(fetch(outputs, ("T", target, 0), "outputs", "icp"))
+        from_zero = full_precision(fetch(outputs, ("T", 0, source), "outputs", "icp"))
+        return from_zero @ to_zero
+
     def _scale_loss(self, outputs: dict, inv_K: Tensor, s: int) -> Tensor:
-        """Scalar ``sum_f (mean|T'| + mean|r|)`` at scale ``s``."""
-        depth_target = full_precision(fetch(outputs, ("depth", 0, s), "outputs", "icp"))
-        height, width = depth_target.shape[-2:]
+        """Scalar ``sum_pairs (mean|T'| + mean|r|)`` at scale ``s``."""
+        frames = sorted({f for pair in self.pairs for f in pair})
+        depths = {f: full_precision(fetch(outputs, ("depth", f, s), "outputs", "icp")) for f in frames}
+        height, width = depths[0].shape[-2:]
         m_c, m_r = draw_grid_offsets(self.n_c, self.n_r, height, width)
-        target_cloud = sample_grid(backproject(depth_target, inv_K), self.n_c, self.n_r, m_c, m_r)
+        clouds = {
+            f: sample_grid(backproject(depth, inv_K), self.n_c, self.n_r, m_c, m_r).transpose(1, 2)
+            for f, depth in depths.items()
+        }
         total = None
-        for f in self.sources:
-            ego_motion = full_precision(fetch(outputs, ("T", 0, f), "outputs", "icp"))
-            depth_source = full_precision(fetch(outputs, ("depth", f, s), "outputs", "icp"))
-            source_cloud = sample_grid(backproject(depth_source, inv_K), self.n_c, self.n_r, m_c, m_r)
-            moved = transform_points(ego_motion, target_cloud)
-            transform_term, residual_term = icp_consistency(
-                moved.transpose(1, 2), source_cloud.transpose(1, 2), ego_motion, self.n_iters
-            )
-            total = transform_term + residual_term if total is None else total + transform_term + residual_term
+        for target, source in self.pairs:
+            ego_motion = self._pose(outputs, target, source)
+            transform_term, residual_term = icp_consistency(clouds[target], clouds[source], ego_motion, self.n_iters)
+            pair = transform_term + residual_term
+            total = pair if total is None else total + pair
         return total

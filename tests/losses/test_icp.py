@@ -2,23 +2,26 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 
 import plgin_train.losses.icp as icp_module
 from plgin_train.geometry.camera import backproject
-from plgin_train.geometry.pose import make_transform
+from plgin_train.geometry.pose import euler_pose_vec_to_transform, invert_transform, make_transform
 from plgin_train.losses import LOSSES
 from plgin_train.losses.icp import (
     ICPLoss,
+    adjacent_pairs,
+    ego_motion_vector,
     icp,
     icp_consistency,
-    left_perturbation,
     nearest_neighbours,
     rigid_fit,
-    transform_to_vector,
+    vid2depth_transform_vector,
 )
-from plgin_train.schema import DEPTH_ALL_FRAMES
+from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
 from tests.losses.conftest import ROT_Z_90, intrinsics, make_inputs, random_depth
 
 
@@ -71,7 +74,7 @@ def test_identical_clouds_give_identity_and_zero_residual() -> None:
     transform, residual = icp(cloud, cloud.clone(), n_iters=5)
     torch.testing.assert_close(transform, torch.eye(4, dtype=torch.float64).expand(3, 4, 4), rtol=0.0, atol=1e-12)
     assert residual.abs().max() < 1e-12
-    assert transform_to_vector(transform).abs().max() < 1e-12
+    assert vid2depth_transform_vector(transform).abs().max() < 1e-12
 
 
 def test_distance_threshold_drops_an_outlier() -> None:
@@ -131,141 +134,157 @@ def test_chunked_nearest_neighbours_match_brute_force(monkeypatch: pytest.Monkey
     torch.testing.assert_close(distance, brute.min(dim=2).values)
 
 
-def test_left_perturbation_is_zero_with_the_perturbation_as_derivative() -> None:
-    """For T = (I + [d_w]_x, d_t) T0 at d = 0 the value is exactly 0 and the Jacobian w.r.t. d is I_6."""
-    T0 = known_motion(torch.float64)[:1]
-    d = torch.zeros(1, 6, dtype=torch.float64, requires_grad=True)
-
-    def perturbation(d: torch.Tensor) -> torch.Tensor:
-        E = make_transform(torch.eye(3, dtype=torch.float64) + hat(d[:, :3]), d[:, 3:])
-        return left_perturbation(E @ T0)
-
-    assert (perturbation(d) == 0).all()
-    jacobian = torch.autograd.functional.jacobian(perturbation, d)[0, :, 0, :]
-    torch.testing.assert_close(jacobian, torch.eye(6, dtype=torch.float64), rtol=0.0, atol=1e-12)
+def test_transform_vectors_by_hand() -> None:
+    """A rotation by a about z with translation (1, 2, 3): vid2depth's decomposition gives (1, 2, 3, 0, 0, a).
+    A rotation by b about y: R20 = -sin b, R21 = 0, R22 = cos b, so ry = atan2(sin b, |cos b|) = b.
+    ego_motion_vector inverts PoseExpNet's pose vector (R = Rx Ry Rz) exactly."""
+    a, b = 0.3, -0.2
+    R_z = torch.tensor([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    T = make_transform(R_z[None].double(), torch.tensor([[1.0, 2.0, 3.0]], dtype=torch.float64))
+    torch.testing.assert_close(vid2depth_transform_vector(T), torch.tensor([[1.0, 2.0, 3.0, 0.0, 0.0, a]], dtype=torch.float64))
+    R_y = torch.tensor([[math.cos(b), 0.0, math.sin(b)], [0.0, 1.0, 0.0], [-math.sin(b), 0.0, math.cos(b)]])
+    T = make_transform(R_y[None].double(), torch.zeros(1, 3, dtype=torch.float64))
+    torch.testing.assert_close(vid2depth_transform_vector(T)[0, 3:], torch.tensor([0.0, b, 0.0], dtype=torch.float64))
+    vec = torch.tensor([[0.1, -0.2, 0.3, 0.05, -0.04, 0.03]], dtype=torch.float64)
+    torch.testing.assert_close(ego_motion_vector(euler_pose_vec_to_transform(vec)), vec, rtol=0.0, atol=1e-15)
 
 
 def pair_inputs(seed: int):
-    """Depth of frame 0 (leaf), clouds Q_0 and Q_1 = T Q_0 (Q_1 a leaf), and the ego-motion
-    (I + [e_w]_x, e_t) exp(d) T with a fixed perturbation d and a zero leaf e: the ICP correction is then that
-    of d, and the gradient with respect to e is the gradient with respect to a left perturbation."""
+    """Depth of frame 0 (leaf), its cloud Q_0, the source cloud Q_1 = T Q_0 (a leaf), and an ego-motion built
+    from a leaf 6-vector (PoseExpNet's parameters) a little off T, so that ICP has a correction to find."""
     depth_0 = random_depth(2, 6, 8, seed).double().requires_grad_(True)
     inv_K = torch.linalg.inv(intrinsics(2, 6, 8)).double()
     T = known_motion(torch.float64)
     cloud_0 = backproject(depth_0, inv_K).flatten(2).transpose(1, 2)
     cloud_1 = apply(T, cloud_0.detach()).requires_grad_(True)
-    d = torch.tensor(
+    off = torch.tensor(
         [[0.01, -0.02, 0.015, 0.02, 0.01, -0.03], [-0.01, 0.0, 0.02, 0.0, -0.02, 0.01]], dtype=torch.float64
     )
-    perturbation = make_transform(torch.linalg.matrix_exp(hat(d[:, :3])), d[:, 3:])
-    e = torch.zeros(2, 6, dtype=torch.float64, requires_grad=True)
-    ego = make_transform(torch.eye(3, dtype=torch.float64) + hat(e[:, :3]), e[:, 3:]) @ perturbation @ T
-    return depth_0, cloud_0, cloud_1, d, e, ego
+    vec = (ego_motion_vector(T) + off).requires_grad_(True)
+    return depth_0, cloud_0, cloud_1, vec, euler_pose_vec_to_transform(vec)
 
 
-def test_transform_term_gradient_reaches_only_the_ego_motion() -> None:
-    """d mean|xi' - d| / d d = -sign(xi') / (6 B) by construction; the depths get nothing from this term."""
-    depth_0, cloud_0, cloud_1, _, e, ego = pair_inputs(seed=8)
-    moved = apply(ego, cloud_0)
-    transform_term, _ = icp_consistency(moved, cloud_1, ego, n_iters=10)
-    correction, _ = icp(moved.detach(), cloud_1.detach(), n_iters=10)
-    xi = transform_to_vector(correction)
+def test_transform_term_gradient_is_minus_its_sign_on_the_pose_vector() -> None:
+    """vid2depth: grad(ego-motion 6-vector) = -grad(T') = -sign(T') / (6 B) = -sign / 12 on the network's pose
+    vector; the value is mean|T'|; the depths and the source cloud get nothing from this term."""
+    depth_0, cloud_0, cloud_1, vec, ego = pair_inputs(seed=8)
+    transform_term, _ = icp_consistency(cloud_0, cloud_1, ego, n_iters=10)
+    correction, _ = icp(apply(ego.detach(), cloud_0.detach()), cloud_1.detach(), n_iters=10)
+    xi = vid2depth_transform_vector(correction)
+    assert xi.abs().min() > 1e-4  # every component is off, so every sign is defined
     assert transform_term.item() == pytest.approx(xi.abs().mean().item(), rel=1e-12)
     transform_term.backward()
-    torch.testing.assert_close(e.grad, -torch.sign(xi) / 12, rtol=0.0, atol=1e-15)
+    torch.testing.assert_close(vec.grad, -torch.sign(xi) / 12, rtol=0.0, atol=1e-12)
     assert depth_0.grad is None and cloud_1.grad is None
 
 
-def test_residual_term_gradient_reaches_only_the_moved_target_points() -> None:
-    """With T' and the matches constant, r_i = q_c(i) - R' p_i - t', so d mean|r| / d p_i = -R'^T sign(r_i) / (3 B N).
-    The source cloud gets no gradient; the depth of frame 0 and the ego-motion get it through p."""
-    depth_0, cloud_0, cloud_1, _, e, ego = pair_inputs(seed=9)
+def test_residual_term_gradient_goes_to_the_unmoved_target_cloud_with_identity_jacobian() -> None:
+    """vid2depth: grad(un-moved cloud) = -grad(r) = -sign(r) / (3 B N), with no rotation applied; the
+    ego-motion and the source cloud get nothing from this term."""
+    _, cloud_0, cloud_1, vec, ego = pair_inputs(seed=9)
+    cloud_0 = cloud_0.detach().requires_grad_(True)
     noise = 0.01 * torch.randn(cloud_1.shape, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
     noisy_1 = cloud_1 + noise
-    moved = apply(ego, cloud_0)
-    moved.retain_grad()
-    _, residual_term = icp_consistency(moved, noisy_1, ego, n_iters=10)
-    correction, residual = icp(moved.detach(), noisy_1.detach(), n_iters=10)
+    _, residual_term = icp_consistency(cloud_0, noisy_1, ego, n_iters=10)
+    _, residual = icp(apply(ego.detach(), cloud_0.detach()), noisy_1.detach(), n_iters=10)
+    assert residual_term.item() == pytest.approx(residual.abs().mean().item(), rel=1e-12)
     residual_term.backward()
-    expected = -(torch.sign(residual) @ correction[:, :3, :3]) / residual.numel()
-    torch.testing.assert_close(moved.grad, expected, rtol=1e-12, atol=1e-15)
-    assert depth_0.grad.abs().sum() > 0 and e.grad.abs().sum() > 0
-    assert cloud_1.grad is None
+    torch.testing.assert_close(cloud_0.grad, -torch.sign(residual) / residual.numel(), rtol=0.0, atol=1e-15)
+    assert vec.grad is None and cloud_1.grad is None
 
 
-def test_correction_moves_against_an_ego_motion_perturbation() -> None:
-    """What the straight-through rule assumes: if the ego-motion is exact (Q_1 = T Q_0) and then perturbed on
-    the left by exp(d), ICP's correction is exp(-d): rotation vector -d_w exactly, translation -R_d^T d_t,
-    i.e. -d_t up to O(|d_w| |d_t|) ~ 1e-3."""
-    _, cloud_0, cloud_1, d, _, ego = pair_inputs(seed=10)
-    correction, _ = icp(apply(ego.detach(), cloud_0.detach()), cloud_1.detach(), n_iters=20)
-    xi = transform_to_vector(correction)
-    torch.testing.assert_close(xi[:, :3], -d[:, :3], rtol=0.0, atol=1e-9)
-    rotation_d = torch.linalg.matrix_exp(hat(d[:, :3]))
-    torch.testing.assert_close(xi[:, 3:], -(rotation_d.transpose(1, 2) @ d[:, 3:, None])[..., 0], rtol=0.0, atol=1e-9)
-    torch.testing.assert_close(xi[:, 3:], -d[:, 3:], rtol=0.0, atol=2e-3)
+def test_adjacent_pairs_are_both_directions_of_neighbours() -> None:
+    """vid2depth's loops over (source i, target j) with |i - j| = 1: 4 ordered pairs for 3 frames, 8 for 5."""
+    assert adjacent_pairs((0, -1, 1)) == [(-1, 0), (0, -1), (0, 1), (1, 0)]
+    assert adjacent_pairs((0, -2, -1, 1, 2)) == [(-2, -1), (-1, -2), (-1, 0), (0, -1), (0, 1), (1, 0), (1, 2), (2, 1)]
+    assert adjacent_pairs((0, 1)) == [(0, 1), (1, 0)]
 
 
 def test_registered_with_needs() -> None:
     assert LOSSES.get("icp") is ICPLoss
-    assert ICPLoss.needs == {DEPTH_ALL_FRAMES}
+    assert ICPLoss.needs == {DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS}
+    assert (ICPLoss().n_c, ICPLoss().n_r) == (1, 1)  # vid2depth's density: every pixel
 
 
 def test_loss_vanishes_under_the_true_motion_and_not_with_the_wrong_direction() -> None:
     """Camera 1 is camera 0 rotated by +90 degrees about the optical axis (("T", 0, 1) = R), square 8 x 8
     image, principal point 3.5: D_1[i, j] = D_0[7 - j, i] and R Q_0 is Q_1 up to order (see test_wcl), so
-    ICP finds the identity and zero residuals. Moving Q_0 by R^T instead leaves the clouds 180 degrees apart,
-    which ICP (a local method) cannot undo: it stops with a large correction or large residuals (unweighted
-    loss of metres, against < 1e-6)."""
+    ICP finds the identity and zero residuals in both directions (("T", 1, 0) = R^T). Swapping the two
+    transforms leaves the clouds 180 degrees apart, which ICP (a local method) cannot undo: it stops with a
+    large correction or large residuals (unweighted loss of metres, against < 1e-6)."""
     depth_0 = random_depth(2, 8, 8, seed=11)
     depth_1 = depth_0.flip(-2).transpose(-2, -1)
     rotation = ROT_Z_90.expand(2, 4, 4).clone()
-    loss = ICPLoss(weight=1.0, n_c=1, n_r=1, frame_ids=(0, 1), scales=(0,))
-    batch, outputs = make_inputs({0: depth_0, 1: depth_1}, {(0, 1): rotation})
+    loss = ICPLoss(weight=1.0, frame_ids=(0, 1), scales=(0,))
+    poses = {(0, 1): rotation, (1, 0): rotation.transpose(1, 2)}
+    batch, outputs = make_inputs({0: depth_0, 1: depth_1}, poses)
     assert loss(batch, outputs)["icp"].item() < 1e-6
-    batch, outputs = make_inputs({0: depth_0, 1: depth_1}, {(0, 1): rotation.transpose(1, 2)})
+    swapped = {(0, 1): rotation.transpose(1, 2), (1, 0): rotation}
+    batch, outputs = make_inputs({0: depth_0, 1: depth_1}, swapped)
     assert loss(batch, outputs)["icp"].item() > 0.1
 
 
-def test_loss_value_matches_direct_terms_over_scales_and_sources() -> None:
-    """weight * sum_s (1/2^s) sum_f (transform term + residual term), each term from icp_consistency on the
-    full clouds (n_c = n_r = 1, so no random grid), two sources and two scales."""
+def three_frame_inputs(seed: int) -> tuple[dict, dict, dict]:
+    """Two scales of random depths for frames -1, 0, 1 and translations ("T", 0, f) with their inverses."""
     poses = {}
     for f in (-1, 1):
-        T = torch.eye(4).expand(1, 4, 4).clone()
-        T[:, :3, 3] = torch.tensor([0.03 * f, 0.0, 0.1 * f])
-        poses[(0, f)] = T
+        T = torch.eye(4, dtype=torch.float64).expand(1, 4, 4).clone()
+        T[:, :3, 3] = torch.tensor([0.03 * f, 0.0, 0.1 * f], dtype=torch.float64)
+        poses[(0, f)], poses[(f, 0)] = T, invert_transform(T)
     batch, outputs = {}, {("T", a, b): T for (a, b), T in poses.items()}
     for s, (height, width) in enumerate([(6, 8), (3, 4)]):
-        depths = {f: random_depth(1, height, width, seed=20 + 3 * s + f) for f in (-1, 0, 1)}
+        depths = {f: random_depth(1, height, width, seed=seed + 3 * s + f).double() for f in (-1, 0, 1)}
         scale_batch, scale_outputs = make_inputs(depths, {}, scale=s)
         batch.update(scale_batch)
         outputs.update(scale_outputs)
-    value = ICPLoss(weight=0.1, n_c=1, n_r=1, scales=(0, 1))(batch, outputs)["icp"]
+    return batch, outputs, poses
+
+
+def test_loss_value_matches_direct_terms_over_scales_and_pairs() -> None:
+    """weight * sum_s (1/2^s) sum over the 4 ordered pairs (target j, source i) of the two terms of
+    icp_consistency(Q_j, Q_i, ("T", j, i)) on the full clouds, two scales."""
+    batch, outputs, poses = three_frame_inputs(seed=20)
+    value = ICPLoss(weight=0.1, scales=(0, 1))(batch, outputs)["icp"]
     expected = 0.0
     for s in (0, 1):
         inv_K = batch[("inv_K", s)]
-        cloud_0 = backproject(outputs[("depth", 0, s)], inv_K).flatten(2).transpose(1, 2)
-        for f in (-1, 1):
-            cloud_f = backproject(outputs[("depth", f, s)], inv_K).flatten(2).transpose(1, 2)
-            terms = icp_consistency(apply(poses[(0, f)], cloud_0), cloud_f, poses[(0, f)], n_iters=10)
+        clouds = {f: backproject(outputs[("depth", f, s)], inv_K).flatten(2).transpose(1, 2) for f in (-1, 0, 1)}
+        for target, source in [(-1, 0), (0, -1), (0, 1), (1, 0)]:
+            terms = icp_consistency(clouds[target], clouds[source], poses[(target, source)], n_iters=10)
             expected += (terms[0] + terms[1]).item() / 2**s
-    assert value.item() == pytest.approx(0.1 * expected, rel=1e-6)
+    assert value.item() == pytest.approx(0.1 * expected, rel=1e-9)
 
 
-def test_loss_gradients_follow_the_rule() -> None:
-    """Frame 0's depth and ("T", 0, f) receive gradient; the source frame's depth receives none."""
-    torch.manual_seed(0)
-    depth_0 = random_depth(2, 8, 12, seed=12).requires_grad_(True)
-    depth_1 = (1.02 * random_depth(2, 8, 12, seed=12)).requires_grad_(True)
-    T = torch.eye(4).expand(2, 4, 4).clone()
-    T[:, 0, 3] = 0.05
-    T.requires_grad_(True)
-    batch, outputs = make_inputs({0: depth_0, 1: depth_1}, {(0, 1): T})
-    ICPLoss(n_c=2, n_r=2, frame_ids=(0, 1), scales=(0,))(batch, outputs)["icp"].backward()
-    assert torch.isfinite(depth_0.grad).all() and depth_0.grad.abs().sum() > 0
-    assert torch.isfinite(T.grad).all() and T.grad.abs().sum() > 0
-    assert depth_1.grad is None
+def test_every_frame_depth_and_every_pose_gets_a_gradient() -> None:
+    """With all ordered pairs each frame is a target once or twice, so all three depths get a gradient, and
+    each transform gets the transform term's."""
+    batch, outputs, _ = three_frame_inputs(seed=30)
+    leaves = []
+    for key in list(outputs):
+        if key[0] in ("depth", "T"):
+            outputs[key] = outputs[key].clone().requires_grad_(True)
+            leaves.append(key)
+    ICPLoss(scales=(0, 1))(batch, outputs)["icp"].backward()
+    for key in leaves:
+        assert torch.isfinite(outputs[key].grad).all() and outputs[key].grad.abs().sum() > 0, key
+
+
+def test_pairs_without_frame_zero_compose_through_it() -> None:
+    """For frames (-2, -1, 0, 1, 2) the pair (target -1, source -2) uses ("T", 0, -2) @ ("T", -1, 0): the same
+    value as when that product is given as ("T", -1, -2)."""
+    depths = {f: random_depth(1, 6, 8, seed=40 + f).double() for f in (-2, -1, 0, 1, 2)}
+    poses = {}
+    for f in (-2, -1, 1, 2):
+        T = torch.eye(4, dtype=torch.float64)[None].clone()
+        T[:, :3, 3] = torch.tensor([0.02 * f, 0.01, 0.05 * f], dtype=torch.float64)
+        poses[(0, f)], poses[(f, 0)] = T, invert_transform(T)
+    loss = ICPLoss(frame_ids=(0, -2, -1, 1, 2), scales=(0,))
+    batch, outputs = make_inputs(depths, poses)
+    composed = loss(batch, outputs)["icp"]
+    for a, b in [(-2, -1), (-1, -2), (1, 2), (2, 1)]:
+        poses[(a, b)] = poses[(0, b)] @ poses[(a, 0)]
+    batch, outputs = make_inputs(depths, poses)
+    assert composed.item() == pytest.approx(loss(batch, outputs)["icp"].item(), rel=1e-12)
 
 
 def test_bad_arguments_are_reported() -> None:
@@ -291,10 +310,10 @@ def test_half_precision_inputs_are_computed_in_float32() -> None:
     depth_0 = random_depth(1, 6, 8, seed=13)
     T = torch.eye(4)[None].clone()
     T[0, 0, 3] = 0.1
-    batch, outputs = make_inputs({0: depth_0, 1: 1.02 * depth_0}, {(0, 1): T})
+    batch, outputs = make_inputs({0: depth_0, 1: 1.02 * depth_0}, {(0, 1): T, (1, 0): invert_transform(T)})
     batch16 = {k: v.bfloat16() for k, v in batch.items()}
     outputs16 = {k: v.bfloat16() for k, v in outputs.items()}
-    loss = ICPLoss(n_c=1, n_r=1, frame_ids=(0, 1), scales=(0,))
+    loss = ICPLoss(frame_ids=(0, 1), scales=(0,))
     with torch.autocast(device_type="cpu", dtype=torch.bfloat16):
         value = loss(batch16, outputs16)["icp"]
     reference = loss({k: v.float() for k, v in batch16.items()}, {k: v.float() for k, v in outputs16.items()})["icp"]
