@@ -2,11 +2,12 @@
 
 What is implemented (REFERENCE.md section 3 gives the weights, the SSIM variant and the masking):
 
-* At every scale ``s`` the target depth ``("depth", 0, s)`` at its own resolution and ``("K", s)`` warp each
-  source ``("color", f, s)`` into the target with ``("T", 0, f)`` (bilinear, border padding), exactly like
-  Zhou et al.'s view synthesis. vid2depth reconstructs every ordered pair of adjacent frames with depth for
-  each frame; here, as in the other baselines of this package, the target is frame 0 and the pairs are
-  (0, f) warped into 0, so the loss shares the model's outputs with the rest of the framework.
+* At every scale ``s`` the target depth ``("depth", j, s)`` at its own resolution and ``("K", s)`` warp the
+  source ``("color", i, s)`` into the target ``j`` with ``("T", j, i)`` (bilinear, border padding), exactly
+  like Zhou et al.'s view synthesis. With ``all_pairs`` (the vid2depth configs) the pairs ``(j, i)`` are
+  vid2depth's: both directions of every pair of neighbouring frames (``icp.adjacent_pairs``; 4 pairs for
+  frames (-1, 0, 1)), each frame's depth reconstructing its neighbours' views; without it the target is frame
+  0 and the pairs are ``(0, f)``, as in the other baselines of this package.
 * ``mask``: the warp's validity mask (the target pixel lands inside the source image, in front of its
   camera). vid2depth masks pixels that project outside the source instead of letting border padding invent
   values for them.
@@ -18,8 +19,8 @@ What is implemented (REFERENCE.md section 3 gives the weights, the SSIM variant 
 * Reduction of each map: its mean over all of its pixels (masked pixels count as zero), as vid2depth does;
   ``normalize_by_valid=True`` divides by the number of valid pixels instead (which removes the incentive to
   push pixels out of the source view that a plain mean has).
-* ``total = weight * sum_s sum_f (l1_weight * L1_{s,f} + ssim_weight * SSIM_{s,f})``: summed over sources
-  and scales with no per-scale factor, as vid2depth sums its per-scale reconstruction losses.
+* ``total = weight * sum_s sum_pairs (l1_weight * L1 + ssim_weight * SSIM)``: summed over pairs and scales
+  with no per-scale factor, as vid2depth sums its per-scale reconstruction losses.
 
 ``masked_l1_ssim`` (on ``ssim_valid`` of ``common.py``) is reused by Gordon et al.'s photometric loss (``gordon.py``).
 """
@@ -34,6 +35,8 @@ from torch import Tensor
 
 from plgin_train.losses.build import LOSSES, Loss
 from plgin_train.losses.common import check_scales, reconstruct_pairs, source_frames, ssim_valid
+from plgin_train.losses.icp import adjacent_pairs
+from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
 
 
 def _reduce(error: Tensor, mask: Tensor, normalize_by_valid: bool) -> Tensor:
@@ -85,9 +88,11 @@ class Vid2DepthPhotometric(Loss):
         l1_weight: weight of the L1 term (vid2depth: 0.85).
         ssim_weight: weight of the SSIM term (vid2depth: 0.15).
         normalize_by_valid: divide each masked map by its number of valid pixels instead of all pixels.
+        all_pairs: reconstruct every ordered pair of neighbouring frames (vid2depth); needs every frame's
+            depth and both pose directions, and ``("T", j, i)`` for pairs without frame 0 (5-frame samples).
         align_corners: pixel normalisation of the warp (see ``plgin_train.geometry.camera``); True is exact.
         frame_ids: frame offsets of the sample; every non-zero one is a source.
-        scales: scales used, each with ``("color", f, s)``, ``("K", s)`` and ``("depth", 0, s)``.
+        scales: scales used, each with ``("color", f, s)``, ``("K", s)`` and ``("depth", j, s)``.
     """
 
     def __init__(
@@ -97,6 +102,7 @@ class Vid2DepthPhotometric(Loss):
         l1_weight: float = 0.85,
         ssim_weight: float = 0.15,
         normalize_by_valid: bool = False,
+        all_pairs: bool = False,
         align_corners: bool = True,
         frame_ids: Sequence[int] = (0, -1, 1),
         scales: Sequence[int] = (0, 1, 2, 3),
@@ -110,23 +116,25 @@ class Vid2DepthPhotometric(Loss):
         self.ssim_weight = ssim_weight
         self.normalize_by_valid = normalize_by_valid
         self.align_corners = align_corners
+        self.pairs = adjacent_pairs([0, *self.source_ids]) if all_pairs else [(0, f) for f in self.source_ids]
+        # The requirement depends on a constructor argument, so the instance attribute shadows the class one.
+        self.needs = frozenset({DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS}) if all_pairs else frozenset()
 
     def forward(self, batch: dict, outputs: dict) -> dict[str, Tensor]:
         """Compute the loss.
 
         Returns:
             ``l1`` and ``ssim``: weighted scalars (``weight * l1_weight * sum L1``, ``weight * ssim_weight *
-            sum SSIM``); ``_warped``: (B, 3, H, W) first source warped at the finest scale (detached).
+            sum SSIM``); ``_warped``: (B, 3, H, W) the first pair's warped source at the finest scale (detached).
         """
         owner = "vid2depth_photometric"
         finest = min(self.scales)
         l1_terms, ssim_terms = [], []
-        pairs = [(0, f) for f in self.source_ids]
-        for view in reconstruct_pairs(batch, outputs, pairs, self.scales, self.align_corners, owner):
+        for view in reconstruct_pairs(batch, outputs, self.pairs, self.scales, self.align_corners, owner):
             l1, ssim = masked_l1_ssim(view.warped, view.target, view.valid, self.normalize_by_valid)
             l1_terms.append(l1)
             ssim_terms.append(ssim)
-            if view.scale == finest and view.other_id == self.source_ids[0]:
+            if view.scale == finest and (view.target_id, view.other_id) == self.pairs[0]:
                 logged_warp = view.warped.detach()
         return {
             "l1": self.weight * self.l1_weight * torch.stack(l1_terms).sum(),

@@ -142,6 +142,26 @@ def test_vid2depth_sums_over_sources_and_scales():
         assert math.isclose(total[key].item(), 4 * single[key].item(), rel_tol=1e-12)
 
 
+def test_vid2depth_all_pairs_reconstructs_both_directions_by_hand():
+    """vid2depth's ordered pairs for frames (0, 1): (0, 1) as in test_vid2depth_shift_by_hand, plus frame 1
+    (constant 0.25, depth 4) rebuilt from frame 0 with ("T", 1, 0) = tx -1: pixels sample u - 1, column 0
+    falls outside (mask [0, 1, 1, 1, 1]) and the others read 0.5 (u - 1 <= 3). L1: 12 valid |0.5 - 0.25| over
+    15 = 0.2; SSIM: the eroded mask keeps the windows centred on columns 2 and 3, constant 0.5 vs 0.25, so
+    2 d / 3. Both pairs give the same terms: the total is twice the single pair's."""
+    single = Vid2DepthPhotometric(scales=(0,), frame_ids=(0, 1))(*shift_example())
+    batch, outputs = shift_example()
+    outputs[("depth", 1, 0)] = torch.full((1, 1, 3, 5), 4.0, dtype=DTYPE)
+    outputs[("T", 1, 0)] = translation_x(-1.0)
+    loss = Vid2DepthPhotometric(scales=(0,), frame_ids=(0, 1), all_pairs=True)
+    assert loss.pairs == [(0, 1), (1, 0)] and loss.needs == {DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS}
+    total = loss(batch, outputs)
+    d = luminance_dssim(0.5, 0.25)
+    assert math.isclose(total["l1"].item(), 2 * 0.85 * 0.2, abs_tol=1e-7)
+    assert math.isclose(total["ssim"].item(), 2 * 0.15 * 2 * d / 3, abs_tol=1e-7)
+    for key in ("l1", "ssim"):
+        assert math.isclose(total[key].item(), 2 * single[key].item(), rel_tol=1e-12)
+
+
 def test_vid2depth_gradients_reach_depth_and_pose():
     batch, outputs = shift_example()
     batch[("color", 1, 0)] = torch.rand(1, 3, 3, 5, generator=torch.Generator().manual_seed(2), dtype=DTYPE)
