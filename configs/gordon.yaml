@@ -16,9 +16,13 @@ data:
   width: 416
   frame_ids: [0, -1, 1]
   png: false
-  color_jitter: false
-  flip: false
-  scale_crop: 0.15
+  # Augmentation as depth_from_video_in_the_wild (reader.py, model.py's DataReader call): random flip (p 0.5,
+  # cx -> W - cx) and colour (brightness +-0.1, contrast and saturation 0.85-1.15, hue +-0.1, each with p 0.5,
+  # on the images the losses read too: jitter_style gordon); no scale-crop (random_scale_crop=False).
+  color_jitter: true
+  jitter_style: gordon
+  flip: true
+  scale_crop: 0.0
   gt_depth_source: lidar_x
   gt_rounding: monodepth2
 model:

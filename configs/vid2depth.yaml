@@ -1,12 +1,15 @@
-# vid2depth (Mahjourian et al. 2018), PLG-IN Table 1 row "vid2depth", 416x128 (REFERENCE.md section 3):
+# vid2depth (Mahjourian et al. 2018), PLG-IN Table 1 row "vid2depth", 416x128 (REFERENCE.md section 3;
+# every difference from research/vid2depth is listed in FIDELITY.md, section vid2depth):
 # DispNet with batch norm, PoseExpNet without a mask branch (vid2depth has no explainability mask),
-# 4-scale reconstruction loss L1 0.85 + valid-window SSIM 0.15 masked by the warp's validity,
-# edge-aware first-order smoothness on the raw (not mean-normalised) disparity 0.05 / 2^s, ICP loss 0.1,
-# Adam 2e-4, batch 4, sequence length 3.
+# reconstruction loss L1 0.85 + valid-window SSIM 0.15 masked by the warp's validity, on both directions of
+# every neighbour pair (all_pairs) at 4 scales, edge-aware first-order smoothness on the raw (not
+# mean-normalised) disparity of every frame 0.05 / 2^s (all_frames), ICP loss 0.1 on every ordered neighbour
+# pair at every pixel of every scale (vid2depth's density), Adam 2e-4, batch 4, sequence length 3.
 # Smoothness: vid2depth sums 0.05 / 2^s * smooth_s over the 4 scales; edge_aware_smoothness averages its
 # weight / 2^s * smooth_s over the scales, so weight 0.2 = 4 x 0.05 gives the same sum.
-# Augmentation: random scale-crop as Zhou et al. (vid2depth's data pipeline derives from SfMLearner's; REFERENCE
-# names no other augmentation), no colour jitter, no flip. Length as zhou.yaml (~200k steps).
+# Augmentation as vid2depth's reader.py: colour (gamma 0.8-1.2, brightness 0.5-2.0, per-channel 0.8-1.2,
+# always, on the images the losses read too: jitter_style vid2depth) and the random scale 1-1.15 (x and y
+# drawn independently) and crop back; no flip. Length as zhou.yaml (~200k steps).
 data:
   dataset: kitti_raw
   path: data/kitti_raw
@@ -15,7 +18,8 @@ data:
   width: 416
   frame_ids: [0, -1, 1]
   png: false
-  color_jitter: false
+  color_jitter: true
+  jitter_style: vid2depth
   flip: false
   scale_crop: 0.15
   gt_depth_source: lidar_x
@@ -32,9 +36,9 @@ train:
   betas: [0.9, 0.999]
   scheduler_step: 0
 losses:
-  - {name: vid2depth_photometric, weight: 1.0, l1_weight: 0.85, ssim_weight: 0.15}
-  - {name: edge_aware_smoothness, weight: 0.2, mean_normalize: false, scale_decay: true}
-  - {name: icp, weight: 0.1}
+  - {name: vid2depth_photometric, weight: 1.0, l1_weight: 0.85, ssim_weight: 0.15, all_pairs: true}
+  - {name: edge_aware_smoothness, weight: 0.2, mean_normalize: false, scale_decay: true, all_frames: true}
+  - {name: icp, weight: 0.1, n_c: 1, n_r: 1}
 output:
   dir: runs/vid2depth
 eval:

@@ -14,8 +14,9 @@ What is implemented (REFERENCE.md section 3 gives the weights, the SSIM variant 
 * L1 term: ``mean_c |warped - target|`` per pixel times the mask.
 * SSIM term: ``clip((1 - SSIM) / 2, 0, 1)`` with 3x3 means and (co)variances over **valid** windows (no
   padding, so the map is ``(H - 2) x (W - 2)``, centred on the interior pixels), averaged over channels, times
-  the mask eroded by the same 3x3 window: a window counts only when all nine of its pixels are valid, so
-  no invalid (border-padded) sample enters an SSIM value that is kept.
+  a 3x3 pooling of the mask: ``ssim_mask = "average"`` (vid2depth: ``avg_pool2d`` of the mask, so a window
+  counts by its fraction of valid pixels) or ``"erode"`` (a window counts only when all nine of its pixels
+  are valid, the min-pool that vid2depth's TODO asks for; Gordon et al.'s loss uses it).
 * Reduction of each map: its mean over all of its pixels (masked pixels count as zero), as vid2depth does;
   ``normalize_by_valid=True`` divides by the number of valid pixels instead (which removes the incentive to
   push pixels out of the source view that a plain mean has).
@@ -47,8 +48,11 @@ def _reduce(error: Tensor, mask: Tensor, normalize_by_valid: bool) -> Tensor:
     return masked.mean()
 
 
+SSIM_MASKS = ("average", "erode")
+
+
 def masked_l1_ssim(
-    warped: Tensor, target: Tensor, mask: Tensor, normalize_by_valid: bool = False
+    warped: Tensor, target: Tensor, mask: Tensor, normalize_by_valid: bool = False, ssim_mask: str = "erode"
 ) -> tuple[Tensor, Tensor]:
     """Masked L1 and valid-window SSIM errors of a reconstruction (see the module docstring).
 
@@ -57,19 +61,22 @@ def masked_l1_ssim(
         target: (B, C, H, W) target image.
         mask: (B, 1, H, W) 1 where the reconstruction is valid, else 0 (no gradient is taken through it).
         normalize_by_valid: divide by the number of valid pixels (windows) instead of all of them.
+        ssim_mask: 3x3 pooling of the mask for the SSIM windows, ``"average"`` or ``"erode"``.
 
     Returns:
         l1: scalar, reduced ``mean_c |warped - target| * mask``.
-        ssim: scalar, reduced ``mean_c ssim_valid(warped, target) * erode_3x3(mask)``.
+        ssim: scalar, reduced ``mean_c ssim_valid(warped, target) * pool_3x3(mask)``.
     """
     if mask.dim() != 4 or mask.shape[1] != 1 or mask.shape[0] != target.shape[0] or mask.shape[2:] != target.shape[2:]:
         raise ValueError(
             f"masked_l1_ssim: mask must be (B, 1, H, W) matching {tuple(target.shape)}, got {tuple(mask.shape)}"
         )
+    if ssim_mask not in SSIM_MASKS:
+        raise ValueError(f"masked_l1_ssim: ssim_mask must be one of {SSIM_MASKS}, got '{ssim_mask}'")
     mask = mask.detach().to(target.dtype)
     l1 = _reduce((warped - target).abs().mean(1, keepdim=True), mask, normalize_by_valid)
-    eroded = -F.max_pool2d(-mask, 3, 1)
-    ssim = _reduce(ssim_valid(warped, target).mean(1, keepdim=True), eroded, normalize_by_valid)
+    pooled = F.avg_pool2d(mask, 3, 1) if ssim_mask == "average" else -F.max_pool2d(-mask, 3, 1)
+    ssim = _reduce(ssim_valid(warped, target).mean(1, keepdim=True), pooled, normalize_by_valid)
     return l1, ssim
 
 
@@ -88,6 +95,7 @@ class Vid2DepthPhotometric(Loss):
         l1_weight: weight of the L1 term (vid2depth: 0.85).
         ssim_weight: weight of the SSIM term (vid2depth: 0.15).
         normalize_by_valid: divide each masked map by its number of valid pixels instead of all pixels.
+        ssim_mask: 3x3 pooling of the validity mask for the SSIM windows (vid2depth: ``"average"``).
         all_pairs: reconstruct every ordered pair of neighbouring frames (vid2depth); needs every frame's
             depth and both pose directions, and ``("T", j, i)`` for pairs without frame 0 (5-frame samples).
         align_corners: pixel normalisation of the warp (see ``plgin_train.geometry.camera``); True is exact.
@@ -102,6 +110,7 @@ class Vid2DepthPhotometric(Loss):
         l1_weight: float = 0.85,
         ssim_weight: float = 0.15,
         normalize_by_valid: bool = False,
+        ssim_mask: str = "average",
         all_pairs: bool = False,
         align_corners: bool = True,
         frame_ids: Sequence[int] = (0, -1, 1),
@@ -114,7 +123,10 @@ class Vid2DepthPhotometric(Loss):
         self.weight = weight
         self.l1_weight = l1_weight
         self.ssim_weight = ssim_weight
+        if ssim_mask not in SSIM_MASKS:
+            raise ValueError(f"vid2depth_photometric: ssim_mask must be one of {SSIM_MASKS}, got '{ssim_mask}'")
         self.normalize_by_valid = normalize_by_valid
+        self.ssim_mask = ssim_mask
         self.align_corners = align_corners
         self.pairs = adjacent_pairs([0, *self.source_ids]) if all_pairs else [(0, f) for f in self.source_ids]
         # The requirement depends on a constructor argument, so the instance attribute shadows the class one.
@@ -131,7 +143,7 @@ class Vid2DepthPhotometric(Loss):
         finest = min(self.scales)
         l1_terms, ssim_terms = [], []
         for view in reconstruct_pairs(batch, outputs, self.pairs, self.scales, self.align_corners, owner):
-            l1, ssim = masked_l1_ssim(view.warped, view.target, view.valid, self.normalize_by_valid)
+            l1, ssim = masked_l1_ssim(view.warped, view.target, view.valid, self.normalize_by_valid, self.ssim_mask)
             l1_terms.append(l1)
             ssim_terms.append(ssim)
             if view.scale == finest and (view.target_id, view.other_id) == self.pairs[0]:

@@ -117,19 +117,24 @@ def test_vid2depth_identity_pose_identical_frames_is_zero():
 def test_vid2depth_shift_by_hand():
     """L1: 12 valid pixels of |0.25 - 0.5| = 0.25 over 15 pixels = 0.2 (the masked column's 0.65 is dropped);
     normalised by the 12 valid pixels: 0.25.
-    SSIM: windows centred on columns 1, 2, 3; the eroded mask keeps the first two (the third touches the
-    invalid column), both constant 0.5 vs 0.25, so SSIM = luminance_dssim(0.5, 0.25) d: mean 2 d / 3,
-    normalised d. Terms are l1_weight x L1 and ssim_weight x SSIM."""
+    SSIM: windows centred on columns 1, 2, 3; the first two are constant 0.5 vs 0.25, so their SSIM is
+    luminance_dssim(0.5, 0.25) = d; the third covers the target's 0.9 column, its value w3 from plain_ssim.
+    vid2depth's average-pooled mask weighs them [1, 1, 2/3] (the third window has 6 of 9 valid pixels): mean
+    (2 d + 2 w3 / 3) / 3, normalised by the pooled mask's sum 8/3. With the eroded mask [1, 1, 0]: 2 d / 3.
+    Terms are l1_weight x L1 and ssim_weight x SSIM."""
     batch, outputs = shift_example()
     d = luminance_dssim(0.5, 0.25)
+    w3 = plain_ssim(columns([0.25] * 3), columns([0.5, 0.5, 0.9]))[0, 0, 0, 0].item()
     terms = Vid2DepthPhotometric(scales=(0,), frame_ids=(0, 1))(batch, outputs)
     assert math.isclose(terms["l1"].item(), 0.85 * 0.2, abs_tol=1e-7)
-    assert math.isclose(terms["ssim"].item(), 0.15 * 2 * d / 3, abs_tol=1e-7)
+    assert math.isclose(terms["ssim"].item(), 0.15 * (2 * d + 2 * w3 / 3) / 3, abs_tol=1e-7)
     torch.testing.assert_close(terms["_warped"], columns([0.25] * 5))
+    eroded = Vid2DepthPhotometric(scales=(0,), frame_ids=(0, 1), ssim_mask="erode")(batch, outputs)
+    assert math.isclose(eroded["ssim"].item(), 0.15 * 2 * d / 3, abs_tol=1e-7)
     normalised_loss = Vid2DepthPhotometric(weight=2.0, scales=(0,), frame_ids=(0, 1), normalize_by_valid=True)
     normalised = normalised_loss(batch, outputs)
     assert math.isclose(normalised["l1"].item(), 2 * 0.85 * 0.25, abs_tol=1e-7)
-    assert math.isclose(normalised["ssim"].item(), 2 * 0.15 * d, abs_tol=1e-7)
+    assert math.isclose(normalised["ssim"].item(), 2 * 0.15 * (2 * d + 2 * w3 / 3) / (8 / 3), abs_tol=1e-7)
 
 
 def test_vid2depth_sums_over_sources_and_scales():
@@ -145,9 +150,9 @@ def test_vid2depth_sums_over_sources_and_scales():
 def test_vid2depth_all_pairs_reconstructs_both_directions_by_hand():
     """vid2depth's ordered pairs for frames (0, 1): (0, 1) as in test_vid2depth_shift_by_hand, plus frame 1
     (constant 0.25, depth 4) rebuilt from frame 0 with ("T", 1, 0) = tx -1: pixels sample u - 1, column 0
-    falls outside (mask [0, 1, 1, 1, 1]) and the others read 0.5 (u - 1 <= 3). L1: 12 valid |0.5 - 0.25| over
-    15 = 0.2; SSIM: the eroded mask keeps the windows centred on columns 2 and 3, constant 0.5 vs 0.25, so
-    2 d / 3. Both pairs give the same terms: the total is twice the single pair's."""
+    falls outside (mask [0, 1, 1, 1, 1]; border padding reads 0.5 there) and the others read 0.5 (u - 1 <= 3).
+    L1: 12 valid |0.5 - 0.25| over 15 = 0.2; SSIM: three constant windows, d each, average-pooled mask
+    [2/3, 1, 1]: 8 d / 9."""
     single = Vid2DepthPhotometric(scales=(0,), frame_ids=(0, 1))(*shift_example())
     batch, outputs = shift_example()
     outputs[("depth", 1, 0)] = torch.full((1, 1, 3, 5), 4.0, dtype=DTYPE)
@@ -157,9 +162,9 @@ def test_vid2depth_all_pairs_reconstructs_both_directions_by_hand():
     total = loss(batch, outputs)
     d = luminance_dssim(0.5, 0.25)
     assert math.isclose(total["l1"].item(), 2 * 0.85 * 0.2, abs_tol=1e-7)
-    assert math.isclose(total["ssim"].item(), 2 * 0.15 * 2 * d / 3, abs_tol=1e-7)
-    for key in ("l1", "ssim"):
-        assert math.isclose(total[key].item(), 2 * single[key].item(), rel_tol=1e-12)
+    forward = single["ssim"].item()  # the (0, 1) pair, derived in test_vid2depth_shift_by_hand
+    assert math.isclose(total["ssim"].item(), forward + 0.15 * 8 * d / 9, abs_tol=1e-7)
+    assert math.isclose(total["l1"].item(), 2 * single["l1"].item(), rel_tol=1e-12)
 
 
 def test_vid2depth_gradients_reach_depth_and_pose():
@@ -178,6 +183,8 @@ def test_vid2depth_errors_and_registry():
         Vid2DepthPhotometric(frame_ids=(0,))
     with pytest.raises(ValueError, match="vid2depth_photometric: scales must not be empty"):
         Vid2DepthPhotometric(scales=())
+    with pytest.raises(ValueError, match="ssim_mask must be one of"):
+        Vid2DepthPhotometric(ssim_mask="min")
     batch, outputs = shift_example()
     with pytest.raises(KeyError, match=r"vid2depth_photometric: batch has no key \('color', 0, 1\)"):
         Vid2DepthPhotometric(scales=(0, 1), frame_ids=(0, 1))(batch, outputs)
