@@ -1,7 +1,8 @@
 """vid2depth's ICP consistency loss (Mahjourian et al. 2018) with a pure PyTorch point-to-point ICP.
 
 ``icp`` aligns one cloud to another like the PCL ``IterativeClosestPoint`` that vid2depth's op wraps:
-nearest-neighbour correspondences without a distance limit (difference-form distances, chunked brute force),
+nearest-neighbour correspondences without a distance limit (a SciPy k-d tree on the CPU, as PCL searches
+with FLANN; a chunked brute-force search in difference form on a GPU or without SciPy),
 a closed-form rigid fit (Kabsch / SVD with the reflection fix, in float64), ``n_iters`` = 10 iterations (PCL's
 default maximum), and residuals from the correspondences of the last iteration with the final transform
 (PCL's ``correspondences_``). No compiled op is needed (vid2depth's PCL op is notoriously hard to build).
@@ -34,17 +35,23 @@ Remaining differences from vid2depth:
   ``ry = atan2(-R20, hypot(R21, R22))``, ``rz = atan2(R10, R00)``), as in its kernel; PCL may also stop
   before 10 iterations on its convergence tests, which are not reproduced.
 * Density: vid2depth uses every pixel of every scale (53,248 points at 128 x 416), the default here
-  (``n_c = n_r = 1``). The brute-force nearest-neighbour search is quadratic in that number (PCL uses a
-  k-d tree); ``n_c``, ``n_r`` > 1 subsample both clouds on the WCL's sparse grid (random offsets redrawn at
-  every call, the same grid for both clouds) for cheaper runs, which changes the result (FIDELITY.md).
+  (``n_c = n_r = 1``). ``n_c``, ``n_r`` > 1 subsample both clouds on the WCL's sparse grid (random offsets
+  redrawn at every call, the same grid for both clouds) for cheaper runs, which changes the result
+  (measured in FIDELITY.md, ``scripts/icp_density.py``).
 """
 
 from __future__ import annotations
 
 from typing import Sequence
 
+import numpy as np
 import torch
 from torch import Tensor
+
+try:  # optional: an exact k-d tree search on the CPU (the brute-force search is quadratic)
+    from scipy.spatial import cKDTree
+except ImportError:  # pragma: no cover - depends on the environment
+    cKDTree = None
 
 from plgin_train.geometry.camera import backproject
 from plgin_train.geometry.pose import matrix_to_euler
@@ -63,7 +70,11 @@ def _check_cloud(cloud: Tensor, name: str) -> None:
 
 
 def nearest_neighbours(points: Tensor, reference: Tensor) -> tuple[Tensor, Tensor]:
-    """Index and squared distance of each point's nearest reference point (no gradient).
+    """Index and squared distance of each point's nearest reference point (exact, no gradient).
+
+    On the CPU with SciPy installed a k-d tree per batch item (``scipy.spatial.cKDTree``, like PCL's FLANN
+    search; O(N log M)); otherwise, e.g. on a GPU, a chunked brute-force search in difference form (O(N M)).
+    Both are exact, so they agree except on exact ties.
 
     Args:
         points: (B, N, 3) query points.
@@ -71,8 +82,25 @@ def nearest_neighbours(points: Tensor, reference: Tensor) -> tuple[Tensor, Tenso
 
     Returns:
         indices: (B, N) int64 indices into ``reference``.
-        squared_distance: (B, N) squared distances to those neighbours.
+        squared_distance: (B, N) squared distances to those neighbours, in the points' dtype.
     """
+    if points.device.type == "cpu" and cKDTree is not None:
+        return _nearest_neighbours_kdtree(points, reference)
+    return _nearest_neighbours_brute_force(points, reference)
+
+
+def _nearest_neighbours_kdtree(points: Tensor, reference: Tensor) -> tuple[Tensor, Tensor]:
+    query = points.detach().double().numpy()
+    candidates = reference.detach().double().numpy()
+    indices, distances = [], []
+    for b in range(points.shape[0]):
+        distance, index = cKDTree(candidates[b]).query(query[b], k=1)
+        indices.append(torch.from_numpy(np.asarray(index, dtype=np.int64)))
+        distances.append(torch.from_numpy(np.asarray(distance)) ** 2)
+    return torch.stack(indices), torch.stack(distances).to(points.dtype)
+
+
+def _nearest_neighbours_brute_force(points: Tensor, reference: Tensor) -> tuple[Tensor, Tensor]:
     batch, count, _ = points.shape
     chunk = max(1, _NN_BLOCK_ELEMENTS // max(1, batch * reference.shape[1]))
     indices, distances = [], []

@@ -123,9 +123,13 @@ def test_too_few_matches_keep_the_identity() -> None:
     assert residual.abs().max() == 0.0
 
 
-def test_chunked_nearest_neighbours_match_brute_force(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A tiny block size forces many chunks; the result must equal a plain argmin over all pairs."""
+@pytest.mark.parametrize("search", ["kdtree", "brute_force"])
+def test_nearest_neighbours_match_a_plain_argmin(monkeypatch: pytest.MonkeyPatch, search: str) -> None:
+    """Both searches (the k-d tree, and the brute force with a tiny block size that forces many chunks) equal a
+    plain argmin over all pairs."""
     monkeypatch.setattr(icp_module, "_NN_BLOCK_ELEMENTS", 64)
+    if search == "brute_force":
+        monkeypatch.setattr(icp_module, "cKDTree", None)
     points = random_cloud(2, 37, seed=6, dtype=torch.float64)
     reference = random_cloud(2, 23, seed=7, dtype=torch.float64)
     index, distance = nearest_neighbours(points, reference)
@@ -278,7 +282,7 @@ def test_pairs_without_frame_zero_compose_through_it() -> None:
         T = torch.eye(4, dtype=torch.float64)[None].clone()
         T[:, :3, 3] = torch.tensor([0.02 * f, 0.01, 0.05 * f], dtype=torch.float64)
         poses[(0, f)], poses[(f, 0)] = T, invert_transform(T)
-    loss = ICPLoss(frame_ids=(0, -2, -1, 1, 2), scales=(0,))
+    loss = ICPLoss(n_iters=3, frame_ids=(0, -2, -1, 1, 2), scales=(0,))
     batch, outputs = make_inputs(depths, poses)
     composed = loss(batch, outputs)["icp"]
     for a, b in [(-2, -1), (-1, -2), (1, 2), (2, 1)]:
