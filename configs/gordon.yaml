@@ -1,13 +1,15 @@
 # Gordon et al. 2019 ("Depth from videos in the wild"), PLG-IN Table 1 row "Gordon et al.", 416x128
-# (REFERENCE.md section 4): ResNet18 U-Net depth network with a single (full-resolution) output, separate
-# ResNet18 pose network run once per direction (model.reverse_pose: network) so that the motion cycle
-# consistency is informative; photometric L1 0.85 + SSIM 3.0 on half the SSIM dissimilarity, in both directions
-# of each pair, masked by Gordon et al.'s occlusion-aware "closer" test; edge-aware smoothness 1e-2 on the
-# mean-normalised disparity; depth consistency 1e-2; rotation / translation cycle consistency 1e-3 / 1e-2;
-# Adam 2e-4, batch 4, gradient norm clipped at 10.
-# Not reproduced: learned intrinsics (the dataset's calibration is used, as for the other rows) and the
-# object-motion field with its smoothing (rigid ego-motion only). Augmentation: random scale-crop as Zhou et al.,
-# no colour jitter, no flip (REFERENCE names none for this baseline). Length as zhou.yaml (~200k steps).
+# (FIDELITY.md "Gordon et al. 2019", reference google-research depth_from_video_in_the_wild): ResNet18 U-Net
+# depth network with a single (full-resolution) output and randomised layer normalisation in its encoder; a
+# separate ResNet18 pose network run once per direction (model.reverse_pose: network) that also learns the
+# camera intrinsics (softplus focal lengths x [W, H], principal point offset, mean over its passes; the losses
+# use them instead of the calibration); photometric L1 0.85 on closer-masked pixels + SSIM 3.0 on half the
+# depth-proximity-weighted SSIM dissimilarity (c1 = inf, c2 = 9e-6), in both directions of each pair;
+# edge-aware smoothness 1e-2 of the mean-normalised inverse depth of every frame; depth consistency 1e-2;
+# rotation / translation cycle consistency 1e-3 / 1e-2 (normalised by the motions' size, translation weighted
+# by the closer fraction); Adam 2e-4, batch 4, gradient norm clipped at 10; 1e6 steps (train.py's train_steps).
+# Not reproduced: the object-motion field with its smoothing (rigid ego-motion only), Gordon et al.'s own
+# depth decoder (softplus depth) and motion network (monodepth2's ResNet networks instead).
 data:
   dataset: kitti_raw
   path: data/kitti_raw
@@ -22,24 +24,26 @@ data:
   gt_depth_source: lidar_x
   gt_rounding: monodepth2
 model:
-  depth: {name: resnet_depth, num_layers: 18, pretrained: null, min_depth: 0.1, max_depth: 100.0}
-  pose: {name: resnet_pose, num_layers: 18, pretrained: null}
+  depth: {name: resnet_depth, num_layers: 18, pretrained: null, min_depth: 0.1, max_depth: 100.0,
+          norm: randomized_layer}
+  pose: {name: resnet_pose, num_layers: 18, pretrained: null, learn_intrinsics: true}
   scales: [0]
   reverse_pose: network
 train:
   batch_size: 4
-  epochs: 21
-  max_steps: 200000
+  # train.py: train_steps 1e6; 101 epochs of eigen_zhou's 39,810 samples (9,952 steps each) cover them.
+  epochs: 101
+  max_steps: 1000000
   lr: 2.0e-4
   betas: [0.9, 0.999]
   scheduler_step: 0
   grad_clip: 10.0
 losses:
-  - {name: gordon_photometric, weight: 1.0, l1_weight: 0.85, ssim_weight: 3.0, occlusion_aware: true,
-     both_directions: true, scales: [0]}
-  - {name: edge_aware_smoothness, weight: 1.0e-2, mean_normalize: true, scale_decay: false, scales: [0]}
+  - {name: gordon_photometric, weight: 1.0, l1_weight: 0.85, ssim_weight: 3.0, both_directions: true, scales: [0]}
+  - {name: gordon_smoothness, weight: 1.0e-2}
   - {name: depth_consistency, weight: 1.0e-2}
-  - {name: pose_cycle_consistency, weight: 1.0, rotation_weight: 1.0e-3, translation_weight: 1.0e-2}
+  - {name: pose_cycle_consistency, weight: 1.0, rotation_weight: 1.0e-3, translation_weight: 1.0e-2,
+     occlusion_mask: true}
 output:
   dir: runs/gordon
 eval:

@@ -27,6 +27,13 @@ Outputs (what a model returns; losses read these)
                          frame (the paper's ``T_{a->b}``; ``b_T_a`` in kornia naming). The model always returns
                          ``("T", 0, f)`` for every source ``f``; with ``POSE_BOTH_DIRECTIONS`` also ``("T", f, 0)``.
 ``("exp_mask", f, s)``   (B, 1, H/2^s, W/2^s) explainability mask of source ``f`` (Zhou et al.), in (0, 1).
+``("K", s)``             (B, 4, 4) **learned** intrinsics at scale ``s`` (same layout and pixel units as the
+                         batch key), present only when the pose network predicts them (``resnet_pose`` with
+                         ``learn_intrinsics``, Gordon et al.): the mean over its passes of the intrinsics head's
+                         ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` at the input size, divided by ``2^s``.
+``("inv_K", s)``         (B, 4, 4) its inverse. Losses read intrinsics with ``losses.common.fetch_intrinsics``,
+                         which prefers these outputs over the batch's calibration, so that a model with learned
+                         intrinsics is trained and evaluated with its own camera everywhere.
 
 Losses declare what they need in a class attribute ``needs`` (a set of the constants below); the trainer
 passes the union of all losses' needs to the model, which computes exactly that once per step.

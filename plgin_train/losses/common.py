@@ -1,6 +1,8 @@
 """Helpers shared by the loss modules: schema look-ups, argument checks, precision, SSIM, sparse grids, warps.
 
 * ``fetch``: a batch or outputs entry, or a KeyError naming the loss and the missing key.
+* ``fetch_intrinsics``: ``("K", s)`` and ``("inv_K", s)``, the model's learned ones when it predicts them, else
+  the batch's calibration. Every loss that projects or back-projects takes its intrinsics from here.
 * ``source_frames``, ``check_frame_ids``, ``check_scales``, ``check_grid``: constructor argument checks with
   messages that name the loss.
 * ``full_precision``: the float32 promotion of the geometric losses.
@@ -39,6 +41,28 @@ def fetch(container: Mapping[Hashable, Any], key: Hashable, container_name: str,
         present = ", ".join(sorted(repr(k) for k in container))
         raise KeyError(f"{owner}: {container_name} has no key {key!r} (present: {present})")
     return container[key]
+
+
+def fetch_intrinsics(
+    batch: Mapping[Hashable, Any], outputs: Mapping[Hashable, Any], scale: int, owner: str
+) -> tuple[Tensor, Tensor]:
+    """``(K, inv_K)`` of scale ``s``: the outputs' ``("K", s)`` / ``("inv_K", s)`` when present, else the batch's.
+
+    A pose network that learns the intrinsics (``resnet_pose`` with ``learn_intrinsics``, Gordon et al.) writes
+    them into the outputs (``plgin_train.schema``); the losses then warp with the predicted camera, so that the
+    intrinsics get the photometric gradient. Otherwise the dataset's calibration is used.
+
+    Args:
+        batch: the batch.
+        outputs: the model outputs.
+        scale: pyramid scale ``s``.
+        owner: the loss asking, for the message of a missing key.
+
+    Returns:
+        ``K`` and ``inv_K``, each (B, 4, 4) (or (B, 3, 3) as given).
+    """
+    source, name = (outputs, "outputs") if ("K", scale) in outputs else (batch, "batch")
+    return fetch(source, ("K", scale), name, owner), fetch(source, ("inv_K", scale), name, owner)
 
 
 def source_frames(frame_ids: Sequence[int], owner: str) -> list[int]:
@@ -176,9 +200,9 @@ class Reconstruction(NamedTuple):
     depth: Tensor
     #: ``("T", target_id, other_id)``, mapping target-camera points into the other camera.
     pose: Tensor
-    #: ``("K", s)``.
+    #: ``("K", s)`` (``fetch_intrinsics``: the learned intrinsics when the model predicts them).
     K: Tensor
-    #: ``("inv_K", s)``.
+    #: ``("inv_K", s)``, likewise.
     inv_K: Tensor
 
 
@@ -192,8 +216,8 @@ def reconstruct_pairs(
 ) -> Iterator[Reconstruction]:
     """Each ``(target_id, other_id)`` pair reconstructed at each scale, scales outermost.
 
-    The target depth ``("depth", target_id, s)`` at its own resolution and ``("K", s)`` warp
-    ``("color", other_id, s)`` into the target with ``("T", target_id, other_id)``, bilinearly with border
+    The target depth ``("depth", target_id, s)`` at its own resolution and ``("K", s)`` (``fetch_intrinsics``)
+    warp ``("color", other_id, s)`` into the target with ``("T", target_id, other_id)``, bilinearly with border
     padding. Keys are fetched lazily, in the order target image, depth, intrinsics, other image, pose, so a
     missing key is reported when the loop reaches it.
 
@@ -212,8 +236,7 @@ def reconstruct_pairs(
         for target_id, other_id in pairs:
             target = fetch(batch, ("color", target_id, scale), "batch", owner)
             depth = fetch(outputs, ("depth", target_id, scale), "outputs", owner)
-            K = fetch(batch, ("K", scale), "batch", owner)
-            inv_K = fetch(batch, ("inv_K", scale), "batch", owner)
+            K, inv_K = fetch_intrinsics(batch, outputs, scale, owner)
             other = fetch(batch, ("color", other_id, scale), "batch", owner)
             pose = fetch(outputs, ("T", target_id, other_id), "outputs", owner)
             warped, valid = warp_image(other, depth, pose, K, inv_K, align_corners, "border")

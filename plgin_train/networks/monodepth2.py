@@ -1,7 +1,10 @@
 """monodepth2's registered networks: ResNet depth network, separate-ResNet pose network, PoseCNN.
 
 ``resnet_depth``: ``ResnetEncoder`` + ``DepthDecoder``; ``disp`` is the sigmoid output and
-``depth = 1 / (1/max_depth + (1/min_depth - 1/max_depth) disp)``.
+``depth = 1 / (1/max_depth + (1/min_depth - 1/max_depth) disp)``. With ``norm: randomized_layer`` (the Gordon
+rows) the encoder's batch norms are Gordon et al.'s randomised layer norms, whose training noise ramps up with
+the number of training-mode forward passes (one per optimiser step; kept in the ``noise_step`` buffer, so a
+resumed run continues the ramp).
 
 ``resnet_pose`` (monodepth2's default "separate_resnet"): a second ResNet encoder whose ``conv1`` takes two
 stacked frames, and a ``PoseDecoder`` predicting one motion per pair. Frames are always fed in temporal
@@ -13,6 +16,11 @@ camera-``a`` points into camera ``b``:
   network learns;
 * source ``f < 0``: input ``[f, 0]``, whose prediction is therefore ``("T", f, 0)``; its exact inverse
   ``R^T T(-t)`` is ``("T", 0, f)``.
+
+With ``learn_intrinsics`` (Gordon et al., ``plgin_train.networks.intrinsics_head``) each pass also predicts
+the camera intrinsics from its bottleneck; ``forward`` returns their mean over its passes (one per source) as
+``("K", s)`` / ``("inv_K", s)`` for every scale, which the losses then use instead of the batch's calibration
+(``plgin_train.losses.common.fetch_intrinsics``).
 
 So both transforms map frame-0 camera points into the source camera (``plgin_train.schema``), and
 ``predict_pair(earlier, later)`` is ``("T", earlier, later)`` for any pair, which lets the pose evaluator
@@ -35,6 +43,8 @@ from torch import Tensor, nn
 from plgin_train.geometry.pose import pose_vec_to_transform
 from plgin_train.networks.build import NETWORKS, DepthNet, PoseNet
 from plgin_train.networks.depth_decoder import DepthDecoder
+from plgin_train.networks.intrinsics_head import IntrinsicsHead, intrinsics_pyramid
+from plgin_train.networks.layer_norm import NOISE_RAMPUP_STEPS, noise_stddev, set_noise_stddev
 from plgin_train.networks.pose_decoder import POSE_SCALE, PoseDecoder
 from plgin_train.networks.resnet_encoder import ResnetEncoder, normalize_image
 
@@ -73,6 +83,8 @@ class ResnetDepthNet(DepthNet):
         pretrained: path of a local torchvision ImageNet checkpoint for that depth, or None.
         min_depth: depth of disparity 1.
         max_depth: depth of disparity 0.
+        norm: encoder normalisation, ``batch`` (monodepth2) or ``randomized_layer`` (Gordon et al.).
+        noise_rampup_steps: with ``randomized_layer``, training steps over which the noise ramps up (10000).
         scales: output scales in 0..4 (injected by the framework from ``model.scales``).
     """
 
@@ -83,6 +95,8 @@ class ResnetDepthNet(DepthNet):
         pretrained: str | None = None,
         min_depth: float = 0.1,
         max_depth: float = 100.0,
+        norm: str = "batch",
+        noise_rampup_steps: int = NOISE_RAMPUP_STEPS,
         scales: Sequence[int] = (0, 1, 2, 3),
     ) -> None:
         super().__init__()
@@ -91,8 +105,12 @@ class ResnetDepthNet(DepthNet):
         self.min_depth = min_depth
         self.max_depth = max_depth
         self.scales = list(scales)
-        self.encoder = ResnetEncoder(num_layers, num_input_images=1, pretrained=pretrained)
+        self.encoder = ResnetEncoder(num_layers, num_input_images=1, pretrained=pretrained, norm=norm)
         self.decoder = DepthDecoder(self.encoder.num_ch_enc, scales=self.scales)
+        self.noise_rampup_steps = noise_rampup_steps
+        if norm == "randomized_layer":
+            # Only this variant has the buffer, so batch-norm checkpoints keep their keys.
+            self.register_buffer("noise_step", torch.zeros((), dtype=torch.int64))
 
     def forward(self, image: Tensor) -> dict[int, Tensor]:
         """Disparities of an image batch.
@@ -110,6 +128,9 @@ class ResnetDepthNet(DepthNet):
             raise ValueError(
                 f"ResnetDepthNet needs height and width that are multiples of {RESNET_STRIDE}, got {height}x{width}"
             )
+        if self.training and hasattr(self, "noise_step"):
+            set_noise_stddev(self.encoder, noise_stddev(int(self.noise_step), self.noise_rampup_steps))
+            self.noise_step += 1
         return self.decoder(self.encoder(image))
 
     def disp_to_depth(self, disp: Tensor) -> Tensor:
@@ -127,21 +148,39 @@ class ResnetPoseNet(PoseNet):
         num_layers: ResNet depth of the pose encoder.
         pretrained: path of a local torchvision ImageNet checkpoint for that depth (``conv1`` is tiled over
             the two frames and halved), or None.
+        learn_intrinsics: also predict the intrinsics (Gordon et al.; see the module docstring).
+        scales: scales of the returned ``("K", s)`` (injected by the framework from ``model.scales``).
     """
 
     #: Frames per network pass.
     num_input_frames: int = 2
 
-    def __init__(self, *, num_layers: int = 18, pretrained: str | None = None) -> None:
+    def __init__(
+        self,
+        *,
+        num_layers: int = 18,
+        pretrained: str | None = None,
+        learn_intrinsics: bool = False,
+        scales: Sequence[int] = (0, 1, 2, 3),
+    ) -> None:
         super().__init__()
         self.encoder = ResnetEncoder(num_layers, num_input_images=2, pretrained=pretrained)
         self.decoder = PoseDecoder(self.encoder.num_ch_enc, num_input_features=1, num_frames_to_predict_for=1)
+        self.learn_intrinsics = learn_intrinsics
+        self.scales = list(scales)
+        if learn_intrinsics:
+            self.intrinsics_head = IntrinsicsHead(self.encoder.num_ch_enc[-1])
+
+    def _encode(self, first: Tensor, second: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Axis-angle (B, 3), translation (B, 3) and deepest features (B, C, h, w) of the pair ``[first, second]``."""
+        features = self.encoder(torch.cat([first, second], dim=1))
+        axis_angle, translation = self.decoder([features[-1]])
+        return axis_angle[:, 0], translation[:, 0], features[-1]
 
     def _motion(self, first: Tensor, second: Tensor) -> tuple[Tensor, Tensor]:
         """Axis-angle and translation, each (B, 3), predicted from the pair ``[first, second]``."""
-        features = self.encoder(torch.cat([first, second], dim=1))
-        axis_angle, translation = self.decoder([features[-1]])
-        return axis_angle[:, 0], translation[:, 0]
+        axis_angle, translation, _ = self._encode(first, second)
+        return axis_angle, translation
 
     def predict_pair(self, earlier: Tensor, later: Tensor) -> Tensor:
         """``("T", earlier, later)``: the map of earlier-camera points into the later camera.
@@ -168,14 +207,20 @@ class ResnetPoseNet(PoseNet):
             frame_ids: frame offsets; 0 is the target.
 
         Returns:
-            ``{("T", 0, f): (B, 4, 4)}`` for every source ``f``.
+            ``{("T", 0, f): (B, 4, 4)}`` for every source ``f``; with ``learn_intrinsics`` also
+            ``("K", s)`` and ``("inv_K", s)`` (B, 4, 4) for every scale, from the mean of the passes' intrinsics.
         """
-        outputs: dict[tuple[str, int, int], Tensor] = {}
+        outputs: dict[tuple, Tensor] = {}
+        intrinsics = []
+        height, width = frames[0].shape[-2:]
         for f in _check_frames(frames, frame_ids, type(self).__name__):
-            if f < 0:
-                outputs[("T", 0, f)] = pose_vec_to_transform(*self._motion(frames[f], frames[0]), invert=True)
-            else:
-                outputs[("T", 0, f)] = pose_vec_to_transform(*self._motion(frames[0], frames[f]))
+            first, second = (frames[f], frames[0]) if f < 0 else (frames[0], frames[f])
+            axis_angle, translation, features = self._encode(first, second)
+            outputs[("T", 0, f)] = pose_vec_to_transform(axis_angle, translation, invert=f < 0)
+            if self.learn_intrinsics:
+                intrinsics.append(self.intrinsics_head(features.mean(dim=(2, 3)), height, width))
+        if self.learn_intrinsics:
+            outputs.update(intrinsics_pyramid(torch.stack(intrinsics).mean(0), self.scales))
         return outputs
 
 

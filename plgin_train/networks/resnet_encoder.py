@@ -19,6 +19,11 @@ identical images give the same first activation as one image through the origina
 
 ImageNet weights are never downloaded: ``pretrained`` is the path of a local torchvision checkpoint (a
 ``state_dict`` saved with ``torch.save``, e.g. ``resnet18-f37072fd.pth``).
+
+``norm="randomized_layer"`` replaces every batch norm by Gordon et al.'s ``RandomizedLayerNorm``
+(``plgin_train.networks.layer_norm``). ImageNet weights then initialise its ``weight`` and ``bias`` (gamma and
+beta) from the batch norms' and drop their running statistics, as Gordon et al. restore only trainable
+variables from the ImageNet checkpoint.
 """
 
 from __future__ import annotations
@@ -28,6 +33,8 @@ from pathlib import Path
 import torch
 import torchvision
 from torch import Tensor, nn
+
+from plgin_train.networks.layer_norm import replace_batch_norms
 
 #: monodepth2's input normalisation ``(x - mean) / std``, one scalar for every channel.
 IMAGE_MEAN = 0.45
@@ -43,6 +50,12 @@ _RESNETS = {
 
 #: Modules of torchvision's ResNet kept by the encoder, in forward order.
 _FEATURE_MODULES = ("conv1", "bn1", "relu", "maxpool", "layer1", "layer2", "layer3", "layer4")
+
+#: Normalisation layers of the encoder: torchvision's batch norm, or Gordon et al.'s randomised layer norm.
+NORMS = ("batch", "randomized_layer")
+
+#: Batch-norm buffers that a layer-norm encoder has no counterpart for.
+_BATCH_NORM_BUFFERS = ("running_mean", "running_var", "num_batches_tracked")
 
 #: How many mismatching keys an error message lists.
 _LISTED_KEYS = 5
@@ -66,13 +79,18 @@ class ResnetEncoder(nn.Module):
         num_input_images: number N of RGB images stacked along channels (``conv1`` takes 3 N channels).
         pretrained: path of a local torchvision ImageNet checkpoint for this depth, or None for random
             initialisation (torchvision's).
+        norm: ``batch`` or ``randomized_layer`` (see the module docstring).
 
     Attributes:
         num_ch_enc: channels of ``f0 .. f4``.
     """
 
-    def __init__(self, num_layers: int = 18, num_input_images: int = 1, pretrained: str | None = None) -> None:
+    def __init__(
+        self, num_layers: int = 18, num_input_images: int = 1, pretrained: str | None = None, norm: str = "batch"
+    ) -> None:
         super().__init__()
+        if norm not in NORMS:
+            raise ValueError(f"norm must be one of {', '.join(NORMS)}, got '{norm}'")
         if num_layers not in _RESNETS:
             raise ValueError(f"num_layers must be one of {sorted(_RESNETS)}, got {num_layers}")
         if num_input_images < 1:
@@ -85,6 +103,9 @@ class ResnetEncoder(nn.Module):
             nn.init.kaiming_normal_(resnet.conv1.weight, mode="fan_out", nonlinearity="relu")
         for name in _FEATURE_MODULES:
             setattr(self, name, getattr(resnet, name))
+        self.norm = norm
+        if norm == "randomized_layer":
+            replace_batch_norms(self)
         expansion = 4 if num_layers >= 50 else 1
         self.num_ch_enc = [64, 64 * expansion, 128 * expansion, 256 * expansion, 512 * expansion]
         if pretrained is not None:
@@ -114,6 +135,8 @@ class ResnetEncoder(nn.Module):
                 f"'{path}' does not hold a state_dict (a dict of tensors as in torchvision's {url.rsplit('/', 1)[-1]})"
             )
         state = {k: v for k, v in state.items() if not k.startswith("fc.")}
+        if self.norm == "randomized_layer":
+            state = {k: v for k, v in state.items() if k.rsplit(".", 1)[-1] not in _BATCH_NORM_BUFFERS}
         n = self.num_input_images
         if n > 1 and "conv1.weight" in state:
             state["conv1.weight"] = torch.cat([state["conv1.weight"]] * n, dim=1) / n

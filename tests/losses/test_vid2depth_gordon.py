@@ -1,4 +1,4 @@
-"""Tests of vid2depth's reconstruction loss and Gordon et al.'s photometric and cycle-consistency losses."""
+"""Tests of vid2depth's reconstruction loss (Gordon et al.'s losses: ``test_gordon.py``)."""
 
 from __future__ import annotations
 
@@ -7,12 +7,9 @@ import math
 import pytest
 import torch
 
-from plgin_train.geometry.pose import axis_angle_to_matrix, invert_transform, make_transform
 from plgin_train.losses import LOSSES
 from plgin_train.losses.common import SSIM_C1, SSIM_C2, ssim_valid
-from plgin_train.losses.gordon import GordonPhotometric, PoseCycleConsistency, pose_cycle_errors
 from plgin_train.losses.vid2depth import Vid2DepthPhotometric, masked_l1_ssim
-from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
 
 DTYPE = torch.float64
 
@@ -167,110 +164,3 @@ def test_vid2depth_errors_and_registry():
     built = LOSSES.build("vid2depth_photometric", {"weight": 0.5}, where="losses.0", frame_ids=(0, -1, 1))
     assert isinstance(built, Vid2DepthPhotometric) and built.source_ids == [-1, 1] and built.needs == frozenset()
     assert (built.l1_weight, built.ssim_weight, built.scales) == (0.85, 0.15, [0, 1, 2, 3])
-
-
-# ---------------------------------------------------------------------------------------- gordon photometric
-def test_gordon_shift_by_hand_and_both_directions():
-    """Forward (0 <- 1): the vid2depth numbers, L1 0.2 and SSIM 2 d / 3, weighted 0.85 and 3.0 x 0.5.
-    Backward (1 <- 0) with ("T", 1, 0) = tx -1 and depth 4: frame 1 (0.25) samples frame 0 at u - 1, so
-    column 0 is invalid and columns 1..4 read frame 0's 0.5s: again 12 valid pixels of error 0.25 (0.2), and
-    of the windows centred on columns 1, 2, 3 the first touches column 0, the other two are constant 0.5 vs
-    0.25: 2 d / 3. So both_directions doubles both terms."""
-    batch, outputs = shift_example()
-    d = luminance_dssim(0.5, 0.25)
-    forward = GordonPhotometric(frame_ids=(0, 1))(batch, outputs)
-    assert math.isclose(forward["l1"].item(), 0.85 * 0.2, abs_tol=1e-7)
-    assert math.isclose(forward["ssim"].item(), 3.0 * 0.5 * 2 * d / 3, abs_tol=1e-7)
-    outputs[("depth", 1, 0)] = torch.full((1, 1, 3, 5), 4.0, dtype=DTYPE)
-    outputs[("T", 1, 0)] = translation_x(-1.0)
-    both = GordonPhotometric(frame_ids=(0, 1), both_directions=True)(batch, outputs)
-    for key in ("l1", "ssim"):
-        assert math.isclose(both[key].item(), 2 * forward[key].item(), rel_tol=1e-12)
-
-
-def occluder_example() -> tuple[dict, dict]:
-    """Identity motion, 3x5 images: target constant 0.5 at depth 4; the source shows 0.9 in column 2 where
-    its depth is 2 (an occluder in front of the target's surface), and 0.5 at depth 5 elsewhere."""
-    K = intrinsics(4.0, 3, 5)
-    source_depth = torch.full((1, 1, 3, 5), 5.0, dtype=DTYPE)
-    source_depth[..., 2] = 2.0
-    batch = {("color", 0, 0): columns([0.5] * 5), ("color", 1, 0): columns([0.5, 0.5, 0.9, 0.5, 0.5])}
-    batch[("K", 0)], batch[("inv_K", 0)] = K, torch.linalg.inv(K)
-    outputs = {
-        ("depth", 0, 0): torch.full((1, 1, 3, 5), 4.0, dtype=DTYPE),
-        ("depth", 1, 0): source_depth,
-        ("T", 0, 1): torch.eye(4, dtype=DTYPE)[None],
-    }
-    return batch, outputs
-
-
-def test_gordon_occlusion_aware_mask_drops_occluded_pixels():
-    """Without the occlusion mask column 2 costs |0.9 - 0.5| = 0.4 on 3 of 15 pixels: L1 0.08, and every
-    window touches column 2, so SSIM > 0. With it, column 2 is hidden (z' = 4 > 2 = the source depth there)
-    and the rest is in front (4 < 5): column 2 is masked, the eroded mask removes every window, both 0."""
-    batch, outputs = occluder_example()
-    plain = GordonPhotometric(frame_ids=(0, 1))(batch, outputs)
-    assert math.isclose(plain["l1"].item(), 0.85 * 0.08, abs_tol=1e-7) and plain["ssim"].item() > 1e-3
-    aware = GordonPhotometric(frame_ids=(0, 1), occlusion_aware=True)(batch, outputs)
-    assert aware["l1"].abs() < 1e-6 and aware["ssim"].abs() < 1e-6  # ~1e-9: project's 1e-7 on z blurs samples
-
-
-def test_gordon_needs_errors_and_registry():
-    assert GordonPhotometric().needs == frozenset()
-    assert GordonPhotometric(occlusion_aware=True).needs == frozenset({DEPTH_ALL_FRAMES})
-    assert GordonPhotometric(both_directions=True).needs == frozenset({DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS})
-    built = LOSSES.build("gordon_photometric", {}, where="losses.0", frame_ids=(0, -1, 1))
-    assert isinstance(built, GordonPhotometric)
-    assert (built.l1_weight, built.ssim_weight, built.scales) == (0.85, 3.0, [0])
-    with pytest.raises(ValueError, match="gordon_photometric: frame_ids .* no source"):
-        GordonPhotometric(frame_ids=(0,))
-    batch, outputs = occluder_example()
-    del outputs[("depth", 1, 0)]
-    with pytest.raises(KeyError, match=r"gordon_photometric: outputs has no key \('depth', 1, 0\)"):
-        GordonPhotometric(frame_ids=(0, 1), occlusion_aware=True)(batch, outputs)
-
-
-# ------------------------------------------------------------------------------------------ cycle consistency
-def rotation_z(angle: float) -> torch.Tensor:
-    c, s = math.cos(angle), math.sin(angle)
-    return torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=DTYPE)
-
-
-def test_cycle_of_exact_inverse_is_zero():
-    """("T", f, 0) = invert(("T", 0, f)), what the model returns with reverse_pose: invert: the cycle is the
-    identity, so both terms vanish up to float64 rounding (~1e-14), for any motion."""
-    generator = torch.Generator().manual_seed(3)
-    forward = make_transform(axis_angle_to_matrix(0.3 * torch.randn(4, 3, generator=generator, dtype=DTYPE)),
-                             torch.randn(4, 3, generator=generator, dtype=DTYPE))
-    rotation, translation = pose_cycle_errors(forward, invert_transform(forward))
-    assert rotation.abs().max() < 1e-12 and translation.abs().max() < 1e-12
-    outputs = {("T", 0, 1): forward, ("T", 1, 0): invert_transform(forward)}
-    terms = PoseCycleConsistency(frame_ids=(0, 1))({}, outputs)
-    assert terms["rotation_cycle"].abs() < 1e-12 and terms["translation_cycle"].abs() < 1e-12
-
-
-def test_cycle_of_hand_made_pair():
-    """Forward: R = I, t_f = (1, 0, 0). Backward: R_b = Rz(90 deg), t_b = (0, 1, 0).
-    R_c = R_b: ||Rz(a) - I||_F^2 = 2 (1 - cos a)^2 + 2 sin^2 a = 4 (1 - cos a) = 4 at 90 degrees.
-    t_c = R_b t_f + t_b = (0, 1, 0) + (0, 1, 0) = (0, 2, 0): |t_c|^2 = 4 over |t_f|^2 + |t_b|^2 = 2 gives 2.
-    Two sources with this pair: rotation_cycle = 2 x 1e-3 x 4, translation_cycle = 2 x 1e-2 x 2."""
-    forward = make_transform(torch.eye(3, dtype=DTYPE), torch.tensor([1.0, 0, 0], dtype=DTYPE))[None]
-    backward = make_transform(rotation_z(math.pi / 2), torch.tensor([0.0, 1, 0], dtype=DTYPE))[None]
-    rotation, translation = pose_cycle_errors(forward, backward)
-    assert math.isclose(rotation.item(), 4.0, rel_tol=1e-12) and math.isclose(translation.item(), 2.0, rel_tol=1e-9)
-    outputs = {("T", 0, f): forward for f in (-1, 1)} | {("T", f, 0): backward for f in (-1, 1)}
-    terms = PoseCycleConsistency(frame_ids=(0, -1, 1))({}, outputs)
-    assert math.isclose(terms["rotation_cycle"].item(), 2 * 1e-3 * 4, rel_tol=1e-12)
-    assert math.isclose(terms["translation_cycle"].item(), 2 * 1e-2 * 2, rel_tol=1e-9)
-
-
-def test_cycle_needs_errors_and_registry():
-    assert PoseCycleConsistency.needs == frozenset({POSE_BOTH_DIRECTIONS})
-    built = LOSSES.build("pose_cycle_consistency", {"rotation_weight": 0.5}, where="losses.3", frame_ids=(0, 1))
-    assert isinstance(built, PoseCycleConsistency) and built.rotation_weight == 0.5 and built.translation_weight == 1e-2
-    with pytest.raises(KeyError, match=r"pose_cycle_consistency: outputs has no key \('T', 1, 0\)"):
-        built({}, {("T", 0, 1): torch.eye(4)[None]})
-    with pytest.raises(ValueError, match=r"T_f_to_0 must have shape \(B, 4, 4\)"):
-        pose_cycle_errors(torch.eye(4)[None], torch.eye(3)[None])
-    with pytest.raises(ValueError, match="no source"):
-        PoseCycleConsistency(frame_ids=(0,))
