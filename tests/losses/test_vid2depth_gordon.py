@@ -10,6 +10,7 @@ import torch
 from plgin_train.losses import LOSSES
 from plgin_train.losses.common import SSIM_C1, SSIM_C2, ssim_valid
 from plgin_train.losses.vid2depth import Vid2DepthPhotometric, masked_l1_ssim
+from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
 
 DTYPE = torch.float64
 
