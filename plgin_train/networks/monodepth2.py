@@ -211,9 +211,10 @@ class ResnetPoseNet(PoseNet):
             ``("K", s)`` and ``("inv_K", s)`` (B, 4, 4) for every scale, from the mean of the passes' intrinsics.
         """
         outputs: dict[tuple, Tensor] = {}
+        sources = _check_frames(frames, frame_ids, type(self).__name__)
         intrinsics = []
         height, width = frames[0].shape[-2:]
-        for f in _check_frames(frames, frame_ids, type(self).__name__):
+        for f in sources:
             first, second = (frames[f], frames[0]) if f < 0 else (frames[0], frames[f])
             axis_angle, translation, features = self._encode(first, second)
             outputs[("T", 0, f)] = pose_vec_to_transform(axis_angle, translation, invert=f < 0)
