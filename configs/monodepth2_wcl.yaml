@@ -1,7 +1,13 @@
 # monodepth2 + the Wasserstein consistency loss (PLG-IN), 640x192: lambda_w = 0.5, grid (n_c, n_r) = (16, 4),
 # eps = 1e-3, 100 Sinkhorn iterations back-propagated (the paper's settings).
+# Sources: reduction mean (the paper defines L_wass for one pair; monodepth2's photometric term does not grow
+# with the number of sources either).
+# Poses: model.reverse_pose network, T_{f->0} estimated by the pose network from its own pass (the paper:
+# "estimated from I_A and I_B, respectively"), not inverted from T_{0->f} (reverse_pose: invert).
 base: monodepth2.yaml
 add_losses:
-  - {name: wcl, weight: 0.5, n_c: 16, n_r: 4, eps: 1.0e-3, n_iters: 100, grad: unrolled}
+  - {name: wcl, weight: 0.5, n_c: 16, n_r: 4, eps: 1.0e-3, n_iters: 100, grad: unrolled, reduction: mean}
+model:
+  reverse_pose: network
 output:
   dir: runs/monodepth2_wcl

@@ -27,6 +27,8 @@ HEIGHT, WIDTH = 64, 192
 #: PLG-IN's lambda_w per baseline (section "Training" of the experiments).
 #: The quickstart is monodepth2 on synthetic data, so its WCL row uses monodepth2's lambda.
 PAPER_LAMBDA = {"zhou": 7.0, "vid2depth": 2.0, "gordon": 3.0, "monodepth2": 0.5, "quickstart": 0.5}
+#: WCL's reduction over the sources per baseline: the baselines whose code sums its per-pair terms sum WCL too.
+PAPER_REDUCTION = {"zhou": "sum", "vid2depth": "sum", "gordon": "sum", "monodepth2": "mean", "quickstart": "mean"}
 #: "+ WCL" row -> the row it adds WCL to (vid2depth and Gordon et al. drop their own consistency loss first).
 WCL_ROWS = {
     "quickstart_wcl": "quickstart",
@@ -102,7 +104,8 @@ def test_config_loads_builds_and_runs_forward(path: Path):
 @pytest.mark.parametrize("path", ALL_CONFIGS, ids=config_name)
 def test_wcl_weights_and_grids_follow_the_paper(path: Path):
     """lambda_w per baseline as in the paper; ablation files carry the lambda / grid their names state; every
-    other WCL row uses the paper's grid (16, 4); all use eps 1e-3, 100 unrolled iterations, the finest depth."""
+    other WCL row uses the paper's grid (16, 4); all use eps 1e-3, 100 unrolled iterations, the finest depth,
+    both pose directions from the pose network, and their baseline's reduction over the sources."""
     name = config_name(path)
     cfg = load_config(path)
     built = [build_loss(e, f"losses.{i}", frame_ids=cfg.data.frame_ids) for i, e in enumerate(cfg.losses)]
@@ -111,6 +114,9 @@ def test_wcl_weights_and_grids_follow_the_paper(path: Path):
         assert "wcl" not in name
         return
     (loss,) = found
+    baseline = "monodepth2" if name.startswith("ablation/") else name.split("_")[0]
+    assert cfg.model.reverse_pose == "network"
+    assert (loss.reduction, loss.normalize) == (PAPER_REDUCTION[baseline], "none")
     if name.endswith("_converged"):
         # the converged variant (annealed, envelope-gradient engine) differs from the paper on purpose
         assert loss.grad == "envelope" and loss.weight == 0.5
@@ -123,18 +129,19 @@ def test_wcl_weights_and_grids_follow_the_paper(path: Path):
         assert (loss.weight, loss.n_c, loss.n_r) == expected
         assert (cfg.data.height, cfg.data.width) == (128, 416)
         return
-    baseline = name.split("_")[0]
     assert (loss.weight, loss.n_c, loss.n_r) == (PAPER_LAMBDA[baseline], 16, 4)
 
 
 @pytest.mark.parametrize("row, baseline", sorted(WCL_ROWS.items()))
 def test_wcl_row_is_its_baseline_plus_one_loss(row: str, baseline: str):
-    """Everything but the output folder and the appended WCL entry equals the baseline's resolved config."""
+    """Everything but the output folder, the appended WCL entry and the reverse pose (the WCL rows estimate both
+    directions with the pose network) equals the baseline's resolved config."""
     with_wcl = config_to_dict(load_config(CONFIGS / f"{row}.yaml"))
     base = config_to_dict(load_config(CONFIGS / f"{baseline}.yaml"))
     assert with_wcl["losses"][:-1] == base["losses"] and with_wcl["losses"][-1]["name"] == "wcl"
+    assert with_wcl["model"]["reverse_pose"] == "network"
     for tree in (with_wcl, base):
-        del tree["losses"], tree["output"]["dir"]
+        del tree["losses"], tree["output"]["dir"], tree["model"]["reverse_pose"]
     assert with_wcl == base
 
 

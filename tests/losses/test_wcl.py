@@ -177,12 +177,15 @@ def test_gradients_reach_both_depths_and_both_poses(grad: str) -> None:
 
 
 def test_value_matches_direct_sinkhorn_calls() -> None:
-    """The loss equals weight * sum_f mean_b [W(Q_A^A, T_{B->A} Q_B^B) + W(Q_B^B, T_{A->B} Q_A^A)] computed
-    directly with sinkhorn_cost on the full clouds (n_c = n_r = 1), for two sources and a non-trivial motion."""
+    """With reduction "sum" the loss equals weight * sum_f mean_b [W(Q_A^A, T_{B->A} Q_B^B) + W(Q_B^B, T_{A->B}
+    Q_A^A)] computed directly with sinkhorn_cost on the full clouds (n_c = n_r = 1), for two sources and a
+    non-trivial motion; "mean" (the default) is half of it with these two sources."""
     depths = {f: random_depth(2, 5, 7, seed=10 + f) for f in (0, -1, 1)}
     poses = translations_both_ways({f: [0.05 * f, 0.0, 0.2 * f] for f in (-1, 1)}, batch=2)
     batch, outputs = make_inputs(depths, poses)
-    loss = WassersteinConsistencyLoss(weight=2.0, n_c=1, n_r=1)(batch, outputs)["wcl"]
+    loss = WassersteinConsistencyLoss(weight=2.0, n_c=1, n_r=1, reduction="sum")(batch, outputs)["wcl"]
+    mean = WassersteinConsistencyLoss(weight=2.0, n_c=1, n_r=1)(batch, outputs)["wcl"]
+    assert mean.item() == pytest.approx(loss.item() / 2, rel=1e-6)
     inv_K = batch[("inv_K", 0)]
 
     def cloud(f: int, T: torch.Tensor) -> torch.Tensor:
@@ -195,6 +198,127 @@ def test_value_matches_direct_sinkhorn_calls() -> None:
         second = sinkhorn_cost(cloud(f, identity(2)), cloud(0, poses[(0, f)]))
         expected += (first + second).mean()
     assert loss.item() == pytest.approx(2.0 * expected.item(), rel=1e-5)
+
+
+def one_point_inputs(depth_values: list[float]):
+    """4 x 4 constant depth maps (one value per batch item, the same for every frame), sampled with n_c = n_r = 4:
+    one point per cloud. ("T", f, 0) and ("T", 0, f) are translations a_f and b_f chosen independently (as the
+    pose network's two estimates are, not inverse of each other): a_-1 = (0.3, 0, 0), b_-1 = (0, 0.4, 0),
+    a_1 = (0, 0, 1.2), b_1 = (0.5, 0, 0). float64: in float32 the log-domain potentials (C / eps ~ 4000) carry
+    rounding errors of ~1e-4 into the plan."""
+    depth = torch.tensor(depth_values, dtype=torch.float64).view(-1, 1, 1, 1).expand(-1, 1, 4, 4).clone()
+    batch_size = depth.shape[0]
+    poses = {}
+    for key, translation in {(-1, 0): [0.3, 0.0, 0.0], (0, -1): [0.0, 0.4, 0.0], (1, 0): [0.0, 0.0, 1.2],
+                             (0, 1): [0.5, 0.0, 0.0]}.items():
+        poses[key] = identity(batch_size, torch.float64)
+        poses[key][:, :3, 3] = torch.tensor(translation, dtype=torch.float64)
+    return make_inputs({0: depth, -1: depth.clone(), 1: depth.clone()}, poses)
+
+
+@pytest.mark.parametrize("backend", ["unrolled", "envelope"])
+def test_reductions_and_normalisation_give_hand_numbers(backend: str) -> None:
+    """One point per cloud: the only plan with marginals (1) and (1) is P = [[1]], so W~^2(x, y) = |x - y|^2
+    exactly. Both frames' point is the same p (same pixel, same depth), so for source f
+    L_f = |p - (p + a_f)|^2 + |p - (p + b_f)|^2 = |a_f|^2 + |b_f|^2: L_-1 = 0.09 + 0.16 = 0.25 and
+    L_1 = 1.44 + 0.25 = 1.69, whatever the depth. weight 2: "sum" = 2 (0.25 + 1.69) = 3.88, "mean" = 1.94.
+    With "mean_depth" both clouds are divided by the joint mean depth d of the pair, so L_f / d^2 with
+    d = 5 and 2 for the two batch items: "mean" = 2 * 0.97 * (1/25 + 1/4) / 2 = 0.2813."""
+    batch, outputs = one_point_inputs([5.0, 2.0])
+    values = {
+        (reduction, normalize): WassersteinConsistencyLoss(
+            weight=2.0, n_c=4, n_r=4, reduction=reduction, normalize=normalize, backend=backend
+        )(batch, outputs)["wcl"].item()
+        for reduction in ("mean", "sum")
+        for normalize in ("none", "mean_depth")
+    }
+    assert values[("sum", "none")] == pytest.approx(3.88, rel=1e-9)
+    assert values[("mean", "none")] == pytest.approx(1.94, rel=1e-9)
+    assert values[("mean", "mean_depth")] == pytest.approx(0.97 * (1 / 25 + 1 / 4), rel=1e-9)
+    assert values[("sum", "mean_depth")] == pytest.approx(2 * 0.97 * (1 / 25 + 1 / 4), rel=1e-9)
+
+
+def test_normalize_none_is_the_unnormalised_batched_call() -> None:
+    """normalize "none" computes exactly (bit for bit) the formula without a normaliser: one batched
+    sinkhorn_cost call on [Q_A^A, Q_B^B] against [T_{B->A} Q_B^B, T_{A->B} Q_A^A] per source, on the grid the
+    seeded offsets give, summed and divided by B (reduction "sum") or by B times the number of sources ("mean")."""
+    depths = {f: random_depth(2, 16, 24, seed=30 + f) for f in (0, -1, 1)}
+    poses = translations_both_ways({f: [0.1 * f, 0.02, 0.3 * f] for f in (-1, 1)}, batch=2)
+    batch, outputs = make_inputs(depths, poses)
+    inv_K = batch[("inv_K", 0)]
+    for reduction, pairs in [("sum", 2), ("mean", 4)]:
+        torch.manual_seed(3)
+        value = WassersteinConsistencyLoss(weight=0.7, n_c=4, n_r=3, reduction=reduction)(batch, outputs)["wcl"]
+        torch.manual_seed(3)
+        m_c, m_r = draw_grid_offsets(4, 3, 16, 24)
+
+        def cloud(f: int) -> torch.Tensor:
+            return sample_grid(backproject(depths[f], inv_K), 4, 3, m_c, m_r)
+
+        def moved(T: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+            return T[:, :3, :3] @ points + T[:, :3, 3:]
+
+        firsts, seconds = [], []
+        for f in (-1, 1):
+            firsts += [cloud(0), cloud(f)]
+            seconds += [moved(poses[(f, 0)], cloud(f)), moved(poses[(0, f)], cloud(0))]
+        cost = sinkhorn_cost(torch.cat(firsts).transpose(1, 2), torch.cat(seconds).transpose(1, 2))
+        assert torch.equal(value, 0.7 * (cost.sum() / pairs))
+
+
+def scaled_inputs(factor: float, alpha: torch.Tensor):
+    """float64 depths of two sources (6 x 9, in [5, 10] m) and rotating, translating motions whose two directions
+    are independent estimates (not inverses), with depths and translations multiplied by ``factor * alpha``."""
+    depths = {f: factor * alpha * random_depth(2, 6, 9, seed=40 + f).double() for f in (0, -1, 1)}
+    poses = {}
+    for (a, b), (angle, translation) in {(0, -1): (0.02, [0.1, 0.0, -0.9]), (-1, 0): (-0.03, [-0.12, 0.01, 1.0]),
+                                         (0, 1): (-0.01, [0.0, 0.05, 1.1]), (1, 0): (0.015, [0.02, -0.04, -1.0])}.items():
+        c, s = math.cos(angle), math.sin(angle)
+        rotation = torch.tensor([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]], dtype=torch.float64)
+        T = torch.eye(4, dtype=torch.float64).repeat(2, 1, 1)
+        T[:, :3, :3] = rotation
+        T[:, :3, 3] = factor * alpha * torch.tensor(translation, dtype=torch.float64)
+        poses[(a, b)] = T
+    return make_inputs(depths, poses), depths
+
+
+@pytest.mark.parametrize("backend", ["unrolled", "envelope"])
+def test_mean_depth_normalisation_is_scale_invariant(backend: str) -> None:
+    """Scaling every depth and translation by k scales every cloud and the pair's joint mean depth by k, so the
+    normalised clouds, hence the Sinkhorn iterations and the loss, do not change (float64, to 1e-6 here and in
+    practice to rounding). With a global scale factor alpha multiplying depths and translations inside the graph,
+    dL/dalpha = 0 at any k: the normaliser is differentiated, so shrinking the scene does not lower the loss.
+    The depth gradient scales as 1/k (L(k D) = L(D)). Without normalisation the loss grows with the scale
+    (about k^2) and dL/dalpha > 0: that is the reward for shrinking that the normaliser removes."""
+    results = {}
+    for normalize in ("none", "mean_depth"):
+        for factor in (1.0, 0.3, 4.0):
+            alpha = torch.tensor(1.0, dtype=torch.float64, requires_grad=True)
+            (batch, outputs), depths = scaled_inputs(factor, alpha)
+            loss = WassersteinConsistencyLoss(weight=1.0, n_c=1, n_r=1, normalize=normalize, backend=backend)
+            value = loss(batch, outputs)["wcl"]
+            d_alpha, d_depth = torch.autograd.grad(value, [alpha, depths[0]])
+            results[normalize, factor] = value.item(), d_alpha.item(), d_depth
+    reference, _, depth_gradient = results["mean_depth", 1.0]
+    assert reference > 1e-3
+    for factor in (1.0, 0.3, 4.0):
+        value, d_alpha, d_depth = results["mean_depth", factor]
+        assert value == pytest.approx(reference, rel=1e-6)
+        assert abs(d_alpha) < 1e-6 * reference
+        torch.testing.assert_close(factor * d_depth, depth_gradient, rtol=1e-6, atol=1e-12)
+    unnormalised = {factor: results["none", factor] for factor in (0.3, 1.0, 4.0)}
+    for factor in (0.3, 4.0):
+        assert 0.5 < unnormalised[factor][0] / unnormalised[1.0][0] / factor**2 < 2.0
+    assert all(d_alpha > value for value, d_alpha, _ in unnormalised.values())
+
+
+def test_eps_defaults_follow_the_normaliser() -> None:
+    """eps: the paper's 1e-3 m^2 without normalisation, 1e-4 (sqrt = 1 % of the mean depth) with mean_depth;
+    an explicit eps wins."""
+    assert WassersteinConsistencyLoss().eps == 1e-3
+    assert WassersteinConsistencyLoss(normalize="mean_depth").eps == 1e-4
+    assert WassersteinConsistencyLoss(normalize="mean_depth", eps=3e-4).eps == 3e-4
+    assert (WassersteinConsistencyLoss().reduction, WassersteinConsistencyLoss().normalize) == ("mean", "none")
 
 
 def moved_inputs(batch_size: int = 2):
@@ -263,6 +387,10 @@ def test_bad_configuration_and_missing_keys_are_reported(monkeypatch: pytest.Mon
         WassersteinConsistencyLoss(n_c=0)
     with pytest.raises(ValueError, match="wcl: scales must be a non-empty list"):
         WassersteinConsistencyLoss(scales=())
+    with pytest.raises(ValueError, match="wcl: reduction must be one of mean, sum, got 'max'"):
+        WassersteinConsistencyLoss(reduction="max")
+    with pytest.raises(ValueError, match="wcl: normalize must be one of none, mean_depth, got 'median'"):
+        WassersteinConsistencyLoss(normalize="median")
     depth = torch.ones(1, 1, 4, 4)
     batch, outputs = make_inputs({0: depth, 1: depth}, {(0, 1): identity(1)})
     with pytest.raises(KeyError, match=r"wcl: outputs has no key \('T', 1, 0\)"):
