@@ -144,6 +144,35 @@ class PoseExpNet(PoseNet):
         vec = self.pose_pred(self.pose_convs(conv5)).mean(dim=(2, 3)) * POSE_SCALE
         return euler_pose_vec_to_transform(vec.view(vec.shape[0], len(self.source_ids), 6))
 
+    def _motion_outputs(self, conv5: torch.Tensor) -> dict[tuple[str, int, int], torch.Tensor]:
+        """``{("T", 0, f): (B, 4, 4)}`` for every source slot, from ``conv5``."""
+        transforms = self._transforms(conv5)
+        return {("T", 0, f): transforms[:, i] for i, f in enumerate(self.source_ids)}
+
+    def _check_frame_ids(self, frame_ids: Sequence[int]) -> None:
+        if sorted(frame_ids) != sorted(self.frame_ids):
+            raise ValueError(
+                f"posexpnet: built for frame_ids {self.frame_ids} but called with {tuple(frame_ids)}"
+            )
+
+    def predict_motion(
+        self, frames: dict[int, torch.Tensor], frame_ids: Sequence[int]
+    ) -> dict[tuple[str, int, int], torch.Tensor]:
+        """``forward``'s transforms without the explainability masks (the model's reverse-pose pass, which
+        re-centres the snippet on a source and needs one transform of it; the mask branch costs ~3x the rest).
+
+        Args:
+            frames: ``{f: (B, 3, H, W)}`` in [0, 1] for every id of ``frame_ids``.
+            frame_ids: the network's ``frame_ids`` (in any order).
+
+        Returns:
+            ``("T", 0, f)``: (B, 4, 4) mapping the points of the camera of ``frames[0]`` into that of
+            ``frames[f]``, for every source slot ``f``.
+        """
+        self._check_frame_ids(frame_ids)
+        features, _ = self._trunk(frames)
+        return self._motion_outputs(features[-1])
+
     def forward(
         self, frames: dict[int, torch.Tensor], frame_ids: Sequence[int]
     ) -> dict[tuple[str, int, int], torch.Tensor]:
@@ -159,15 +188,9 @@ class PoseExpNet(PoseNet):
             ``("T", 0, f)``: (B, 4, 4) mapping target-camera points into source camera ``f``, for every source;
             with explainability also ``("exp_mask", f, s)``: (B, 1, H / 2^s, W / 2^s) in (0, 1), s = 0..3.
         """
-        if sorted(frame_ids) != sorted(self.frame_ids):
-            raise ValueError(
-                f"posexpnet: built for frame_ids {self.frame_ids} but called with {tuple(frame_ids)}"
-            )
+        self._check_frame_ids(frame_ids)
         features, (height, width) = self._trunk(frames)
-        transforms = self._transforms(features[-1])
-        outputs: dict[tuple[str, int, int], torch.Tensor] = {
-            ("T", 0, f): transforms[:, i] for i, f in enumerate(self.source_ids)
-        }
+        outputs = self._motion_outputs(features[-1])
         if not self.has_explainability:
             return outputs
         if height % 8 or width % 8:

@@ -270,9 +270,14 @@ def scaled_inputs(factor: float, alpha: torch.Tensor):
     """float64 depths of two sources (6 x 9, in [5, 10] m) and rotating, translating motions whose two directions
     are independent estimates (not inverses), with depths and translations multiplied by ``factor * alpha``."""
     depths = {f: factor * alpha * random_depth(2, 6, 9, seed=40 + f).double() for f in (0, -1, 1)}
+    motions = {
+        (0, -1): (0.02, [0.1, 0.0, -0.9]),
+        (-1, 0): (-0.03, [-0.12, 0.01, 1.0]),
+        (0, 1): (-0.01, [0.0, 0.05, 1.1]),
+        (1, 0): (0.015, [0.02, -0.04, -1.0]),
+    }
     poses = {}
-    for (a, b), (angle, translation) in {(0, -1): (0.02, [0.1, 0.0, -0.9]), (-1, 0): (-0.03, [-0.12, 0.01, 1.0]),
-                                         (0, 1): (-0.01, [0.0, 0.05, 1.1]), (1, 0): (0.015, [0.02, -0.04, -1.0])}.items():
+    for (a, b), (angle, translation) in motions.items():
         c, s = math.cos(angle), math.sin(angle)
         rotation = torch.tensor([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]], dtype=torch.float64)
         T = torch.eye(4, dtype=torch.float64).repeat(2, 1, 1)
