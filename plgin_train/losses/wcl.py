@@ -104,7 +104,8 @@ class WassersteinConsistencyLoss(Loss):
         anneal: eps-scaling from the clouds' squared diameter down to ``eps`` with symmetric updates.
         anneal_iters: iterations of the eps schedule (default ``n_iters - 1``).
         tol: stop the iteration once the marginal L1 error is below ``tol`` (None: always ``n_iters``).
-        tau: unbalanced transport with KL-relaxed marginals of strength ``tau`` in m^2 (None: balanced).
+        tau: unbalanced transport with KL-relaxed marginals of strength ``tau`` in m^2, relative like ``eps`` with
+            ``normalize="mean_depth"`` (None: balanced).
         mask_outside: drop from both terms the points that project outside the other view or behind it
             (needs ``("K", s)``).
         tile: points per block of the online backend (None: its default).
