@@ -33,6 +33,7 @@ PAPER_REDUCTION = {"zhou": "sum", "vid2depth": "sum", "gordon": "sum", "monodept
 WCL_ROWS = {
     "quickstart_wcl": "quickstart",
     "quickstart_wcl_converged": "quickstart",
+    "quickstart_wcl_mean_depth": "quickstart",
     "zhou_wcl": "zhou",
     "vid2depth_wcl": "vid2depth_noicp",
     "gordon_wcl": "gordon_nodc",
@@ -116,6 +117,10 @@ def test_wcl_weights_and_grids_follow_the_paper(path: Path):
     (loss,) = found
     baseline = "monodepth2" if name.startswith("ablation/") else name.split("_")[0]
     assert cfg.model.reverse_pose == "network"
+    if name.endswith("_mean_depth"):
+        # the scale-aware variant (beyond the paper): relative eps with sqrt(eps) = 1 % of the mean depth
+        assert (loss.normalize, loss.eps, loss.weight, loss.reduction) == ("mean_depth", 1e-4, 0.5, "mean")
+        return
     assert (loss.reduction, loss.normalize) == (PAPER_REDUCTION[baseline], "none")
     if name.endswith("_converged"):
         # the converged variant (annealed, envelope-gradient engine) differs from the paper on purpose
