@@ -1,11 +1,27 @@
-"""Command line: ``python -m plgin_train --config FILE.yaml [dotted.key=value ...]``."""
+"""Command line: ``plgin-train --config FILE_OR_NAME [dotted.key=value ...]`` (same as ``python -m plgin_train``),
+and ``plgin-train <tool> ...`` for the other tools (``TOOLS``)."""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
+from collections.abc import Sequence
 
 from plgin_train.registry import ConfigError
+
+#: ``plgin-train <tool> ...`` -> (module, what it does); each module has ``main(argv)``.
+TOOLS = {
+    "download": ("plgin_train.data.download", "download and extract KITTI raw / odometry archives"),
+    "prepare": ("plgin_train.data.prepare", "convert images to JPEG and/or write a resized cache"),
+    "check": ("plgin_train.data.check", "report missing or unreadable files of a split"),
+    "synthetic": ("plgin_train.data.synthetic", "generate synthetic KITTI-format data"),
+    "export_gt_depth": ("plgin_train.eval.gt_export", "export a split's ground-truth depth from Velodyne scans"),
+    "evaluate_depth": ("plgin_train.eval.depth", "Eigen-protocol depth evaluation"),
+    "evaluate_pose": ("plgin_train.eval.pose", "ATE on KITTI odometry snippets"),
+    "predict": ("plgin_train.eval.predict", "depth for your own images"),
+    "reproduce": ("plgin_train.eval.reproduce", "train and evaluate paper table rows"),
+}
 
 EPILOG = """\
 overrides:
@@ -20,18 +36,23 @@ examples:
   python -m plgin_train --config configs/monodepth2_wcl.yaml data.path=/data/kitti_raw
   python -m plgin_train --config configs/monodepth2.yaml --print-config train.batch_size=4
   torchrun --nproc_per_node=2 -m plgin_train --config configs/monodepth2.yaml train.device=cpu
-"""
+
+--config takes a file or a bare config name (monodepth2_wcl, ablation/wcl_lambda0.5): the repository's
+configs/ in a checkout, else the copies installed with the package.
+
+tools (plgin-train TOOL --help, or python -m plgin_train TOOL):
+""" + "".join(f"  {name:<16} {about}\n" for name, (_, about) in TOOLS.items())
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m plgin_train",
+        prog="plgin-train",
         description="Train self-supervised monocular depth and ego-motion (monodepth2, Zhou et al., "
         "vid2depth, Gordon et al.) with pluggable geometric consistency losses (WCL, ICP, depth consistency).",
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--config", required=True, help="YAML config file (see configs/)")
+    parser.add_argument("--config", required=True, help="YAML config file or config name (see configs/)")
     parser.add_argument("--print-config", action="store_true", help="print the resolved config as YAML and exit")
     parser.add_argument("--no-progress", action="store_true", help="disable progress bars")
     parser.add_argument("--debug", action="store_true", help="show full tracebacks instead of one-line errors")
@@ -39,7 +60,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
+    """``plgin-train``: a tool when the first argument names one (``TOOLS``), else training."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in TOOLS:
+        module, _ = TOOLS[argv[0]]
+        result = importlib.import_module(module).main(argv[1:])
+        return result if isinstance(result, int) else 0  # the evaluation tools return their metrics
+    return train_main(argv)
+
+
+def train_main(argv: list[str]) -> int:
+    """Train (or ``--print-config``) from a config; 0 on success, 1 on a run error, 2 on a config error."""
     args = build_parser().parse_intermixed_args(argv)  # overrides may come before or after the flags
     from plgin_train.config import dump_config, load_config
 

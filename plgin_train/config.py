@@ -27,6 +27,7 @@ from typing import Any, Union
 import yaml
 
 from plgin_train.registry import ConfigError, Registry, unknown_message
+from plgin_train.resources import CONFIGS_DIR, available_configs, find_config
 
 
 @dataclass
@@ -391,13 +392,30 @@ def _check_choice(value: str, choices: tuple[str, ...], where: str) -> None:
 
 
 # ---------------------------------------------------------------------------------------------- public API
+def config_file(name: str | Path) -> Path:
+    """The file of ``--config NAME``: a path, or a bare name of the project's configs (``monodepth2_wcl``).
+
+    Raises:
+        ConfigError: neither exists; the message lists the config names.
+    """
+    found = find_config(name)
+    if found is None:
+        raise ConfigError(
+            f"config file not found: {name} (not a file, nor a config name under {CONFIGS_DIR}: "
+            f"{', '.join(available_configs())})"
+        )
+    return found
+
+
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None, check_registries: bool = True) -> Config:
     """Load defaults <- YAML chain <- overrides and validate (see the module docstring).
+
+    ``path`` is a YAML file or a bare config name (``config_file``).
 
     Raises:
         ConfigError: naming the dotted key for unknown keys, wrong types and unknown registry names.
     """
-    tree = load_yaml_chain(path) if path is not None else {}
+    tree = load_yaml_chain(config_file(path)) if path is not None else {}
     for text in overrides or []:
         parts, value = parse_override(text)
         if parts[0] == "losses" and "losses" not in tree:

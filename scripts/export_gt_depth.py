@@ -5,36 +5,10 @@
 
 The defaults (``lidar_x``, ``monodepth2``) reproduce the legacy Eigen ground truth behind published numbers;
 ``camera_z`` with ``round`` gives geometrically correct depth (see ``plgin_train/eval/gt_export.py``).
+The logic lives in :func:`plgin_train.eval.gt_export.main` (also ``plgin-train export_gt_depth``).
 """
 
-from __future__ import annotations
-
-import argparse
-from collections.abc import Sequence
-from pathlib import Path
-
-from plgin_train.eval.gt_export import export_gt_depths
-
-
-def main(argv: Sequence[str] | None = None) -> Path:
-    """Parse the arguments, export, print the written path."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data_path", type=Path, required=True, help="KITTI raw root")
-    parser.add_argument("--split", default="eigen", help="split name under splits/ or a split folder")
-    parser.add_argument("--out", type=Path, help="output .npz (default: next to the split's test_files.txt)")
-    parser.add_argument("--depth_source", choices=("lidar_x", "camera_z"), default="lidar_x",
-                        help="lidar_x: Velodyne forward coordinate (legacy, published numbers); "
-                             "camera_z: depth along the camera's optical axis")
-    parser.add_argument("--rounding", choices=("monodepth2", "round"), default="monodepth2",
-                        help="monodepth2: the reference's round(u) - 1 pixel shift; round: nearest pixel")
-    args = parser.parse_args(argv)
-    try:
-        out = export_gt_depths(args.data_path, args.split, args.out, args.depth_source, args.rounding)
-    except (ValueError, FileNotFoundError) as exc:
-        raise SystemExit(f"error: {exc}") from exc
-    print(f"wrote {out}")
-    return out
-
+from plgin_train.eval.gt_export import main
 
 if __name__ == "__main__":
     main()

@@ -3,16 +3,16 @@
 * raw: ``<date>/<date>_drive_<NNNN>_sync <frame> <l|r>`` (``l`` -> image_02, ``r`` -> image_03)
 * odometry: ``<sequence> <frame> <l|r>`` (sequence as an integer, e.g. ``9 0 l``)
 
-``data.split`` is either a name under the project's ``splits/`` folder (``eigen_zhou``, ``eigen``, ``odom``...)
-or a path to a folder holding ``train_files.txt`` / ``val_files.txt`` / ``test_files.txt``.
+``data.split`` is either a name under the project's ``splits/`` folder (``eigen_zhou``, ``eigen``, ``odom``...;
+the repository's folder, or the copy packaged in the wheel: ``plgin_train.resources``) or a path to a folder
+holding ``train_files.txt`` / ``val_files.txt`` / ``test_files.txt``.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-#: The standard KITTI splits shipped with the project.
-SPLITS_DIR = Path(__file__).resolve().parents[2] / "splits"
+from plgin_train.resources import SPLITS_DIR
 
 
 def resolve_split(split: str | Path, splits_dir: str | Path = SPLITS_DIR) -> Path:

@@ -18,7 +18,9 @@ never overwrite each other.
 
 from __future__ import annotations
 
+import argparse
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -120,3 +122,23 @@ def load_gt_depths(path: str | Path) -> list[np.ndarray]:
         if depth.ndim != 2:
             raise ValueError(f"{path}: map '{key}' has shape {depth.shape}, expected (H, W)")
     return maps
+
+
+def main(argv: Sequence[str] | None = None) -> Path:
+    """``plgin-train export_gt_depth`` / ``scripts/export_gt_depth.py``: export, print the written path."""
+    parser = argparse.ArgumentParser(prog="plgin-train export_gt_depth", description=__doc__.splitlines()[0])
+    parser.add_argument("--data_path", type=Path, required=True, help="KITTI raw root")
+    parser.add_argument("--split", default="eigen", help="split name under splits/ or a split folder")
+    parser.add_argument("--out", type=Path, help="output .npz (default: next to the split's test_files.txt)")
+    parser.add_argument("--depth_source", choices=("lidar_x", "camera_z"), default="lidar_x",
+                        help="lidar_x: Velodyne forward coordinate (legacy, published numbers); "
+                             "camera_z: depth along the camera's optical axis")
+    parser.add_argument("--rounding", choices=("monodepth2", "round"), default="monodepth2",
+                        help="monodepth2: the reference's round(u) - 1 pixel shift; round: nearest pixel")
+    args = parser.parse_args(argv)
+    try:
+        out = export_gt_depths(args.data_path, args.split, args.out, args.depth_source, args.rounding)
+    except (ValueError, FileNotFoundError) as exc:
+        raise SystemExit(f"error: {exc}") from exc
+    print(f"wrote {out}")
+    return out

@@ -47,9 +47,8 @@ from plgin_train.eval.depth import METRIC_NAMES
 from plgin_train.eval.pose import evaluate_pose_snippets, load_gt_poses
 from plgin_train.model import DepthPoseModel
 from plgin_train.registry import ConfigError
+from plgin_train.resources import CONFIGS_DIR  # row names are paths under it without .yaml
 
-#: The project's config folder; row names are paths under it without ``.yaml``.
-CONFIGS_DIR = Path(__file__).resolve().parents[2] / "configs"
 #: The paper's Tables 1-3.
 PAPER_RESULTS = Path(__file__).with_name("paper_results.yaml")
 #: KITTI odometry sequences of Table 2.
