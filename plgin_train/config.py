@@ -49,6 +49,7 @@ class DataConfig:
     width: int = 640  # training image width
     frame_ids: list[int] = field(default_factory=lambda: [0, -1, 1])  # target first, then source offsets
     png: bool = False  # images are .png (True) or .jpg (monodepth2's JPEG-converted KITTI, False)
+    use_resized: bool = True  # read <path>/resized/<width>x<height>/ when complete (plgin_train.data.prepare --resize)
     color_jitter: bool = True  # brightness/contrast/saturation 0.8-1.2, hue 0.1, p = 0.5 (training only)
     flip: bool = True  # horizontal flip with p = 0.5, principal point mirrored (training only)
     scale_crop: float = 0.0  # Zhou et al.'s random scale in [1, 1 + scale_crop] then crop back; 0 = off

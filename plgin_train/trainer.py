@@ -34,6 +34,7 @@ from tqdm import tqdm
 
 from plgin_train.config import Config, config_to_dict, save_config
 from plgin_train.data.build import build_dataset, ensure_synthetic
+from plgin_train.data.check import check_config
 from plgin_train.losses import Loss, build_loss
 from plgin_train.model import DepthPoseModel, build_model
 from plgin_train.networks.monodepth2 import count_parameters
@@ -175,6 +176,8 @@ class Trainer:
             ensure_synthetic(cfg.data, progress=progress)
         if self.distributed:
             dist.barrier()
+        # every missing or unreadable file of the splits, reported at once (DataCheckError), before any work
+        check_config(cfg)
 
         self.model: DepthPoseModel = build_model(cfg).to(self.device)
         self.losses: list[Loss] = [

@@ -101,6 +101,7 @@ def build_dataset(
             frame_ids=list(frame_ids if frame_ids is not None else cfg.frame_ids),
             scales=list(scales),
             png=cfg.png,
+            use_resized=cfg.use_resized,
             is_train=is_train,
             color_jitter=cfg.color_jitter,
             flip=cfg.flip,

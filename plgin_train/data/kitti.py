@@ -20,11 +20,19 @@ Processing of one item, in this order:
 
 Augmentation happens only when ``is_train``; its random draws come from torch's RNG
 (``plgin_train.data.augment.sample_augmentation``), and ``load_item`` applies explicit parameters.
+
+Resized cache: when ``<root>/resized/<width>x<height>/prepare.json`` exists and says ``complete`` (written by
+``python -m plgin_train.data.prepare --resize <width>x<height>``), images are read from that mirror of the
+image folders instead of the full-size files (``use_resized``, default on). Its images were resized with the
+same function as step 2, so scale 0 is the same image up to 8-bit rounding (and JPEG, when the cache is
+JPEG); with ``scale_crop`` the upscaled crop starts from the cached image, as Zhou et al.'s pipeline does from
+its pre-resized frames. Intrinsics still come from the calibration at the original image size.
 """
 
 from __future__ import annotations
 
 import abc
+import json
 import os
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -49,6 +57,20 @@ from plgin_train.data.splits import parse_line
 Item = dict[Any, torch.Tensor]
 
 _SIDE_TO_CAM = {"l": 2, "r": 3}
+#: Folder of the resized caches under a dataset root, one sub-folder ``<width>x<height>`` per size.
+RESIZED_DIR = "resized"
+#: The cache's manifest: ``{"width", "height", "ext", "complete", "original_sizes": {image folder: [H, W]}}``.
+RESIZED_MANIFEST = "prepare.json"
+
+
+def resized_cache(root: str | Path, height: int, width: int) -> tuple[Path, dict] | None:
+    """``(folder, manifest)`` of the complete resized cache of ``root`` at ``height x width``, or None."""
+    folder = Path(root) / RESIZED_DIR / f"{width}x{height}"
+    try:
+        manifest = json.loads((folder / RESIZED_MANIFEST).read_text())
+    except (OSError, ValueError):
+        return None
+    return (folder, manifest) if manifest.get("complete") else None
 _DEPTH_SOURCES = ("camera_z", "lidar_x")
 _ROUNDINGS = ("round", "monodepth2")
 
@@ -108,6 +130,8 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
         depth_rounding: ``round`` or ``monodepth2`` (``calib.velodyne_to_depth_map``).
         intrinsics_convention: ``monodepth2`` (plain scaling, flip ``cx -> W - cx``) or ``pixel_centre``
             (exact for integer pixel centres, flip ``cx -> W - 1 - cx``); see ``plgin_train.data.augment``.
+        use_resized: read the images from the resized cache of ``height x width`` when there is a complete
+            one (see the module docstring).
         check_files: at construction, check that every image (every frame id) and scan exists and that the
             calibration files are readable.
 
@@ -137,6 +161,7 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
         depth_source: DepthSource = "camera_z",
         depth_rounding: Rounding = "round",
         intrinsics_convention: IntrinsicsConvention = "monodepth2",
+        use_resized: bool = True,
         check_files: bool = True,
     ) -> None:
         super().__init__()
@@ -145,6 +170,14 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
         self.frame_ids = tuple(int(f) for f in frame_ids)
         self.scales = tuple(int(s) for s in scales)
         self.ext = ".png" if png else ".jpg"
+        #: Where ``image_path`` points: the root, or the resized cache (then ``original_sizes`` maps each of
+        #: its image folders, relative to the root, to the (H, W) of the images it was made from).
+        self.image_root = self.root
+        self.original_sizes: dict[str, tuple[int, int]] = {}
+        cache = resized_cache(self.root, self.height, self.width) if use_resized else None
+        if cache is not None:
+            self.image_root, self.ext = cache[0], cache[1]["ext"]
+            self.original_sizes = {k: (int(v[0]), int(v[1])) for k, v in cache[1]["original_sizes"].items()}
         self.is_train = is_train
         self.color_jitter = color_jitter
         self.flip = flip
@@ -343,7 +376,7 @@ class KittiRawDataset(_KittiDataset):
         return "/".join(parts)
 
     def image_path(self, folder: str, frame: int, side: str) -> str:
-        return os.path.join(self.root, folder, f"image_0{_SIDE_TO_CAM[side]}", "data", f"{frame:010d}{self.ext}")
+        return os.path.join(self.image_root, folder, f"image_0{_SIDE_TO_CAM[side]}", "data", f"{frame:010d}{self.ext}")
 
     def velodyne_path(self, folder: str, frame: int) -> str:
         """Path of the Velodyne scan of ``frame`` in drive ``folder``."""
@@ -385,7 +418,8 @@ class KittiOdomDataset(_KittiDataset):
 
     Split lines are ``<sequence> <frame> <l|r>`` with the sequence as an integer. Intrinsics are the first
     three columns of ``P2`` (``l``) or ``P3`` (``r``) of ``sequences/<NN>/calib.txt`` at the size of the
-    images themselves (the odometry calibration does not state one). When ``<root>/poses/<NN>.txt`` exists,
+    images themselves (the odometry calibration does not state one; for a resized cache, the size of the
+    images it was made from). When ``<root>/poses/<NN>.txt`` exists,
     ``("pose_gt", f)`` is the pose of camera 0 at frame ``frame + f`` in camera-0-at-frame-0 coordinates;
     on flip it is mirrored (``augment.mirror_pose``) to stay consistent with the mirrored images.
     ``load_depth`` is not available. Arguments: see ``_KittiDataset``; items: see ``plgin_train.schema``.
@@ -403,7 +437,7 @@ class KittiOdomDataset(_KittiDataset):
         return f"{sequence:02d}"
 
     def image_path(self, folder: str, frame: int, side: str) -> str:
-        return os.path.join(self.root, "sequences", folder, f"image_{_SIDE_TO_CAM[side]}", f"{frame:06d}{self.ext}")
+        return os.path.join(self.image_root, "sequences", folder, f"image_{_SIDE_TO_CAM[side]}", f"{frame:06d}{self.ext}")
 
     def calib_path(self, folder: str) -> Path:
         """Path of the calibration file of sequence ``folder``."""
@@ -418,7 +452,9 @@ class KittiOdomDataset(_KittiDataset):
 
     def intrinsics(self, folder: str, side: str, image_size: tuple[int, int]) -> tuple[np.ndarray, tuple[int, int]]:
         projection = self._sequence_calibration(folder)[f"P{_SIDE_TO_CAM[side]}"]
-        return projection[:, :3].copy(), (int(image_size[0]), int(image_size[1]))
+        # the calibration refers to the original images, also when they are read from the resized cache
+        size = self.original_sizes.get(f"sequences/{folder}/image_{_SIDE_TO_CAM[side]}", image_size)
+        return projection[:, :3].copy(), (int(size[0]), int(size[1]))
 
     def _check_calibration(self) -> None:
         for folder in {folder for folder, _, _ in self.samples}:
