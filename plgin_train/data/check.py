@@ -28,10 +28,14 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from plgin_train.data.build import DATASETS, resolve_split_folder
-from plgin_train.data.kitti import _DirectoryListing, read_image
+from plgin_train.data.kitti import KittiRawDataset, _DirectoryListing, _KittiDataset, read_image
 from plgin_train.data.splits import read_split
+
+if TYPE_CHECKING:
+    from plgin_train.config import Config
 
 PROBLEMS = (
     "missing target image",
@@ -105,19 +109,18 @@ def split_modes(folder: Path) -> list[str]:
     return sorted(stems, key=lambda s: (order.get(s, 2), s))
 
 
-def check_split_file(dataset: object, name: str, lines: Sequence[str], full: bool, test: bool) -> SplitReport:
+def check_split_file(dataset: _KittiDataset, name: str, lines: Sequence[str], full: bool, test: bool) -> SplitReport:
     """Classify every line of one split file (see the module docstring); ``dataset`` gives the paths."""
     report = SplitReport(name, len(lines))
     listing = _DirectoryListing()
     calibration: dict[tuple[str, str], str | None] = {}
     decoded: dict[str, str | None] = {}
     sampled: set[tuple[str, str]] = set()
-    frame_ids = dataset.frame_ids  # type: ignore[attr-defined]
-    depth = test and dataset.has_depth  # type: ignore[attr-defined]
-    samples = dataset.samples  # type: ignore[attr-defined]
-    for number, (line, (folder, frame, side)) in enumerate(zip(lines, samples), 1):
+    frame_ids = dataset.frame_ids
+    depth = test and isinstance(dataset, KittiRawDataset)
+    for number, (line, (folder, frame, side)) in enumerate(zip(lines, dataset.samples), 1):
         line = line.strip()
-        images = {f: dataset.image_path(folder, frame + f, side) for f in frame_ids}  # type: ignore[attr-defined]
+        images = {f: dataset.image_path(folder, frame + f, side) for f in frame_ids}
         present = {f: listing.exists(p) for f, p in images.items()}
         if not present[0]:
             report.add("missing target image", number, line, images[0])
@@ -129,7 +132,7 @@ def check_split_file(dataset: object, name: str, lines: Sequence[str], full: boo
         if calibration[(folder, side)]:
             report.add("missing calibration", number, line, calibration[(folder, side)])
         if depth:
-            scan = dataset.velodyne_path(folder, frame)  # type: ignore[attr-defined]
+            scan = dataset.velodyne_path(folder, frame)  # type: ignore[attr-defined]  (raw only: see ``depth``)
             if not listing.exists(scan):
                 report.add("missing Velodyne scan", number, line, scan)
         to_decode = [images[f] for f in frame_ids if present[f]] if full else []
@@ -147,13 +150,13 @@ def check_split_file(dataset: object, name: str, lines: Sequence[str], full: boo
     return report
 
 
-def _calibration_problem(dataset: object, folder: str, side: str, depth: bool) -> str | None:
+def _calibration_problem(dataset: _KittiDataset, folder: str, side: str, depth: bool) -> str | None:
     try:
-        dataset.intrinsics(folder, side, (0, 0))  # type: ignore[attr-defined]
+        dataset.intrinsics(folder, side, (0, 0))
     except (OSError, ValueError, KeyError) as error:
         return str(error)
     if depth:
-        velo = Path(dataset.root) / folder.split("/")[0] / "calib_velo_to_cam.txt"  # type: ignore[attr-defined]
+        velo = dataset.root / folder.split("/")[0] / "calib_velo_to_cam.txt"
         if not velo.is_file():
             return f"calibration file not found: {velo}"
     return None
@@ -205,20 +208,20 @@ def check_data(
     return DataReport(header, reports)
 
 
-def check_config(cfg: object, full: bool = False) -> DataReport:
+def check_config(cfg: "Config", full: bool = False) -> DataReport:
     """The start-up check of a training run: the train and val split files (and the test file of the
     evaluation after training), with the config's data settings.
 
     Raises:
         DataCheckError: with the report, when any line has a problem.
     """
-    data = cfg.data  # type: ignore[attr-defined]
+    data = cfg.data
     folder = resolve_split_folder(data.split, data.path)
     modes = [m for m in ("train_files", "val_files") if (folder / f"{m}.txt").is_file()]
     report = check_data(data.path, data.split, data.dataset, data.frame_ids, data.png, data.height, data.width,
                         data.use_resized, modes, full)
-    if cfg.eval.after_training and data.dataset == "kitti_raw":  # type: ignore[attr-defined]
-        split = cfg.eval.split or data.split  # type: ignore[attr-defined]
+    if cfg.eval.after_training and data.dataset == "kitti_raw":
+        split = cfg.eval.split or data.split
         test = check_data(data.path, split, data.dataset, [0], data.png, data.height, data.width,
                           data.use_resized, ["test_files"], full)
         report.splits += test.splits

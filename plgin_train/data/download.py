@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import http.client
+import math
 import os
 import shutil
 import socket
@@ -276,13 +277,13 @@ def _merge_move(source: Path, target: Path) -> None:
 
 # -------------------------------------------------------------------------------------------------- runs
 def format_bytes(count: float | None) -> str:
+    """``1234567`` -> ``"1.2 MB"`` (decimal units, as disk sizes are sold); None -> ``"unknown"``."""
     if count is None:
         return "unknown"
-    for unit in ("B", "KB", "MB", "GB"):
-        if count < 1000 or unit == "GB":
-            return f"{count:.1f} {unit}" if unit != "B" else f"{int(count)} B"
-        count /= 1000
-    raise AssertionError("unreachable")
+    if count < 1000:
+        return f"{int(count)} B"
+    exponent = min(int(math.log10(count) // 3), 4)
+    return f"{count / 1000**exponent:.1f} {('KB', 'MB', 'GB', 'TB')[exponent - 1]}"
 
 
 @dataclass
