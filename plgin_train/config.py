@@ -29,6 +29,7 @@ from typing import Any, Union
 import yaml
 
 from plgin_train.registry import DATASETS, LOSSES, NETWORKS, ConfigError, Registry, unknown_message
+from plgin_train.resources import CONFIGS_DIR, available_configs, find_config
 
 
 @dataclass
@@ -50,6 +51,7 @@ class DataConfig:
     width: int = 640  # training image width
     frame_ids: list[int] = field(default_factory=lambda: [0, -1, 1])  # target first, then source offsets
     png: bool = False  # images are .png (True) or .jpg (monodepth2's JPEG-converted KITTI, False)
+    use_resized: bool = True  # read <path>/resized/<width>x<height>/ when complete (plgin_train.data.prepare --resize)
     color_jitter: bool = True  # colour augmentation in jitter_style (training only)
     jitter_style: str = "monodepth2"  # monodepth2 (b/c/s 0.8-1.2, hue 0.1, p 0.5, network inputs only) | vid2depth | gordon (their readers' operations, on the loss images too)
     flip: bool = True  # horizontal flip with p = 0.5, principal point mirrored (training only)
@@ -439,14 +441,31 @@ def _check_choice(value: str, choices: tuple[str, ...], where: str) -> None:
 
 
 # ---------------------------------------------------------------------------------------------- public API
+def config_file(name: str | Path) -> Path:
+    """The file of ``--config NAME``: a path, or a bare name of the project's configs (``monodepth2_wcl``).
+
+    Raises:
+        ConfigError: neither exists; the message lists the config names.
+    """
+    found = find_config(name)
+    if found is None:
+        raise ConfigError(
+            f"config file not found: {name} (not a file, nor a config name under {CONFIGS_DIR}: "
+            f"{', '.join(available_configs())})"
+        )
+    return found
+
+
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None, check_registries: bool = True) -> Config:
     """Load defaults <- YAML chain <- overrides and validate (see the module docstring).
+
+    ``path`` is a YAML file or a bare config name (``config_file``).
 
     Raises:
         ConfigError: naming the dotted key for unknown keys, wrong types, values out of range and unknown
             registry names.
     """
-    tree = load_yaml_chain(path) if path is not None else {}
+    tree = load_yaml_chain(config_file(path)) if path is not None else {}
     for text in overrides or []:
         parts, value = parse_override(text)
         if parts[0] == "losses" and "losses" not in tree:

@@ -48,6 +48,7 @@ from plgin_train.checkpoint import (
 )
 from plgin_train.config import Config, config_to_dict, save_config
 from plgin_train.data.build import build_dataset, ensure_synthetic
+from plgin_train.data.check import check_config
 from plgin_train.errors import ReportedError
 from plgin_train.geometry.camera import NonFiniteGridError
 from plgin_train.losses import Loss, build_loss
@@ -190,6 +191,8 @@ class Trainer:
             ensure_synthetic(cfg.data, progress=progress)
         if self.distributed:
             dist.barrier()
+        # every missing or unreadable file of the splits, reported at once (DataCheckError), before any work
+        check_config(cfg)
 
         self.model: DepthPoseModel = build_model(cfg).to(self.device)
         self.losses: list[Loss] = [

@@ -7,38 +7,10 @@ The defaults (``lidar_x``, ``monodepth2``) reproduce the legacy Eigen ground tru
 ``camera_z`` with ``round`` gives geometrically correct depth; ``annotated`` (the default of
 ``--split eigen_benchmark``) reads KITTI's improved ground truth, the 16-bit PNGs under each drive's
 ``proj_depth/groundtruth/image_02`` (value / 256), as monodepth2 does (see ``plgin_train/eval/gt_export.py``).
+The logic lives in :func:`plgin_train.eval.gt_export.main` (also ``plgin-train export_gt_depth``).
 """
 
-from __future__ import annotations
-
-import argparse
-from collections.abc import Sequence
-from pathlib import Path
-
-from plgin_train.errors import add_debug_flag, one_line_errors
-from plgin_train.eval.gt_export import export_gt_depths
-
-
-def main(argv: Sequence[str] | None = None) -> Path:
-    """Parse the arguments, export, print the written path."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data_path", type=Path, required=True, help="KITTI raw root")
-    parser.add_argument("--split", default="eigen", help="split name under splits/ or a split folder")
-    parser.add_argument("--out", type=Path, help="output .npz (default: next to the split's test_files.txt)")
-    parser.add_argument("--depth_source", choices=("lidar_x", "camera_z", "annotated"), default=None,
-                        help="lidar_x: Velodyne forward coordinate (legacy, published numbers; the default); "
-                             "camera_z: depth along the camera's optical axis; annotated: KITTI's depth PNGs "
-                             "(value / 256; the default for eigen_benchmark)")
-    parser.add_argument("--rounding", choices=("monodepth2", "round"), default="monodepth2",
-                        help="Velodyne sources: monodepth2: the reference's round(u) - 1 pixel shift; "
-                             "round: nearest pixel")
-    add_debug_flag(parser)
-    args = parser.parse_args(argv)
-    with one_line_errors(args.debug):
-        out = export_gt_depths(args.data_path, args.split, args.out, args.depth_source, args.rounding)
-    print(f"wrote {out}")
-    return out
-
+from plgin_train.eval.gt_export import main
 
 if __name__ == "__main__":
     main()

@@ -3,8 +3,9 @@
 * raw: ``<date>/<date>_drive_<NNNN>_sync <frame> <l|r>`` (``l`` -> image_02, ``r`` -> image_03)
 * odometry: ``<sequence> <frame> <l|r>`` (sequence as an integer, e.g. ``9 0 l``)
 
-``data.split`` is either a name under the project's ``splits/`` folder (``eigen_zhou``, ``eigen``, ``odom``...)
-or a path to a folder holding ``train_files.txt`` / ``val_files.txt`` / ``test_files.txt``.
+``data.split`` is either a name under the project's ``splits/`` folder (``eigen_zhou``, ``eigen``, ``odom``...;
+the repository's folder, or the copy packaged in the wheel: ``plgin_train.resources``) or a path to a folder
+holding ``train_files.txt`` / ``val_files.txt`` / ``test_files.txt``.
 
 A malformed line is reported as ``<split file> line <N>: '<text>': <what is wrong>`` (:class:`SplitLineError`),
 with ``N`` the line's number in the file (blank lines count).
@@ -14,8 +15,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-#: The standard KITTI splits shipped with the project.
-SPLITS_DIR = Path(__file__).resolve().parents[2] / "splits"
+from plgin_train.resources import SPLITS_DIR
 
 LINE_FORMAT = "'<folder> <frame> [l|r]'"
 

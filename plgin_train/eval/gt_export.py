@@ -26,20 +26,21 @@ two ever overwrite each other.
 
 from __future__ import annotations
 
+import argparse
 import os
 import zipfile
 import zlib
+from collections.abc import Sequence
 from pathlib import Path
-
-import numpy as np
-from tqdm import tqdm
-
 from typing import Literal
 
+import numpy as np
 from PIL import Image
+from tqdm import tqdm
 
 from plgin_train.data.calib import Rounding, velodyne_to_depth_map
 from plgin_train.data.splits import parse_line, read_split, resolve_split
+from plgin_train.errors import add_debug_flag, one_line_errors
 
 #: Where ground-truth depth comes from (module docstring).
 GtSource = Literal["lidar_x", "camera_z", "annotated"]
@@ -207,3 +208,24 @@ def load_gt_depths(path: str | Path) -> list[np.ndarray]:
         if depth.ndim != 2:
             raise ValueError(f"{path}: map '{key}' has shape {depth.shape}, expected (H, W)")
     return maps
+
+
+def main(argv: Sequence[str] | None = None) -> Path:
+    """``plgin-train export_gt_depth`` / ``scripts/export_gt_depth.py``: export, print the written path."""
+    parser = argparse.ArgumentParser(prog="plgin-train export_gt_depth", description=__doc__.splitlines()[0])
+    parser.add_argument("--data_path", type=Path, required=True, help="KITTI raw root")
+    parser.add_argument("--split", default="eigen", help="split name under splits/ or a split folder")
+    parser.add_argument("--out", type=Path, help="output .npz (default: next to the split's test_files.txt)")
+    parser.add_argument("--depth_source", choices=("lidar_x", "camera_z", "annotated"), default=None,
+                        help="lidar_x: Velodyne forward coordinate (legacy, published numbers; the default); "
+                             "camera_z: depth along the camera's optical axis; annotated: KITTI's depth PNGs "
+                             "(value / 256; the default for eigen_benchmark)")
+    parser.add_argument("--rounding", choices=("monodepth2", "round"), default="monodepth2",
+                        help="Velodyne sources: monodepth2: the reference's round(u) - 1 pixel shift; "
+                             "round: nearest pixel")
+    add_debug_flag(parser)
+    args = parser.parse_args(argv)
+    with one_line_errors(args.debug):
+        out = export_gt_depths(args.data_path, args.split, args.out, args.depth_source, args.rounding)
+    print(f"wrote {out}")
+    return out
