@@ -481,9 +481,12 @@ class Trainer:
         """Eigen-protocol depth evaluation of the current model on the split's test_files.txt.
 
         Also scores a constant prediction on the same ground truth (``constant_baseline``): after per-image
-        median scaling it is the best constant depth map, the floor a trained model must clearly beat.
+        median scaling it is the best constant depth map, the floor a trained model must clearly beat. The
+        failure signals that median scaling hides are recorded too (metrics.json and TensorBoard ``test/``):
+        the median scale GT / prediction and its spread over images (``median_scale``, ``scale_std``), and
+        the fractions of predicted pixels at the network's depth bounds (``at_min_depth``, ``at_max_depth``).
         """
-        from plgin_train.eval.depth import evaluate_depth_maps
+        from plgin_train.eval.depth import depth_bounds, depth_range_fractions, evaluate_depth_maps
         from plgin_train.eval.predict import predict_split_disparities
 
         split = self.cfg.eval.split or self.cfg.data.split
@@ -491,7 +494,11 @@ class Trainer:
             self.model, self.cfg, split, self.device, self.cfg.eval.batch_size, progress=self.progress, load_depth=True
         )
         metrics = evaluate_depth_maps(gts, disps)
+        metrics.update(depth_range_fractions(1.0 / disps, *depth_bounds(self.model.depth_net)))
         metrics["constant_baseline"] = evaluate_depth_maps(gts, np.ones_like(disps))
+        if self.writer is not None:
+            for key in ("abs_rel", "rmse", "a1", "median_scale", "scale_std", "at_min_depth", "at_max_depth"):
+                self.writer.add_scalar(f"test/{key}", metrics[key], self.step)
         return metrics
 
     # ------------------------------------------------------------------------------------------ checkpoints

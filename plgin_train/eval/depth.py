@@ -170,6 +170,54 @@ def evaluate_depth_maps(
     return result
 
 
+#: Relative distance to a depth bound within which :func:`depth_range_fractions` counts a pixel as at the bound.
+RANGE_TOLERANCE = 0.01
+
+
+def depth_range_fractions(
+    pred_depths: np.ndarray | Sequence[np.ndarray], min_depth: float, max_depth: float, tolerance: float = RANGE_TOLERANCE
+) -> dict[str, float]:
+    """Fractions of predicted pixels at the ends of the network's depth range: the clipping signals.
+
+    A network whose output is squashed into ``[min_depth, max_depth]`` (monodepth2's sigmoid) can push pixels
+    against a bound, where they stop receiving a useful gradient; median-scaled metrics hide this. Counted on
+    the unscaled prediction at the network's resolution, over every pixel (not only those with ground truth).
+
+    Args:
+        pred_depths: N maps (h, w) (or one (N, h, w) array) of predicted depth in the network's units.
+        min_depth, max_depth: the network's bounds (:func:`depth_bounds`).
+        tolerance: relative distance: ``depth <= min_depth (1 + tolerance)`` is at the lower bound,
+            ``depth >= max_depth (1 - tolerance)`` at the upper one.
+
+    Returns:
+        ``at_min_depth`` and ``at_max_depth``, fractions in [0, 1] of all pixels of all maps.
+    """
+    if not 0 < min_depth < max_depth:
+        raise ValueError(f"need 0 < min_depth < max_depth, got {min_depth} and {max_depth}")
+    values = np.concatenate([np.asarray(d, dtype=np.float64).ravel() for d in pred_depths])
+    if values.size == 0:
+        raise ValueError("no predicted depth to count")
+    return {
+        "at_min_depth": float(np.mean(values <= min_depth * (1.0 + tolerance))),
+        "at_max_depth": float(np.mean(values >= max_depth * (1.0 - tolerance))),
+    }
+
+
+def depth_bounds(depth_net: torch.nn.Module) -> tuple[float, float]:
+    """``(min_depth, max_depth)`` a depth network can output: its ``min_depth`` / ``max_depth`` (monodepth2's
+    ``disp_to_depth``), or ``1 / (alpha + beta)`` / ``1 / beta`` for ``alpha * sigmoid + beta`` disparities
+    (DispNet).
+
+    Raises:
+        ValueError: the network has neither pair of attributes.
+    """
+    if hasattr(depth_net, "min_depth") and hasattr(depth_net, "max_depth"):
+        return float(depth_net.min_depth), float(depth_net.max_depth)
+    if hasattr(depth_net, "alpha") and hasattr(depth_net, "beta"):
+        return 1.0 / (float(depth_net.alpha) + float(depth_net.beta)), 1.0 / float(depth_net.beta)
+    raise ValueError(f"{type(depth_net).__name__} has no depth bounds (min_depth/max_depth or alpha/beta)")
+
+
 def _depth_errors_torch(gt: torch.Tensor, pred: torch.Tensor) -> torch.Tensor:
     """:func:`compute_depth_errors` on (N,) tensors; returns (7,) in ``METRIC_NAMES`` order."""
     thresh = torch.maximum(gt / pred, pred / gt)

@@ -197,28 +197,40 @@ def checkpoint_step(path: Path) -> int:
     return int(torch.load(path, map_location="cpu", weights_only=False)["step"])
 
 
-def train_row(row: str, kind: str, settings: Reproduction) -> Path:
-    """Train a row (or reuse / resume its run folder, module docstring); returns the newest checkpoint."""
+def train_or_resume(
+    label: str, config_file: Path, overrides: Sequence[str], run_dir: Path, steps: int | None, progress: bool = True
+) -> Path:
+    """Train a config into ``run_dir``, or reuse / resume what is there; returns the newest checkpoint.
+
+    A run folder with a checkpoint is reused as it is when it holds ``steps`` steps (without ``steps``: when
+    its ``metrics.json`` says training finished); otherwise training resumes from it (``train.resume=auto``),
+    which continues exactly where it stopped. ``overrides`` must set ``output.dir`` to ``run_dir``.
+    """
     from plgin_train.trainer import Trainer
 
-    run_dir = settings.run_dir(row)
     existing = newest_checkpoint(run_dir)
     if existing is not None:
-        if settings.steps is None:
+        if steps is None:
             finished = (run_dir / "metrics.json").is_file()
         else:
-            finished = checkpoint_step(existing) >= settings.steps
+            finished = checkpoint_step(existing) >= steps
         if finished:
-            print(f"[{row}] reusing {existing}", flush=True)
+            print(f"[{label}] reusing {existing}", flush=True)
             return existing
-    overrides = settings.row_overrides(row, kind) + (["train.resume=auto"] if existing is not None else [])
-    cfg = load_config(config_path(row, settings.configs_dir), overrides)
-    print(f"[{row}] training into {run_dir}" + (f" (resuming {existing.name})" if existing else ""), flush=True)
-    Trainer(cfg, progress=settings.progress).train()
+    overrides = list(overrides) + (["train.resume=auto"] if existing is not None else [])
+    cfg = load_config(config_file, overrides)
+    print(f"[{label}] training into {run_dir}" + (f" (resuming {existing.name})" if existing else ""), flush=True)
+    Trainer(cfg, progress=progress).train()
     checkpoint = newest_checkpoint(run_dir)
     if checkpoint is None:
-        raise RuntimeError(f"[{row}] training wrote no checkpoint under {run_dir / 'checkpoints'}")
+        raise RuntimeError(f"[{label}] training wrote no checkpoint under {run_dir / 'checkpoints'}")
     return checkpoint
+
+
+def train_row(row: str, kind: str, settings: Reproduction) -> Path:
+    """Train a row (or reuse / resume its run folder, :func:`train_or_resume`); returns the newest checkpoint."""
+    return train_or_resume(row, config_path(row, settings.configs_dir), settings.row_overrides(row, kind),
+                           settings.run_dir(row), settings.steps, settings.progress)
 
 
 def evaluate_depth_row(
