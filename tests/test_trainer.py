@@ -77,6 +77,38 @@ def test_resume_equals_straight_run(synthetic_raw_root, tmp_path):
     assert (tmp_path / "b" / "config.yaml").is_file()
 
 
+def test_test_evaluation_records_scale_statistics(synthetic_raw_root, tmp_path):
+    """After one step with ``eval.after_training`` metrics.json and TensorBoard hold the median scale, its
+    spread and the fractions of pixels at the depth bounds; the fractions equal a count on the network's own
+    depth (``disp_to_depth`` of its sigmoid) of the test images: depth <= 1.01 min_depth, >= 0.99 max_depth."""
+    import json
+
+    import numpy as np
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from plgin_train.data.build import build_dataset
+
+    out = tmp_path / "run"
+    cfg = load_config(None, tiny_overrides(synthetic_raw_root, out, "train.max_steps=1", "eval.after_training=true",
+                                           "output.tensorboard=true", "model.depth.min_depth=0.01",
+                                           "model.depth.max_depth=10.0"))
+    trainer = Trainer(cfg, progress=False)
+    trainer.train()
+    test = json.loads((out / "metrics.json").read_text())["test"]
+    assert test["median_scale"] > 0 and test["scale_std"] >= 0
+    dataset = build_dataset(cfg.data, "test", is_train=False, frame_ids=[0], scales=[0])
+    images = torch.stack([dataset[i][("color", 0, 0)] for i in range(len(dataset))])
+    with torch.no_grad():
+        depth = trainer.model.eval().depth_net.disp_to_depth(trainer.model.predict_depth(images)[0]).double().numpy()
+    assert test["at_min_depth"] == pytest.approx(float(np.mean(depth <= 0.0101)), abs=1e-6)
+    assert test["at_max_depth"] == pytest.approx(float(np.mean(depth >= 9.9)), abs=1e-6)
+    events = EventAccumulator(str(out))
+    events.Reload()
+    for key in ("median_scale", "scale_std", "at_min_depth", "at_max_depth"):
+        (scalar,) = events.Scalars(f"test/{key}")
+        assert (scalar.step, scalar.value) == (1, pytest.approx(test[key], rel=1e-6, abs=1e-7))
+
+
 def test_nonfinite_steps_are_skipped_then_stop_names_the_term(synthetic_raw_root, tmp_path):
     overrides = tiny_overrides(
         synthetic_raw_root, tmp_path / "nan", "train.max_steps=20", "train.max_nonfinite_steps=3",

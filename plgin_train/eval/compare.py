@@ -10,8 +10,9 @@ the table row) is the whole text.
 1. **Train** each config with each seed into ``<out>/runs/<label>/seed_<K>``: the config, the trailing
    ``key=value`` overrides (every config), the config's own overrides, then ``train.seed=K``,
    ``output.dir``, ``output.keep_checkpoints=1`` and, with ``--steps``, ``train.max_steps=N``. A finished run
-   is reused and an interrupted one resumed with the trainer's exact resume
-   (:func:`plgin_train.eval.reproduce.train_or_resume`), so a comparison can span sessions.
+   is reused (with its stored evaluation, ``evaluation.json``) and an interrupted one resumed with the
+   trainer's exact resume (:func:`plgin_train.eval.reproduce.train_or_resume`), so a comparison can span
+   sessions.
 2. **Evaluate** the newest checkpoint of each run as the trainer's ``eval.after_training`` does (the config's
    ``eval.split`` or ``data.split``, ground truth from its Velodyne scans, the Eigen protocol with median
    scaling), keeping every test image's metrics; the constant map (median-scaled) is scored on the same images.
@@ -41,7 +42,7 @@ import numpy as np
 import torch
 
 from plgin_train.eval.depth import METRIC_NAMES, evaluate_depth_maps
-from plgin_train.eval.reproduce import CONFIGS_DIR, METRIC_HEADERS, train_or_resume
+from plgin_train.eval.reproduce import CONFIGS_DIR, METRIC_HEADERS, checkpoint_step, train_or_resume
 from plgin_train.registry import ConfigError
 
 #: Scale statistics reported next to the metrics (see :func:`plgin_train.eval.depth.depth_range_fractions`).
@@ -105,12 +106,26 @@ def evaluate_checkpoint(checkpoint: Path, device: torch.device, batch_size: int 
     metrics.update(depth_range_fractions(1.0 / disps, *depth_bounds(model.depth_net)))
     constant = np.ones_like(disps)
     return {
-        "steps": int(torch.load(checkpoint, map_location="cpu", weights_only=False)["step"]),
+        "steps": checkpoint_step(checkpoint),
         "metrics": metrics,
         "per_image": per_image_metrics(gts, disps),
         "constant_baseline": evaluate_depth_maps(gts, constant),
         "constant_per_image": per_image_metrics(gts, constant),
     }
+
+
+def cached_evaluation(checkpoint: Path, device: torch.device, batch_size: int = 8, progress: bool = True) -> dict:
+    """:func:`evaluate_checkpoint`, stored as ``<run>/evaluation.json`` and reused while it names the same
+    checkpoint file (a reused run is not predicted again; a resumed one is; delete the file after a change of
+    the evaluation code)."""
+    cache = checkpoint.parent.parent / "evaluation.json"
+    if cache.is_file():
+        stored = json.loads(cache.read_text())
+        if stored.get("checkpoint") == checkpoint.name:
+            return stored["result"]
+    result = evaluate_checkpoint(checkpoint, device, batch_size, progress)
+    cache.write_text(json.dumps({"checkpoint": checkpoint.name, "result": result}) + "\n")
+    return result
 
 
 def per_image_metrics(gt_depths: Sequence[np.ndarray], pred_disps: np.ndarray) -> dict[str, list[float]]:
@@ -369,7 +384,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 tick = time.perf_counter()
                 checkpoint = train_or_resume(f"{entry.label} seed {seed}", entry.config, overrides, folder, args.steps,
                                              progress=not args.no_progress)
-                result = evaluate_checkpoint(checkpoint, device, args.eval_batch_size, progress=not args.no_progress)
+                result = cached_evaluation(checkpoint, device, args.eval_batch_size, progress=not args.no_progress)
                 runs[entry.label][seed] = result
                 metrics = result["metrics"]
                 print(f"[{entry.label} seed {seed}] done: {result['steps']} steps, Abs Rel {metrics['abs_rel']:.3f} "

@@ -148,25 +148,23 @@ def test_command_line_errors(tmp_path, capsys):
 
 # --------------------------------------------------------------------------------------------- end to end
 def test_two_configs_two_seeds_end_to_end(synthetic_raw_root, tmp_path, capsys):
-    """quickstart and quickstart at a 10x learning rate, seeds 0 and 1, 1 step then 2 steps (resumed) on the
-    session's tiny synthetic data. The table's means are the means of the per-seed values, each per-seed value
-    is the mean of its per-image values, and the pair's interval is the bootstrap of those per-image values."""
+    """quickstart and quickstart at a 10x learning rate, seeds 0 and 1, one step each on the session's tiny
+    synthetic data. The table's means are the means of the per-seed values, each per-seed value is the mean of
+    its per-image values, and the pair's interval is the bootstrap of those per-image values. A second call
+    reuses the finished runs; a longer one resumes them."""
     out = tmp_path / "cmp"
-    common = ["--configs", "quickstart", "quickstart:train.lr=1e-3", "--seeds", "0,1", "--out", str(out),
-              "--device", "cpu", "--no_progress", f"data.path={synthetic_raw_root}",
+    common = ["--out", str(out), "--device", "cpu", "--no_progress", f"data.path={synthetic_raw_root}",
               f"data.split={synthetic_raw_root / 'splits'}", f"eval.split={synthetic_raw_root / 'splits'}",
               "data.synthetic.kind=", "data.height=64", "data.width=192", "train.batch_size=2",
-              "train.num_workers=0", "output.tensorboard=false", "val.max_batches=1"]
-    assert main([*common, "--steps", "1"]) == 0
-    capsys.readouterr()
-    assert main([*common, "--steps", "2"]) == 0
+              "train.num_workers=0", "output.tensorboard=false", "val.max_batches=1", "eval.after_training=false"]
+    pair_args = ["--configs", "quickstart", "quickstart:train.lr=1e-3", "--seeds", "0,1", *common]
+    assert main([*pair_args, "--steps", "1"]) == 0
     printed = capsys.readouterr().out
-    assert printed.count("(resuming step_00000001.pt)") == 4
-    assert printed.count("] done: 2 steps, Abs Rel") == 4
+    assert printed.count("] done: 1 steps, Abs Rel") == 4
     report = json.loads((out / "results.json").read_text())
     for label in ("quickstart", "quickstart:train.lr=1e-3"):
         entry = report["configs"][label]
-        assert entry["seeds"] == [0, 1] and entry["steps"] == [2, 2]
+        assert entry["seeds"] == [0, 1] and entry["steps"] == [1, 1]
         for name in METRIC_NAMES:
             per_seed = [report["runs"][label][s]["metrics"][name] for s in ("0", "1")]
             assert entry["per_seed"][name] == per_seed
@@ -177,6 +175,8 @@ def test_two_configs_two_seeds_end_to_end(synthetic_raw_root, tmp_path, capsys):
                 assert len(run["per_image"][name]) == run["metrics"]["n_images"] == 10
                 assert run["metrics"][name] == pytest.approx(np.mean(run["per_image"][name]), abs=1e-12)
         assert 0 <= entry["mean"]["at_min_depth"] <= 1 and entry["mean"]["median_scale"] > 0
+    # the two seeds trained different networks, the two configs too
+    assert report["configs"]["quickstart"]["std"]["abs_rel"] > 0
     (pair,) = report["pairs"]
     a = np.array([report["runs"]["quickstart"][s]["per_image"]["abs_rel"] for s in ("0", "1")])
     b = np.array([report["runs"]["quickstart:train.lr=1e-3"][s]["per_image"]["abs_rel"] for s in ("0", "1")])
@@ -185,7 +185,11 @@ def test_two_configs_two_seeds_end_to_end(synthetic_raw_root, tmp_path, capsys):
         np.mean(report["configs"]["quickstart:train.lr=1e-3"]["per_seed"]["abs_rel"])
         - np.mean(report["configs"]["quickstart"]["per_seed"]["abs_rel"]), abs=1e-12)
     markdown = (out / "results.md").read_text()
-    assert markdown.startswith("# Comparison over seeds") and "| `quickstart:train.lr=1e-3` | 0,1 | 2 |" in markdown
+    assert markdown.startswith("# Comparison over seeds") and "| `quickstart:train.lr=1e-3` | 0,1 | 1 |" in markdown
     assert (out / "seeds.png").is_file()
-    assert main([*common, "--steps", "2"]) == 0
+    assert main([*pair_args, "--steps", "1"]) == 0
     assert capsys.readouterr().out.count("reusing") == 4
+    assert json.loads((out / "results.json").read_text())["runs"] == report["runs"]  # the stored evaluations
+    assert main(["--configs", "quickstart", "--seeds", "0", *common, "--steps", "2"]) == 0
+    printed = capsys.readouterr().out
+    assert "(resuming step_00000001.pt)" in printed and "] done: 2 steps" in printed
