@@ -353,12 +353,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def parse_arguments(argv: Sequence[str]) -> argparse.Namespace:
+    """:func:`build_parser`'s arguments, options and overrides in any order; ``key=value`` items that
+    ``--configs`` swallowed (``--configs A B train.lr=1e-3``) are overrides (a config's own overrides follow a
+    colon: ``A:train.lr=1e-3``)."""
+    args = build_parser().parse_intermixed_args(argv)
+    own = [text for text in args.configs if "=" in text and ":" not in text.split("=", 1)[0]]
+    args.configs = [text for text in args.configs if text not in own]
+    args.overrides = own + list(args.overrides)
+    if not args.configs:
+        build_parser().error("--configs needs at least one config")
+    return args
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``scripts/compare.py``; returns the exit status (input errors print one line and return 1)."""
     from plgin_train.eval.predict import resolve_device
 
     arguments = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser().parse_args(arguments)
+    args = parse_arguments(arguments)
     if args.steps is not None and args.steps < 1:
         print(f"error: --steps must be at least 1, got {args.steps}", file=sys.stderr)
         return 1

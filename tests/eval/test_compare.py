@@ -11,6 +11,7 @@ import pytest
 from plgin_train.eval.compare import (
     main,
     paired_bootstrap,
+    parse_arguments,
     parse_entry,
     parse_seeds,
     run_folder,
@@ -133,6 +134,18 @@ def test_entries_seeds_and_folders(tmp_path):
     with pytest.raises(ValueError, match="overrides must be key=value"):
         parse_entry("quickstart:train.lr")
     assert parse_seeds("0,1,2") == [0, 1, 2] and parse_seeds("0-4") == [0, 1, 2, 3, 4]
+
+
+def test_overrides_anywhere_on_the_command_line():
+    """Overrides after --configs, between options or at the end all apply to every run; a colon keeps one
+    with its config."""
+    args = parse_arguments(["--configs", "quickstart", "quickstart_wcl:losses.2.weight=0.0", "train.lr=1e-3",
+                            "--seeds", "0,1", "train.batch_size=2", "--out", "x", "val.every=5"])
+    assert args.configs == ["quickstart", "quickstart_wcl:losses.2.weight=0.0"]
+    assert args.overrides == ["train.lr=1e-3", "train.batch_size=2", "val.every=5"]
+    assert args.seeds == [0, 1] and str(args.out) == "x"
+    with pytest.raises(SystemExit):
+        parse_arguments(["--configs", "train.lr=1e-3"])
 
 
 def test_command_line_errors(tmp_path, capsys):
