@@ -105,7 +105,10 @@ def test_layers() -> None:
     graph = import_graph(PACKAGE_DIR, "plgin_train")
     ot_imports = {target for name, targets in graph.items() if name.startswith("plgin_train.ot") for target in targets}
     assert not {t for t in ot_imports if t.startswith("plgin_train.losses")}, ot_imports
-    assert graph["plgin_train.config"] <= {"plgin_train.registry", "plgin_train.schema"}, graph["plgin_train.config"]
+    # The config sits above the leaves only: the registries, the batch schema and the packaged-file locations.
+    assert not graph["plgin_train.resources"], graph["plgin_train.resources"]
+    leaves = {"plgin_train.registry", "plgin_train.schema", "plgin_train.resources"}
+    assert graph["plgin_train.config"] <= leaves, graph["plgin_train.config"]
     assert graph["plgin_train.losses.wcl"] >= {"plgin_train.ot"}
 
 
