@@ -65,7 +65,7 @@ class Moments(Protocol):
         self, f: Tensor, log_b: Tensor, kappa: float, inv_eps: float, need_y: bool
     ) -> tuple[Tensor, Tensor, Tensor | None]:
         """``value`` (B,) ``= sum_ij P_ij C_ij``, (B, m, D) ``sum_j P_ij (x_i - y_j)`` and, for ``need_y``,
-        (B, n, D) ``sum_i P_ij (y_j - x_i)`` of the plan ``column_plan`` describes."""
+        (B, n, D) ``sum_i P_ij (y_j - x_i)`` of the plan of the module docstring (exact column marginal)."""
 
 
 #: Exponents of the plan's column weights are capped here: a column's shift may be a log-sum-exp computed by

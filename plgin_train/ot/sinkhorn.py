@@ -531,12 +531,12 @@ def sinkhorn_cost(
                 )
                 moments = DenseEnvelope(x_part, y_part) if backend == "envelope" else reductions
                 del reductions
-                value[items], x_moment[items], y_part = moments.moments(
+                value[items], x_moment[items], y_items = moments.moments(
                     result.f, log_b[items], _damping(tau, eps), 1.0 / eps, need_y
                 )
                 if need_y:
-                    y_moment[items] = y_part
-                del moments, result, y_part
+                    y_moment[items] = y_items
+                del moments, result, y_items
             return value, x_moment, y_moment
 
         value = _EnvelopeCost.apply(x, y, solve)
