@@ -244,11 +244,16 @@ def sample_vid2depth_color(generator: torch.Generator | None = None) -> Vid2Dept
     """Draw gamma, brightness, then the three channel factors, uniformly from vid2depth's ranges."""
     gamma = _uniform(*VID2DEPTH_GAMMA, generator)
     brightness = _uniform(*VID2DEPTH_BRIGHTNESS, generator)
-    channel = tuple(_uniform(*VID2DEPTH_CHANNEL, generator) for _ in range(3))
-    return Vid2DepthColorParams(gamma=gamma, brightness=brightness, channel=channel)  # type: ignore[arg-type]
+    channel = (
+        _uniform(*VID2DEPTH_CHANNEL, generator),
+        _uniform(*VID2DEPTH_CHANNEL, generator),
+        _uniform(*VID2DEPTH_CHANNEL, generator),
+    )
+    return Vid2DepthColorParams(gamma=gamma, brightness=brightness, channel=channel)
 
 
 def _apply_vid2depth_color(image: torch.Tensor, params: Vid2DepthColorParams) -> torch.Tensor:
+    """vid2depth's colour augmentation of (3, H, W) or (N, 3, H, W) RGB images."""
     channel = torch.tensor(params.channel, dtype=image.dtype, device=image.device).reshape(3, 1, 1)
     return (image.pow(params.gamma) * params.brightness * channel).clamp(0.0, 1.0)
 
@@ -299,6 +304,7 @@ def scale_hsv_saturation(image: torch.Tensor, factor: float) -> torch.Tensor:
 
 
 def _apply_gordon_color(image: torch.Tensor, params: GordonColorParams) -> torch.Tensor:
+    """Gordon et al.'s colour augmentation of (3, H, W) or (N, 3, H, W) RGB images (one sample's frames)."""
     # Intermediate values are not clipped (TF's random_brightness and adjust_contrast do not clip); one clip
     # at the end, as the reader does.
     if params.brightness_delta is not None:
