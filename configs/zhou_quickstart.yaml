@@ -6,9 +6,9 @@
 # settles on one input-independent map: measured again with the references' L1 scale (pixel_scale 2) and the
 # corrected test-time depth, after 23 steps every test image gets the same disparity pattern (relative
 # spatial std 0.043-0.045 on every image, 1 % variation across images) and Abs Rel 0.442 equals the constant
-# map's; the same after 46 and 92 steps (README, Zhou table). 0.01 was chosen when the L1 was on [0, 1] images (Abs Rel 0.285 after 300
-# steps then) and has not been re-run at 300 steps with the references' scale. KITTI runs (~200k steps) keep
-# zhou.yaml's 0.5.
+# map's; the same after 46 and 92 steps (README, Zhou table). 0.01 was chosen when the L1 was on [0, 1]
+# images (Abs Rel 0.285 after 300 steps then) and has not been re-run at 300 steps with the references'
+# scale. KITTI runs (~200k steps) keep zhou.yaml's 0.5.
 base: zhou.yaml
 data:
   path: data/synthetic_raw
