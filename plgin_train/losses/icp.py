@@ -56,7 +56,15 @@ except ImportError:  # pragma: no cover - depends on the environment
 from plgin_train.geometry.camera import backproject
 from plgin_train.geometry.pose import matrix_to_euler
 from plgin_train.losses.build import LOSSES, Loss
-from plgin_train.losses.common import check_frame_ids, check_grid, draw_grid_offsets, fetch, full_precision, sample_grid
+from plgin_train.losses.common import (
+    check_frame_ids,
+    check_grid,
+    draw_grid_offsets,
+    fetch,
+    fetch_intrinsics,
+    full_precision,
+    sample_grid,
+)
 from plgin_train.losses.wasserstein import squared_distances
 from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
 
@@ -310,7 +318,7 @@ class ICPLoss(Loss):
         """Returns ``{"icp": weighted loss}``; reads ``("depth", f, s)``, ``("T", a, b)`` and ``("inv_K", s)``."""
         total = None
         for s in self.scales:
-            inv_K = full_precision(fetch(batch, ("inv_K", s), "batch", "icp"))
+            inv_K = full_precision(fetch_intrinsics(batch, outputs, s, "icp")[1])
             with torch.autocast(device_type=inv_K.device.type, enabled=False):
                 term = self._scale_loss(outputs, inv_K, s) / 2**s
             total = term if total is None else total + term

@@ -14,7 +14,7 @@ from torch import Tensor
 
 from plgin_train.geometry.camera import warp_image
 from plgin_train.losses.build import LOSSES, Loss
-from plgin_train.losses.common import check_scales, fetch, source_frames, ssim_valid
+from plgin_train.losses.common import check_scales, fetch, fetch_intrinsics, source_frames, ssim_valid
 from plgin_train.schema import FULL_RES_DEPTH
 
 
@@ -161,8 +161,7 @@ class ReprojectionLoss(Loss):
         """
         owner = "monodepth2_photometric"
         target = fetch(batch, ("color", 0, 0), "batch", owner)
-        K = fetch(batch, ("K", 0), "batch", owner)
-        inv_K = fetch(batch, ("inv_K", 0), "batch", owner)
+        K, inv_K = fetch_intrinsics(batch, outputs, 0, owner)
         sources = {f: fetch(batch, ("color", f, 0), "batch", owner) for f in self.source_ids}
         poses = {f: fetch(outputs, ("T", 0, f), "outputs", owner) for f in self.source_ids}
 

@@ -45,7 +45,15 @@ from torch import Tensor
 
 from plgin_train.geometry.camera import backproject, project, transform_points
 from plgin_train.losses.build import LOSSES, Loss
-from plgin_train.losses.common import check_frame_ids, check_grid, draw_grid_offsets, fetch, full_precision, sample_grid
+from plgin_train.losses.common import (
+    check_frame_ids,
+    check_grid,
+    draw_grid_offsets,
+    fetch,
+    fetch_intrinsics,
+    full_precision,
+    sample_grid,
+)
 from plgin_train.ot import check_options, check_truncate, keops_available, resolve_backend, sinkhorn_cost
 from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
 
@@ -173,8 +181,9 @@ class WassersteinConsistencyLoss(Loss):
         ``("inv_K", s)`` and, with ``mask_outside``, ``("K", s)``."""
         per_scale = []
         for s in self.scales:
-            inv_K = full_precision(fetch(batch, ("inv_K", s), "batch", "wcl"))
-            K = full_precision(fetch(batch, ("K", s), "batch", "wcl")) if self.mask_outside else None
+            # The outputs' intrinsics when the pose network learns them (Gordon et al.), else the calibration.
+            K, inv_K = (full_precision(m) for m in fetch_intrinsics(batch, outputs, s, "wcl"))
+            K = K if self.mask_outside else None
             with torch.autocast(device_type=inv_K.device.type, enabled=False):
                 per_scale.append(self._scale_loss(outputs, inv_K, K, s))
         return {"wcl": self.weight * torch.stack(per_scale).mean()}

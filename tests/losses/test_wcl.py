@@ -142,6 +142,24 @@ def test_scaled_depth_gives_the_hand_computed_value() -> None:
     assert loss.item() > 1e-4
 
 
+def test_learned_intrinsics_in_the_outputs_are_used() -> None:
+    """A pose network that learns the camera writes ("K", s) / ("inv_K", s) into the outputs (Gordon et al.);
+    WCL must back-project with those, as the photometric terms warp with them. Same setting as the test above:
+    with the outputs' inv_K halved, every point is half as far from the origin, so the loss is the hand value
+    of the test above for the halved points, 0.25 of the calibration's value."""
+    depth = random_depth(2, 6, 9, seed=2)
+    batch, outputs = make_inputs({0: depth, 1: 1.01 * depth}, {(0, 1): identity(2), (1, 0): identity(2)})
+    loss = WassersteinConsistencyLoss(weight=0.5, n_c=1, n_r=1, frame_ids=(0, 1))
+    with_calibration = loss(batch, outputs)["wcl"]
+    learned_inv_K = batch[("inv_K", 0)].clone()
+    learned_inv_K[:, :3, :3] *= 0.5
+    outputs.update({("K", 0): torch.linalg.inv(learned_inv_K), ("inv_K", 0): learned_inv_K})
+    with_learned = loss(batch, outputs)["wcl"]
+    points = backproject(depth, learned_inv_K)
+    assert with_learned.item() == pytest.approx((0.5 * 2 * (0.01 * points).square().sum(1).mean()).item(), rel=1e-4)
+    assert with_learned.item() == pytest.approx(0.25 * with_calibration.item(), rel=1e-4)
+
+
 def test_scales_are_averaged() -> None:
     """scales = (0, 1) gives the mean of the single-scale losses (every pixel sampled: no random grid)."""
     depths = {0: random_depth(1, 6, 9, seed=3), 1: random_depth(1, 6, 9, seed=4)}
