@@ -108,8 +108,9 @@ def test_resume_equals_straight_run(synthetic_raw_root, tmp_path):
     assert resumed.step == 10
     torch.testing.assert_close(parameters(resumed), parameters(straight), rtol=1e-5, atol=1e-6)
     # every checkpoint opens without unpickling objects (issue 14, item 6)
-    for path in (tmp_path / "b" / "checkpoints").glob("step_*.pt"):
-        assert torch.load(path, map_location="cpu", weights_only=True)["step"] in (5, 10)
+    # (steps 5 and 10 by the two runs, 8 at the end of the first epoch of 8 batches)
+    steps = [torch.load(p, map_location="cpu", weights_only=True)["step"] for p in sorted((tmp_path / "b" / "checkpoints").glob("step_*.pt"))]
+    assert steps == [5, 8, 10]
     # and the run actually moved the weights (the comparison is not between two untouched models)
     assert not torch.allclose(parameters(first), parameters(straight))
     assert (tmp_path / "b" / "config.yaml").is_file()
