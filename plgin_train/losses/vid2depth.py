@@ -16,7 +16,7 @@ What is implemented (REFERENCE.md section 3 gives the weights, the SSIM variant 
   padding, so the map is ``(H - 2) x (W - 2)``, centred on the interior pixels), averaged over channels, times
   a 3x3 pooling of the mask: ``ssim_mask = "average"`` (vid2depth: ``avg_pool2d`` of the mask, so a window
   counts by its fraction of valid pixels) or ``"erode"`` (a window counts only when all nine of its pixels
-  are valid, the min-pool that vid2depth's TODO asks for; Gordon et al.'s loss uses it).
+  are valid, the min-pool that a comment in vid2depth's code proposes instead; Gordon et al.'s loss uses it).
 * Reduction of each map: its mean over all of its pixels (masked pixels count as zero), as vid2depth does;
   ``normalize_by_valid=True`` divides by the number of valid pixels instead (which removes the incentive to
   push pixels out of the source view that a plain mean has).
