@@ -28,11 +28,11 @@ import math
 from typing import Sequence
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor
 
 from plgin_train.losses.build import LOSSES, Loss
 from plgin_train.losses.common import (
+    box_mean3,
     check_frame_ids,
     check_scales,
     fetch,
@@ -99,12 +99,12 @@ def weighted_ssim(
         )
     if x.shape[2] < 3 or x.shape[3] < 3:
         raise ValueError(f"weighted_ssim: images must be at least 3x3, got {tuple(x.shape[2:])}")
-    pooled_weight = F.avg_pool2d(weight, 3, 1)
+    pooled_weight = box_mean3(weight)
     shifted = weight + weight_epsilon
     inverse_pooled = 1.0 / (pooled_weight + weight_epsilon)
 
     def weighted_mean(z: Tensor) -> Tensor:
-        return F.avg_pool2d(z * shifted, 3, 1) * inverse_pooled
+        return box_mean3(z * shifted) * inverse_pooled
 
     mu_x, mu_y = weighted_mean(x), weighted_mean(y)
     sigma_x = weighted_mean(x * x) - mu_x * mu_x

@@ -18,39 +18,49 @@ from plgin_train.losses.common import check_scales, fetch, fetch_intrinsics, sou
 from plgin_train.schema import FULL_RES_DEPTH
 
 
+def reflect_pad1(x: Tensor) -> Tensor:
+    """``x`` (..., C, H, W) reflection-padded by one pixel on each side of its last two dimensions."""
+    flat = x.reshape(-1, *x.shape[-3:])
+    padded = F.pad(flat, (1, 1, 1, 1), mode="reflect")
+    return padded.reshape(*x.shape[:-2], *padded.shape[-2:])
+
+
 def ssim(x: Tensor, y: Tensor) -> Tensor:
     """Per-pixel SSIM dissimilarity on 3x3 windows.
 
-    Local means and (co)variances are 3x3 average pools over inputs reflection-padded by one pixel
-    (``ssim_valid`` of the padded images), so the output keeps the input size.
+    Local means and (co)variances are 3x3 window means over inputs reflection-padded by one pixel
+    (``ssim_valid`` of the padded images), so the output keeps the input size. Leading dimensions broadcast
+    as in ``ssim_valid`` (S images against one target of leading size 1).
 
     Args:
-        x: (B, C, H, W) image in [0, 1].
-        y: (B, C, H, W) image in [0, 1].
+        x: (..., C, H, W) image in [0, 1], e.g. (B, C, H, W).
+        y: (..., C, H, W) image in [0, 1], broadcastable with ``x``.
 
     Returns:
-        (B, C, H, W) ``clamp((1 - SSIM) / 2, 0, 1)``: 0 for identical images.
+        (..., C, H, W) ``clamp((1 - SSIM) / 2, 0, 1)``: 0 for identical images.
     """
-    if x.shape != y.shape or x.dim() != 4:
-        raise ValueError(f"ssim: x and y must be (B, C, H, W) of one shape, got {tuple(x.shape)}, {tuple(y.shape)}")
-    return ssim_valid(F.pad(x, (1, 1, 1, 1), mode="reflect"), F.pad(y, (1, 1, 1, 1), mode="reflect"))
+    if x.dim() < 3 or x.dim() != y.dim() or x.shape[-3:] != y.shape[-3:]:
+        raise ValueError(
+            f"ssim: x and y must be (..., C, H, W) images of one size, got {tuple(x.shape)}, {tuple(y.shape)}"
+        )
+    return ssim_valid(reflect_pad1(x), reflect_pad1(y))
 
 
 def photometric_error(pred: Tensor, target: Tensor, ssim_weight: float = 0.85) -> Tensor:
     """monodepth2's per-pixel photometric error ``w * mean_c(ssim) + (1 - w) * mean_c(|pred - target|)``.
 
     Args:
-        pred: (B, C, H, W) reconstructed (warped) image.
-        target: (B, C, H, W) target image.
+        pred: (..., C, H, W) reconstructed (warped) images, e.g. (B, C, H, W) or (S, B, C, H, W).
+        target: (..., C, H, W) target image, broadcastable with ``pred`` (e.g. (1, B, C, H, W) for S images).
         ssim_weight: ``w``, the weight of the SSIM term.
 
     Returns:
-        (B, 1, H, W) error.
+        (..., 1, H, W) error, the broadcast shape with one channel.
     """
-    l1 = (pred - target).abs().mean(1, keepdim=True)
+    l1 = (pred - target).abs().mean(-3, keepdim=True)
     if ssim_weight == 0:
         return l1
-    return ssim_weight * ssim(pred, target).mean(1, keepdim=True) + (1 - ssim_weight) * l1
+    return ssim_weight * ssim(pred, target).mean(-3, keepdim=True) + (1 - ssim_weight) * l1
 
 
 def min_reprojection(
@@ -165,12 +175,10 @@ class ReprojectionLoss(Loss):
         sources = {f: fetch(batch, ("color", f, 0), "batch", owner) for f in self.source_ids}
         poses = {f: fetch(outputs, ("T", 0, f), "outputs", owner) for f in self.source_ids}
 
-        identity = None
-        if self.automask:
-            identity = torch.cat([photometric_error(sources[f], target, self.ssim_weight) for f in self.source_ids], 1)
-
-        finest = min(self.scales)
-        per_scale = []
+        # Every (scale, source) warp in one batched call, scale-major: depths repeat over sources, sources and
+        # poses over scales. The photometric errors against the one target then share its window statistics.
+        n_sources = len(self.source_ids)
+        depths = []
         for scale in self.scales:
             depth = fetch(outputs, ("depth_full", 0, scale), "outputs", owner)
             if depth.shape[2:] != target.shape[2:]:
@@ -178,16 +186,40 @@ class ReprojectionLoss(Loss):
                     f"{owner}: outputs[('depth_full', 0, {scale})] has size {tuple(depth.shape[2:])}, "
                     f"the target image {tuple(target.shape[2:])}"
                 )
-            warped = {
-                f: warp_image(sources[f], depth, poses[f], K, inv_K, self.align_corners, "border")[0]
-                for f in self.source_ids
-            }
-            errors = [photometric_error(warped[f], target, self.ssim_weight) for f in self.source_ids]
-            reprojection = torch.cat(errors, dim=1)
-            loss_map, automask = min_reprojection(reprojection, identity, self.tie_break_noise, self.avg_reprojection)
+            depths.append(depth)
+        n_pairs = len(self.scales) * n_sources
+        batch_size = target.shape[0]
+        source_stack = torch.cat([sources[f] for f in self.source_ids])
+        pose_stack = torch.cat([poses[f] for f in self.source_ids])
+        warped, _ = warp_image(
+            source_stack.repeat(len(self.scales), 1, 1, 1),
+            torch.cat([depth.repeat(n_sources, 1, 1, 1) for depth in depths]),
+            pose_stack.repeat(len(self.scales), 1, 1),
+            K.repeat(n_pairs, 1, 1),
+            inv_K.repeat(n_pairs, 1, 1),
+            self.align_corners,
+            "border",
+        )
+        warped = warped.unflatten(0, (n_pairs, batch_size))
+        # (n_scales * S, B, 1, H, W) -> per scale (B, S, H, W), the sources in self.source_ids order.
+        errors = photometric_error(warped, target.unsqueeze(0), self.ssim_weight).squeeze(2)
+        errors = errors.unflatten(0, (len(self.scales), n_sources)).transpose(1, 2)
+
+        identity = None
+        if self.automask:
+            unwarped = source_stack.unflatten(0, (n_sources, batch_size))
+            identity = photometric_error(unwarped, target.unsqueeze(0), self.ssim_weight).squeeze(2)
+            # contiguous: randn_like follows the strides, so a transposed view would get the tie-break noise
+            # in another order than the (B, S, H, W) tensor of the per-pair computation
+            identity = identity.transpose(0, 1).contiguous()
+
+        finest = min(self.scales)
+        per_scale = []
+        for index, scale in enumerate(self.scales):
+            loss_map, automask = min_reprojection(errors[index], identity, self.tie_break_noise, self.avg_reprojection)
             per_scale.append(loss_map.mean())
             if scale == finest:
                 logged_mask = automask.detach()
-                logged_warp = warped[self.source_ids[0]].detach()
+                logged_warp = warped[index * n_sources, :].detach()
         total = torch.stack(per_scale).mean() * self.weight
         return {"photometric": total, "_automask": logged_mask, "_warped": logged_warp}

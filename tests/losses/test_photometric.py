@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from plgin_train.losses import LOSSES
-from plgin_train.losses.common import SSIM_C1, SSIM_C2
+from plgin_train.geometry.camera import warp_image
+from plgin_train.losses.common import SSIM_C1, SSIM_C2, box_mean3
 from plgin_train.losses.photometric import ReprojectionLoss, min_reprojection, photometric_error, ssim
 from plgin_train.schema import FULL_RES_DEPTH
 
@@ -51,6 +52,32 @@ def test_ssim_matches_plain_windowed_implementation():
     for y in (torch.rand(2, 3, 9, 11, dtype=torch.float64), (x + 0.1 * torch.rand_like(x)).clamp(0, 1)):
         expected = ssim_reference(x.numpy(), y.numpy())
         assert np.allclose(ssim(x, y).numpy(), expected, atol=1e-12)
+
+
+def test_box_mean3_is_the_3x3_window_mean():
+    """On a 4x5 ramp a[i, j] = 10 i + j every 3x3 window mean is its centre value (the ramp is linear), so the
+    valid output is a[1:3, 1:4]; on random float64 input it matches avg_pool2d(x, 3, 1) to rounding, with any
+    leading dimensions."""
+    ramp = (10 * torch.arange(4.0)[:, None] + torch.arange(5.0)).double()
+    assert torch.allclose(box_mean3(ramp), ramp[1:3, 1:4], atol=1e-12)
+    torch.manual_seed(0)
+    x = torch.rand(2, 3, 4, 9, 11, dtype=torch.float64)
+    pooled = torch.nn.functional.avg_pool2d(x.flatten(0, 1), 3, 1).unflatten(0, (2, 3))
+    assert torch.allclose(box_mean3(x), pooled, atol=1e-12)
+
+
+def test_ssim_broadcasts_many_images_against_one_target():
+    """S images (S, B, C, H, W) against one target (1, B, C, H, W) give each image's own SSIM map."""
+    torch.manual_seed(0)
+    images = torch.rand(3, 2, 3, 9, 11, dtype=torch.float64)
+    target = torch.rand(1, 2, 3, 9, 11, dtype=torch.float64)
+    result = ssim(images, target)
+    assert result.shape == images.shape
+    for index in range(3):
+        assert np.allclose(result[index].numpy(), ssim_reference(images[index].numpy(), target[0].numpy()), atol=1e-12)
+    error = photometric_error(images, target)
+    assert error.shape == (3, 2, 1, 9, 11)
+    assert torch.allclose(error[1], photometric_error(images[1], target[0]), atol=1e-12)
 
 
 def test_ssim_and_photometric_error_on_constant_images():
@@ -274,3 +301,48 @@ def test_reprojection_loss_errors():
     del data[("inv_K", 0)]
     with pytest.raises(KeyError, match=r"batch has no key \('inv_K', 0\)"):
         ReprojectionLoss(scales=(0,))(data, outputs)
+
+
+def per_pair_reprojection_loss(data: dict, outputs: dict, scales: tuple[int, ...]) -> torch.Tensor:
+    """monodepth2's loss written pair by pair, as its trainer computes it: per scale, each source warped on
+    its own, its photometric error, then the minimum with the identity errors (noise drawn per scale)."""
+    target = data[("color", 0, 0)]
+    identity = torch.cat([photometric_error(data[("color", f, 0)], target) for f in (-1, 1)], 1)
+    per_scale = []
+    for scale in scales:
+        errors = []
+        for f in (-1, 1):
+            warped, _ = warp_image(data[("color", f, 0)], outputs[("depth_full", 0, scale)], outputs[("T", 0, f)],
+                                   data[("K", 0)], data[("inv_K", 0)], True, "border")
+            errors.append(photometric_error(warped, target))
+        per_scale.append(min_reprojection(torch.cat(errors, 1), identity, noise_std=1e-5)[0].mean())
+    return torch.stack(per_scale).mean()
+
+
+def test_batched_reprojection_loss_equals_the_per_pair_loss():
+    """The loss warps every (scale, source) pair in one batched call; on a fixed float64 batch with random
+    depths per scale and random poses its value and its gradients with respect to depth and pose equal the
+    pair-by-pair computation's (same noise seed)."""
+    data = {k: v.double() for k, v in make_batch(seed=3).items()}
+    generator = torch.Generator().manual_seed(4)
+
+    def outputs() -> dict:
+        result = {("depth_full", 0, s): (4 + 4 * torch.rand(2, 1, HEIGHT, WIDTH, generator=generator)).double()
+                  for s in range(4)}
+        for f in (-1, 1):
+            pose = torch.eye(4, dtype=torch.float64).repeat(2, 1, 1)
+            pose[:, :3, 3] = 0.3 * f * torch.rand(2, 3, generator=generator)
+            result[("T", 0, f)] = pose
+        return {k: v.requires_grad_() for k, v in result.items()}
+
+    batched, reference = outputs(), None
+    reference = {k: v.detach().clone().requires_grad_() for k, v in batched.items()}
+    torch.manual_seed(11)
+    loss = ReprojectionLoss()(data, batched)["photometric"]
+    torch.manual_seed(11)
+    expected = per_pair_reprojection_loss(data, reference, (0, 1, 2, 3))
+    assert torch.allclose(loss, expected, rtol=1e-12, atol=0)
+    loss.backward()
+    expected.backward()
+    for key in batched:
+        assert torch.allclose(batched[key].grad, reference[key].grad, rtol=1e-9, atol=1e-12), key

@@ -71,8 +71,10 @@ def test_valid_ssim_matches_plain_loops():
 def test_valid_ssim_errors():
     with pytest.raises(ValueError, match="at least 3x3"):
         ssim_valid(torch.zeros(1, 1, 2, 5), torch.zeros(1, 1, 2, 5))
-    with pytest.raises(ValueError, match="one shape"):
+    with pytest.raises(ValueError, match="one size"):
         ssim_valid(torch.zeros(1, 1, 3, 5), torch.zeros(1, 1, 3, 4))
+    with pytest.raises(ValueError, match="do not broadcast"):
+        ssim_valid(torch.zeros(3, 1, 3, 5), torch.zeros(2, 1, 3, 5))
     with pytest.raises(ValueError, match="mask must be"):
         masked_l1_ssim(torch.zeros(1, 3, 3, 5), torch.zeros(1, 3, 3, 5), torch.ones(1, 1, 3, 4))
 
