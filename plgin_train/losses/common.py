@@ -110,11 +110,32 @@ def full_precision(tensor: Tensor) -> Tensor:
     return tensor.float() if tensor.dtype in (torch.float16, torch.bfloat16) else tensor
 
 
+def _window_sum3(x: Tensor) -> Tensor:
+    """Sum of every 3x3 window of the last two dimensions, without padding, as two separable 3-term sums."""
+    rows = x[..., :-2] + x[..., 1:-1] + x[..., 2:]
+    return rows[..., :-2, :] + rows[..., 1:-1, :] + rows[..., 2:, :]
+
+
+class _BoxMean3(torch.autograd.Function):
+    """The valid 3x3 window mean with its adjoint as backward: each input pixel receives 1/9 of the gradient of
+    every window that contains it, i.e. the window sum of the gradient zero-padded by two pixels. One pass of
+    sums instead of autograd's six slice backwards (each a zero-filled full-size tensor)."""
+
+    @staticmethod
+    def forward(ctx, x: Tensor) -> Tensor:  # type: ignore[override]
+        return _window_sum3(x) / 9
+
+    @staticmethod
+    def backward(ctx, grad: Tensor) -> Tensor:  # type: ignore[override]
+        return _window_sum3(F.pad(grad, (2, 2, 2, 2))) / 9
+
+
 def box_mean3(x: Tensor) -> Tensor:
     """Mean of every 3x3 window of the last two dimensions, without padding (``avg_pool2d(x, 3, 1)``).
 
-    Computed as two separable running sums of three shifted slices: about 6x faster than ``avg_pool2d`` on the
-    CPU (forward) and 3x with its backward, equal to it up to float rounding (the summation order differs).
+    Computed as two separable running sums of three shifted slices, with the adjoint as backward: on the CPU
+    about 6x faster than ``avg_pool2d`` forward and 4x with the backward, equal to it up to float rounding (the
+    summation order differs).
 
     Args:
         x: (..., H, W) with H and W at least 3; any leading dimensions.
@@ -122,8 +143,7 @@ def box_mean3(x: Tensor) -> Tensor:
     Returns:
         (..., H - 2, W - 2): entry ``(i, j)`` is the mean of the window centred on pixel ``(i + 1, j + 1)``.
     """
-    rows = x[..., :-2] + x[..., 1:-1] + x[..., 2:]
-    return (rows[..., :-2, :] + rows[..., 1:-1, :] + rows[..., 2:, :]) / 9
+    return _BoxMean3.apply(x)
 
 
 def ssim_valid(x: Tensor, y: Tensor) -> Tensor:

@@ -64,6 +64,8 @@ def test_box_mean3_is_the_3x3_window_mean():
     x = torch.rand(2, 3, 4, 9, 11, dtype=torch.float64)
     pooled = torch.nn.functional.avg_pool2d(x.flatten(0, 1), 3, 1).unflatten(0, (2, 3))
     assert torch.allclose(box_mean3(x), pooled, atol=1e-12)
+    # its backward is the adjoint: gradcheck against finite differences
+    assert torch.autograd.gradcheck(box_mean3, (torch.rand(2, 5, 6, dtype=torch.float64, requires_grad=True),))
 
 
 def test_ssim_broadcasts_many_images_against_one_target():
