@@ -377,3 +377,51 @@ def test_colour_map_brightens_with_disparity(monkeypatch, matplotlib_installed):
     brightness = colour[0].astype(int).sum(axis=1)
     assert brightness[0] < brightness[50] < brightness[94]
     np.testing.assert_array_equal(colour[0, 96], colour[0, 99])
+
+
+def _depth_diagnostics():
+    """scripts/depth_diagnostics.py as a module (scripts/ is not a package)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[2] / "scripts" / "depth_diagnostics.py"
+    spec = importlib.util.spec_from_file_location("depth_diagnostics", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_depth_diagnostics_spearman_matches_scipy():
+    stats = pytest.importorskip("scipy.stats")
+    diagnostics = _depth_diagnostics()
+    rng = np.random.default_rng(0)
+    a = rng.random(50)
+    b = a + 0.3 * rng.random(50)
+    b[:10] = b[0]  # ties, averaged by both
+    assert diagnostics.spearman(a, b) == pytest.approx(stats.spearmanr(a, b).statistic, abs=1e-12)
+    assert diagnostics.spearman(a, 2 * a + 1) == pytest.approx(1.0)
+    assert diagnostics.spearman(a, -a) == pytest.approx(-1.0)
+
+
+def test_depth_diagnostics_row_scores_the_network_depth_and_the_raw_sigmoid(trained_run):
+    """The row's Abs Rel is evaluate_model_depth's; its "1 / sigmoid" Abs Rel is the evaluator run on the
+    raw network output (the sigmoid, read here from predict_depth directly) taken as a disparity."""
+    from plgin_train.data.build import build_dataset
+    from plgin_train.eval.depth import evaluate_depth_maps
+    from plgin_train.eval.predict import evaluate_model_depth, predict_split_disparities
+
+    diagnostics = _depth_diagnostics()
+    row = diagnostics.diagnose(str(trained_run), "cpu", None, None)
+    model, cfg = load_checkpoint_model(trained_run, "cpu")
+    split = cfg.eval.split or cfg.data.split
+    assert row["abs_rel"] == pytest.approx(evaluate_model_depth(model, cfg, split, "cpu", progress=False)["abs_rel"])
+    disps, gts = predict_split_disparities(model, cfg, split, "cpu", progress=False, load_depth=True)
+    sigmoids = []
+    dataset = build_dataset(cfg.data, "test", is_train=False, frame_ids=[0], split=split, scales=[0])
+    with torch.no_grad():
+        for index in range(len(dataset)):
+            image = dataset[index][("color", 0, 0)][None]
+            sigmoids.append(model.predict_depth(image)[0][0, 0].numpy())
+    raw = evaluate_depth_maps(gts, np.stack(sigmoids))
+    assert row["raw_abs_rel"] == pytest.approx(raw["abs_rel"], rel=1e-4)
+    assert 0.0 <= row["at_min_depth"] <= 1.0 and 0.0 < row["median_over_max"] <= 1.0
+    assert -1.0 <= row["spearman"] <= 1.0 and row["top_bottom_gt"] > 0
