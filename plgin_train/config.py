@@ -83,6 +83,7 @@ class TrainConfig:
     grad_clip: float = 0.0  # clip the global gradient norm to this value; 0 = off
     device: str = "auto"  # auto | cpu | cuda | cuda:N
     amp: str = "none"  # none | bf16 | fp16 mixed precision (CUDA only)
+    compile: bool = False  # torch.compile the depth and pose networks (eager fallback with a warning); slower on CPU
     seed: int = 0  # seeds data order, augmentation and model randomness
     num_workers: int = 2  # DataLoader worker processes
     max_nonfinite_steps: int = 5  # stop after this many consecutive steps with a non-finite loss

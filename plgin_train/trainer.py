@@ -160,6 +160,19 @@ class NonFiniteLossError(ReportedError, RuntimeError):
 
 
 # ------------------------------------------------------------------------------------------------ trainer
+def compile_networks(model: DepthPoseModel) -> None:
+    """``train.compile``: ``torch.compile`` the depth and pose networks in place (``nn.Module.compile``, so the
+    state_dict keys and checkpoints are those of the eager model). Compilation happens at the first call; where it
+    fails (no working C++ compiler, an unsupported operator) that network runs eagerly and torch logs one warning
+    (``torch._dynamo.config.suppress_errors``). Measured on the 2-core CPU: 451 s to compile monodepth2, then
+    slower than eager, so it is off by default; ``scripts/gpu_check.sh`` measures it on CUDA."""
+    import torch._dynamo
+
+    torch._dynamo.config.suppress_errors = True
+    model.depth_net.compile()
+    model.pose_net.compile()
+
+
 class Trainer:
     """Builds data, model, losses and optimiser from a validated ``Config`` and runs training.
 
@@ -195,6 +208,8 @@ class Trainer:
         check_config(cfg)
 
         self.model: DepthPoseModel = build_model(cfg).to(self.device)
+        if cfg.train.compile:
+            compile_networks(self.model)
         self.losses: list[Loss] = [
             build_loss(entry, f"losses.{i}", frame_ids=cfg.data.frame_ids).to(self.device)
             for i, entry in enumerate(cfg.losses)

@@ -231,6 +231,24 @@ def test_nan_gradient_with_finite_loss_names_the_parameters(synthetic_raw_root, 
         trainer.train()
 
 
+def test_train_compile_compiles_both_networks_in_place(synthetic_raw_root, tmp_path, monkeypatch):
+    """``train.compile=true`` calls ``nn.Module.compile`` on the depth and the pose network (in place, so the
+    checkpoint keys stay the eager ones) with dynamo's eager fallback on; the default compiles nothing. The real
+    compilation is not run here (minutes on this CPU): ``Module.compile`` is recorded instead."""
+    import torch._dynamo
+
+    compiled = []
+    monkeypatch.setattr(torch.nn.Module, "compile", lambda self, *a, **k: compiled.append(type(self).__name__))
+    monkeypatch.setattr(torch._dynamo.config, "suppress_errors", False)
+    Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "eager")), progress=False)
+    assert compiled == [] and torch._dynamo.config.suppress_errors is False
+    trainer = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "compiled", "train.compile=true")),
+                      progress=False)
+    assert compiled == [type(trainer.model.depth_net).__name__, type(trainer.model.pose_net).__name__]
+    assert torch._dynamo.config.suppress_errors is True
+    assert all(not key.startswith("_orig_mod") for key in trainer.model.state_dict())
+
+
 def test_sampler_shards_and_resumes():
     """Two ranks see disjoint halves of one permutation; starting at batch k drops exactly k batches."""
     a = ResumableSampler(20, batch_size=3, seed=1, rank=0, world_size=2)
