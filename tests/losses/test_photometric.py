@@ -348,3 +348,33 @@ def test_batched_reprojection_loss_equals_the_per_pair_loss():
     expected.backward()
     for key in batched:
         assert torch.allclose(batched[key].grad, reference[key].grad, rtol=1e-9, atol=1e-12), key
+
+
+def test_automasked_pixels_get_no_photometric_gradient():
+    """The quickstart's failure mode (README, Seeds): where an unwarped source already matches the target better
+    than the warp (the identity term wins the per-pixel minimum), that pixel's depth gets no gradient from the
+    photometric loss, so a wrong depth there cannot be corrected by it. With the L1 term alone the gradient at
+    every masked pixel is exactly 0; with SSIM, exactly 0 wherever the pixel's whole 5x5 neighbourhood is masked
+    (SSIM couples 3x3 windows of the warped image). Without automasking the same pixels get gradient."""
+    data = make_batch(seed=5)
+    for f in (-1, 1):  # static left half: the unwarped sources equal the target there
+        data[("color", f, 0)][..., : WIDTH // 2] = data[("color", 0, 0)][..., : WIDTH // 2]
+    for ssim_weight in (0.0, 0.85):
+        depth = (4 + 4 * torch.rand(2, 1, HEIGHT, WIDTH, generator=torch.Generator().manual_seed(6))).requires_grad_()
+        outputs = {("T", 0, -1): translation_x(-0.4), ("T", 0, 1): translation_x(0.4), ("depth_full", 0, 0): depth}
+        result = ReprojectionLoss(scales=(0,), ssim_weight=ssim_weight, tie_break_noise=0.0)(data, outputs)
+        result["photometric"].backward()
+        masked = result["_automask"] == 0
+        if ssim_weight > 0:
+            unmasked = torch.nn.functional.max_pool2d((~masked).float(), 5, 1, padding=2) > 0
+            masked = masked & ~unmasked
+            masked[..., :2, :] = masked[..., -2:, :] = False  # reflection padding at the border
+            masked[..., :2] = masked[..., -2:] = False
+        assert masked.sum() > 0
+        assert torch.all(depth.grad[masked] == 0)
+        assert (result["_automask"] == 1).any() and depth.grad.abs().sum() > 0
+
+        plain = depth.detach().clone().requires_grad_()
+        outputs[("depth_full", 0, 0)] = plain
+        ReprojectionLoss(scales=(0,), ssim_weight=ssim_weight, automask=False)(data, outputs)["photometric"].backward()
+        assert (plain.grad[masked] != 0).float().mean() > 0.5
