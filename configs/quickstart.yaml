@@ -18,6 +18,14 @@ model:
   # a constant map). The same 1000:1 range shifted to [0.01, 10] removes the clipping; the evaluation is
   # median-scaled, so the absolute range does not matter. Long runs on KITTI keep monodepth2's [0.1, 100].
   depth: {min_depth: 0.01, max_depth: 10.0}
+losses:
+  # monodepth2's losses without auto-masking. On this data auto-masking locked one seed in 5 into a wrong depth
+  # (README, Seeds): the synthetic asphalt's texture is low-contrast, so where the near road is predicted too
+  # close the unwarped source matches the target better than the warp, the identity term wins the per-pixel
+  # minimum and the pixel gets no photometric gradient to correct it (measured: seed 1, Abs Rel 0.633 with it,
+  # 0.211 without; seed 0 0.247 -> 0.215). The KITTI configs keep auto-masking, as monodepth2 does.
+  - {name: monodepth2_photometric, weight: 1.0, ssim_weight: 0.85, automask: false, avg_reprojection: false}
+  - {name: edge_aware_smoothness, weight: 1.0e-3}
 train:
   batch_size: 4
   epochs: 20
