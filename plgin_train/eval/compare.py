@@ -344,7 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--configs", nargs="+", required=True, metavar="CONFIG", help="configs to compare")
     parser.add_argument("--seeds", type=parse_seeds, default=[0, 1, 2], help="train.seed values (default 0,1,2)")
-    parser.add_argument("--steps", type=int, help="train.max_steps of every run (default: the config's)")
+    parser.add_argument("--steps", type=int, help="train steps of every run, whatever the config's train.epochs (default: the config's length)")
     parser.add_argument("--out", type=Path, default=Path("comparison"), help="output folder")
     parser.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
     parser.add_argument("--eval_batch_size", type=int, default=8, help="images per evaluation batch")
@@ -364,6 +364,17 @@ def parse_arguments(argv: Sequence[str]) -> argparse.Namespace:
     if not args.configs:
         build_parser().error("--configs needs at least one config")
     return args
+
+
+def run_overrides(args: argparse.Namespace, own: Sequence[str], seed: int, folder: Path) -> list[str]:
+    """The overrides of one config x seed run: everyone's, the config's own, then seed, device, folder and length.
+    With ``--steps`` the steps decide the length: ``train.epochs`` is lifted, else a config's epoch count (the
+    quickstart's 20 epochs are 460 steps) would end the run early."""
+    overrides = [*args.overrides, *own, f"train.seed={seed}", f"train.device={args.device}", f"output.dir={folder}",
+                 "output.keep_checkpoints=1"]
+    if args.steps is not None:
+        overrides += ["train.epochs=1000000", f"train.max_steps={args.steps}"]
+    return overrides
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -390,10 +401,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             runs[entry.label] = {}
             for seed in args.seeds:
                 folder = run_folder(args.out, entry.label, seed)
-                overrides = [*args.overrides, *entry.overrides, f"train.seed={seed}", f"train.device={args.device}",
-                             f"output.dir={folder}", "output.keep_checkpoints=1"]
-                if args.steps is not None:
-                    overrides.append(f"train.max_steps={args.steps}")
+                overrides = run_overrides(args, entry.overrides, seed, folder)
                 tick = time.perf_counter()
                 checkpoint = train_or_resume(f"{entry.label} seed {seed}", entry.config, overrides, folder, args.steps,
                                              progress=not args.no_progress)

@@ -225,6 +225,11 @@ def train_or_resume(
     checkpoint = newest_checkpoint(run_dir)
     if checkpoint is None:
         raise RuntimeError(f"[{label}] training wrote no checkpoint under {run_dir / 'checkpoints'}")
+    done = checkpoint_step(checkpoint)
+    if steps is not None and done < steps:
+        # Otherwise every later call would "resume" a run that cannot get longer and report it as finished.
+        raise ValueError(f"[{label}] training ended after {done} of {steps} steps: train.epochs "
+                         f"({cfg.train.epochs}) is the limit; raise it")
     return checkpoint
 
 

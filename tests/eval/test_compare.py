@@ -15,10 +15,13 @@ from plgin_train.eval.compare import (
     parse_entry,
     parse_seeds,
     run_folder,
+    run_overrides,
     seed_mean_std,
     summarize,
 )
+from plgin_train.config import load_config
 from plgin_train.eval.depth import METRIC_NAMES, depth_bounds, depth_range_fractions
+from plgin_train.eval.reproduce import CONFIGS_DIR, train_or_resume
 from plgin_train.networks import build_network
 
 
@@ -157,6 +160,30 @@ def test_command_line_errors(tmp_path, capsys):
     assert "lists a config twice" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["--configs", "quickstart", "--seeds", "0,0"])
+
+
+def test_steps_decide_the_length_whatever_the_epochs(tmp_path):
+    """The quickstart's 20 epochs of 23 steps end at 460 steps: with --steps 600 the epochs are lifted (also over
+    a user's train.epochs), and without --steps the config's length stands."""
+    args = parse_arguments(["--configs", "quickstart", "--steps", "600", "train.epochs=5"])
+    cfg = load_config(CONFIGS_DIR / "quickstart.yaml", run_overrides(args, (), 3, tmp_path / "run"))
+    assert (cfg.train.max_steps, cfg.train.epochs, cfg.train.seed) == (600, 1000000, 3)
+    assert cfg.output.dir == str(tmp_path / "run")
+    args = parse_arguments(["--configs", "quickstart"])
+    cfg = load_config(CONFIGS_DIR / "quickstart.yaml", run_overrides(args, ("train.lr=1e-3",), 0, tmp_path / "run"))
+    assert (cfg.train.max_steps, cfg.train.epochs, cfg.train.lr) == (300, 20, 1e-3)
+
+
+def test_a_run_that_ends_before_its_steps_is_an_error(synthetic_raw_root, tmp_path):
+    """16 training samples in batches of 8 are 2 steps per epoch: one epoch cannot give 5 steps, and the run
+    is reported as short instead of being reused as finished (or resumed again and again) later."""
+    folder = tmp_path / "short"
+    overrides = [f"data.path={synthetic_raw_root}", f"data.split={synthetic_raw_root / 'splits'}",
+                 "data.synthetic.kind=", "data.height=64", "data.width=192", "train.batch_size=8", "train.epochs=1",
+                 "train.max_steps=5", "train.device=cpu", "train.num_workers=0", "output.tensorboard=false",
+                 "val.max_batches=1", "eval.after_training=false", f"output.dir={folder}"]
+    with pytest.raises(ValueError, match=r"training ended after 2 of 5 steps: train.epochs \(1\) is the limit"):
+        train_or_resume("short", CONFIGS_DIR / "quickstart.yaml", overrides, folder, 5, progress=False)
 
 
 # --------------------------------------------------------------------------------------------- end to end
