@@ -238,7 +238,9 @@ def format_markdown(summary: dict[str, Any], command: str = "") -> str:
               "'at min/max_depth': predicted pixels within 1 % of the network's depth bounds).", ""]
     lines += [_md_row(["config", "seeds", "steps", *headers]), "|" + "---|" * (len(headers) + 3)]
     for label, entry in summary["configs"].items():
-        cells = [f"{entry['mean'][n]:.3f} ± {entry['std'][n]:.3f}" for n in names]
+        # One seed has no spread to show: its std would print as a misleading "± 0.000".
+        spread = len(entry["seeds"]) > 1
+        cells = [f"{entry['mean'][n]:.3f}" + (f" ± {entry['std'][n]:.3f}" if spread else "") for n in names]
         steps = sorted(set(entry["steps"]))
         lines.append(_md_row([f"`{label}`", ",".join(map(str, entry["seeds"])), "/".join(map(str, steps)), *cells]))
     if summary["pairs"]:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from plgin_train.eval.compare import (
+    format_markdown,
     main,
     paired_bootstrap,
     parse_arguments,
@@ -101,6 +102,18 @@ def test_summary_of_hand_made_runs():
 
 
 # ------------------------------------------------------------------------------------------- range stats
+def test_markdown_shows_a_spread_only_over_several_seeds():
+    """Two seeds of A (Abs Rel 0.2, 0.4): 0.300 ± 0.141; one seed of B (0.15): 0.150, no "± 0.000"."""
+    runs = {"A": {0: _fake_run([0.1, 0.2, 0.3], 2.0), 1: _fake_run([0.3, 0.4, 0.5], 3.0)},
+            "B": {0: _fake_run([0.1, 0.15, 0.2], 2.5)}}
+    rows = {}
+    for line in format_markdown(summarize(runs)).splitlines():
+        if line.startswith("| `"):
+            rows.setdefault(line.split(" | ")[0], line)  # the per-config table comes before the pairs'
+    assert rows["| `A`"].startswith("| `A` | 0,1 | 5 | 0.300 ± 0.141 |")
+    assert rows["| `B`"].startswith("| `B` | 0 | 5 | 0.150 | ") and "±" not in rows["| `B`"]
+
+
 def test_depth_range_fractions_by_hand():
     """Bounds [0.01, 10], 1 %: at the lower bound below 0.0101 (0.01, 0.01005), at the upper above 9.9
     (9.95, 10); 2 of 8 pixels each."""
