@@ -86,6 +86,10 @@ def mix_seed(*values: int) -> int:
     return seed
 
 
+#: Share of a batch's depths on one bound of the network's range at which training warns (saturated output).
+SATURATED_FRACTION = 0.99
+
+
 class SeededAugmentation(Dataset):
     """Wraps a dataset so that item ``i`` of epoch ``e`` is drawn with RNGs seeded by ``(seed, e, i)``.
 
@@ -251,6 +255,7 @@ class Trainer:
         self.epoch = 0
         self.batch_in_epoch = 0
         self.nonfinite_total = 0
+        self.saturation_warned: set[str] = set()  # depth bounds already warned about (_depth_at_bounds)
         self.nonfinite_run = 0
         self.writer = None
         self.history: list[dict] = []
@@ -446,7 +451,7 @@ class Trainer:
                 bar.set_postfix(loss=f"{total.item():.4f}", img_s=f"{rate:.1f}")
                 bar.update(1)
                 if self.is_main and (self.step % cfg.output.log_every == 0 or self.step == 1):
-                    self._log_scalars(total, terms, rate)
+                    self._log_scalars(total, terms, rate, self._depth_at_bounds(outputs))
                 if self.is_main and cfg.output.image_every > 0 and self.step % cfg.output.image_every == 0:
                     self._log_images(batch, outputs, aux)
                 if cfg.val.every > 0 and self.step % cfg.val.every == 0:
@@ -477,12 +482,46 @@ class Trainer:
         return results
 
     # ------------------------------------------------------------------------------------------ logging
-    def _log_scalars(self, total: torch.Tensor, terms: dict, rate: float) -> None:
+    def _depth_at_bounds(self, outputs: dict) -> dict[str, float]:
+        """Fractions of this batch's finest target depths within 1 % of the network's bounds (empty for a network
+        without bounds), and a one-time warning when nearly all of them sit on one bound.
+
+        monodepth2's depth is a sigmoid squashed into ``[min_depth, max_depth]``: a map saturated at a bound
+        gets almost no gradient there. From scratch on the synthetic data one seed in six went to max_depth
+        within 46 steps and stayed there for all 600 (README, Results: Seeds); median-scaled validation
+        metrics only show it as the constant map's score.
+        """
+        from plgin_train.eval.depth import RANGE_TOLERANCE, depth_bounds
+
+        depth = outputs.get(("depth", 0, 0))
+        try:
+            low, high = depth_bounds(self.model.depth_net)
+        except ValueError:
+            return {}
+        if depth is None:
+            return {}
+        depth = depth.detach().float()
+        fractions = {"at_min_depth": float((depth <= low * (1 + RANGE_TOLERANCE)).float().mean()),
+                     "at_max_depth": float((depth >= high * (1 - RANGE_TOLERANCE)).float().mean())}
+        for key, bound in (("at_min_depth", low), ("at_max_depth", high)):
+            if fractions[key] >= SATURATED_FRACTION and key not in self.saturation_warned:
+                self.saturation_warned.add(key)
+                name = key.removeprefix("at_")
+                tqdm.write(f"warning: step {self.step}: {fractions[key]:.1%} of the predicted depths are at {name} "
+                           f"({bound:g}); the depth network has saturated there, where its gradient vanishes, and the "
+                           f"runs seen so far did not recover: try another train.seed or model.depth range")
+        return fractions
+
+    def _log_scalars(self, total: torch.Tensor, terms: dict, rate: float, bounds: dict | None = None) -> None:
         values = {k: float(v.detach()) for k, v in terms.items() if not k.startswith("_")}
         lr = self.optimizer.param_groups[0]["lr"]
         text = " | ".join(f"{k} {v:.4g}" for k, v in values.items())
+        if bounds:
+            text += f" | at min/max depth {bounds['at_min_depth']:.1%}/{bounds['at_max_depth']:.1%}"
         tqdm.write(f"step {self.step} | epoch {self.epoch + 1} | loss {float(total):.4f} | {text} | {rate:.1f} img/s | lr {lr:.2e}")
         if self.writer is not None:
+            for key, value in (bounds or {}).items():
+                self.writer.add_scalar(f"train/{key}", value, self.step)
             self.writer.add_scalar("loss/total", float(total), self.step)
             for key, value in values.items():
                 self.writer.add_scalar(f"loss/{key}", value, self.step)

@@ -148,6 +148,25 @@ def test_test_evaluation_records_scale_statistics(synthetic_raw_root, tmp_path):
         assert (scalar.step, scalar.value) == (1, pytest.approx(test[key], rel=1e-6, abs=1e-7))
 
 
+def test_depths_on_a_bound_are_logged_and_a_saturated_map_warns_once(synthetic_raw_root, tmp_path, capsys):
+    """monodepth2's default range [0.1, 100], tolerance 1 %: depths <= 0.101 are at min_depth, >= 99 at max_depth.
+    A map with 1 of 4 pixels at each bound logs 25 % / 25 % and no warning; a map with 99 of 100 at max_depth
+    (and one at 50) warns once, naming the bound, and not again at the next log step."""
+    trainer = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "run")), progress=False)
+    mixed = torch.tensor([0.1005, 99.5, 50.0, 1.0]).reshape(1, 1, 2, 2)
+    assert trainer._depth_at_bounds({("depth", 0, 0): mixed}) == {"at_min_depth": 0.25, "at_max_depth": 0.25}
+    assert "warning" not in capsys.readouterr().out
+    saturated = torch.full((1, 1, 10, 10), 99.9)
+    saturated[0, 0, 0, 0] = 50.0
+    fractions = trainer._depth_at_bounds({("depth", 0, 0): saturated})
+    assert fractions == {"at_min_depth": 0.0, "at_max_depth": pytest.approx(0.99)}
+    printed = capsys.readouterr().out
+    assert "99.0% of the predicted depths are at max_depth (100)" in printed and "train.seed" in printed
+    trainer._depth_at_bounds({("depth", 0, 0): saturated})
+    assert "warning" not in capsys.readouterr().out
+    assert trainer._depth_at_bounds({}) == {}
+
+
 def test_nonfinite_steps_are_skipped_then_stop_names_the_term(synthetic_raw_root, tmp_path):
     overrides = tiny_overrides(
         synthetic_raw_root, tmp_path / "nan", "train.max_steps=20", "train.max_nonfinite_steps=3",
