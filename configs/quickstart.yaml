@@ -6,18 +6,17 @@ data:
   path: data/synthetic_raw
   split: data/synthetic_raw/splits
   png: true
-  height: 96
-  width: 320
+  # 192x64 for 600 steps rather than 320x96 for 300: the same CPU time per step x steps, and from scratch the
+  # network gains more from steps than from pixels (README, Results: Seeds).
+  height: 64
+  width: 192
   gt_depth_source: camera_z
   gt_rounding: round
   synthetic: {kind: raw, height: 192, width: 640, drives: 3, frames: 60, seed: 0}
-model:
-  # From scratch, the pose decoder's 0.01 output scaling keeps early translations near 0.01 units, so the
-  # depth scale the network settles on in a short run is ~0.1-1 and monodepth2's range [0.1, 100] clips the
-  # near pixels at min_depth (measured: 10 % of test pixels at the floor after 460 steps, Abs Rel worse than
-  # a constant map). The same 1000:1 range shifted to [0.01, 10] removes the clipping; the evaluation is
-  # median-scaled, so the absolute range does not matter. Long runs on KITTI keep monodepth2's [0.1, 100].
-  depth: {min_depth: 0.01, max_depth: 10.0}
+# The model is monodepth2.yaml's, depth range [0.1, 100] included. The earlier [0.01, 10] (chosen on a
+# measurement made with the evaluator before the test-time depth fix) starts the depth at ~0.02 against the
+# pose decoder's ~1e-3 translations; with it one seed in six saturated at max_depth within 46 steps and never
+# recovered, and the other five scored worse at 60 steps than with [0.1, 100] (README, Results: Seeds).
 losses:
   # monodepth2's losses without auto-masking. On this data auto-masking locked one seed in 5 into a wrong depth
   # (README, Seeds): the synthetic asphalt's texture is low-contrast, so where the near road is predicted too
@@ -28,8 +27,8 @@ losses:
   - {name: edge_aware_smoothness, weight: 1.0e-3}
 train:
   batch_size: 4
-  epochs: 20
-  max_steps: 300
+  epochs: 1000  # max_steps decides the length whatever the dataset's size
+  max_steps: 600
   num_workers: 2
   scheduler_step: 0
 val:

@@ -1,4 +1,4 @@
-# The quickstart (monodepth2 from scratch on synthetic data, 320x96, 300 steps) + the Wasserstein consistency
+# The quickstart (monodepth2 from scratch on synthetic data, 192x64, 600 steps) + the Wasserstein consistency
 # loss with the paper's settings: lambda_w = 0.5, grid (16, 4), eps = 1e-3, 100 Sinkhorn iterations
 # back-propagated (unrolled). Same seed and steps as quickstart.yaml, for the with/without comparison.
 # Sources: reduction mean (the paper defines L_wass for one pair; monodepth2's photometric term does not grow

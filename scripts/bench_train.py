@@ -13,7 +13,7 @@ more row per ``--wcl_backends`` entry, with that entry's ``backend`` overridden 
 "WCL overhead" is a row's extra time per step over the first config's (the baseline without WCL).
 
 ``--weights`` starts every config from a trained checkpoint's model weights (e.g. the quickstart's
-``runs/quickstart/checkpoints/step_00000300.pt``; same architecture). It matters for WCL: a fresh network
+``runs/quickstart/checkpoints/step_00000600.pt``; same architecture). It matters for WCL: a fresh network
 predicts about 0.2 m everywhere, so its clouds fit in a 0.3 m box, where every block of the Sinkhorn cost
 matters and the online backend's truncation skips nothing; trained depth maps give metre-scale clouds.
 Prints one markdown table.

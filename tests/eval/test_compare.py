@@ -176,15 +176,15 @@ def test_command_line_errors(tmp_path, capsys):
 
 
 def test_steps_decide_the_length_whatever_the_epochs(tmp_path):
-    """The quickstart's 20 epochs of 23 steps end at 460 steps: with --steps 600 the epochs are lifted (also over
-    a user's train.epochs), and without --steps the config's length stands."""
-    args = parse_arguments(["--configs", "quickstart", "--steps", "600", "train.epochs=5"])
+    """5 epochs of the quickstart's 23 steps would end at 115 steps: with --steps 900 the epochs are lifted (also
+    over a user's train.epochs), and without --steps the config's length stands."""
+    args = parse_arguments(["--configs", "quickstart", "--steps", "900", "train.epochs=5"])
     cfg = load_config(CONFIGS_DIR / "quickstart.yaml", run_overrides(args, (), 3, tmp_path / "run"))
-    assert (cfg.train.max_steps, cfg.train.epochs, cfg.train.seed) == (600, 1000000, 3)
+    assert (cfg.train.max_steps, cfg.train.epochs, cfg.train.seed) == (900, 1000000, 3)
     assert cfg.output.dir == str(tmp_path / "run")
     args = parse_arguments(["--configs", "quickstart"])
     cfg = load_config(CONFIGS_DIR / "quickstart.yaml", run_overrides(args, ("train.lr=1e-3",), 0, tmp_path / "run"))
-    assert (cfg.train.max_steps, cfg.train.epochs, cfg.train.lr) == (300, 20, 1e-3)
+    assert (cfg.train.max_steps, cfg.train.epochs, cfg.train.lr) == (600, 1000, 1e-3)
 
 
 def test_a_run_that_ends_before_its_steps_is_an_error(synthetic_raw_root, tmp_path):
