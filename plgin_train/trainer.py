@@ -491,7 +491,7 @@ class Trainer:
         within 46 steps and stayed there for all 600 (README, Results: Seeds); median-scaled validation
         metrics only show it as the constant map's score.
         """
-        from plgin_train.eval.depth import RANGE_TOLERANCE, depth_bounds
+        from plgin_train.eval.depth import depth_bounds, depth_range_fractions
 
         depth = outputs.get(("depth", 0, 0))
         try:
@@ -500,9 +500,8 @@ class Trainer:
             return {}
         if depth is None:
             return {}
-        depth = depth.detach().float()
-        fractions = {"at_min_depth": float((depth <= low * (1 + RANGE_TOLERANCE)).float().mean()),
-                     "at_max_depth": float((depth >= high * (1 - RANGE_TOLERANCE)).float().mean())}
+        # the same count as the test-time signal (evaluate_test), on this batch's maps
+        fractions = depth_range_fractions(depth.detach().float().cpu().numpy(), low, high)
         for key, bound in (("at_min_depth", low), ("at_max_depth", high)):
             if fractions[key] >= SATURATED_FRACTION and key not in self.saturation_warned:
                 self.saturation_warned.add(key)
