@@ -23,6 +23,10 @@ the table row) is the whole text.
    ``<out>/seeds.png``: each metric per seed per config (needs matplotlib).
 
 Progress: the trainer's bars for every run and one line per finished run.
+
+``--report_only`` trains nothing: it summarises the finished runs already under ``--out`` (a comparison that
+spans sessions, read before its last runs end) and lists the missing ones in ``results.md`` and
+``results.json`` (``missing``); pairs are taken over the seeds both configs have.
 """
 
 from __future__ import annotations
@@ -42,7 +46,13 @@ import numpy as np
 import torch
 
 from plgin_train.eval.depth import METRIC_NAMES, evaluate_depth_maps
-from plgin_train.eval.reproduce import CONFIGS_DIR, METRIC_HEADERS, checkpoint_step, train_or_resume
+from plgin_train.eval.reproduce import (
+    CONFIGS_DIR,
+    METRIC_HEADERS,
+    checkpoint_step,
+    finished_checkpoint,
+    train_or_resume,
+)
 from plgin_train.registry import ConfigError
 
 #: Scale statistics reported next to the metrics (see :func:`plgin_train.eval.depth.depth_range_fractions`).
@@ -265,6 +275,8 @@ def format_markdown(summary: dict[str, Any], command: str = "") -> str:
                                   entry["per_seed"]["median_scale"])
         )
         per_seed.append(f"- `{label}`: {values}")
+    if summary.get("missing"):
+        per_seed += ["", "Not finished yet (left out above): " + ", ".join(f"`{m}`" for m in summary["missing"]) + "."]
     return "\n".join(lines + per_seed) + "\n"
 
 
@@ -351,6 +363,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
     parser.add_argument("--eval_batch_size", type=int, default=8, help="images per evaluation batch")
     parser.add_argument("--no_progress", action="store_true", help="no progress bars")
+    parser.add_argument("--report_only", action="store_true",
+                        help="train nothing: summarise the finished runs under --out and list the missing ones")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides for every run")
     return parser
 
@@ -394,6 +408,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     command = "python scripts/compare.py " + " ".join(arguments)
     runs: dict[str, dict[int, dict]] = {}
+    missing: list[str] = []
     try:
         entries = [parse_entry(text) for text in args.configs]
         if len({e.label for e in entries}) != len(entries):
@@ -405,8 +420,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                 folder = run_folder(args.out, entry.label, seed)
                 overrides = run_overrides(args, entry.overrides, seed, folder)
                 tick = time.perf_counter()
-                checkpoint = train_or_resume(f"{entry.label} seed {seed}", entry.config, overrides, folder, args.steps,
-                                             progress=not args.no_progress)
+                if args.report_only:
+                    checkpoint = finished_checkpoint(folder, args.steps)
+                    if checkpoint is None:
+                        missing.append(f"{entry.label} seed {seed}")
+                        print(f"[{entry.label} seed {seed}] not finished under {folder}", flush=True)
+                        continue
+                else:
+                    checkpoint = train_or_resume(f"{entry.label} seed {seed}", entry.config, overrides, folder,
+                                                 args.steps, progress=not args.no_progress)
                 result = cached_evaluation(checkpoint, device, args.eval_batch_size, progress=not args.no_progress)
                 runs[entry.label][seed] = result
                 metrics = result["metrics"]
@@ -418,7 +440,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConfigError, FileNotFoundError, ValueError, OSError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
+    runs = {label: by_seed for label, by_seed in runs.items() if by_seed}
+    if not runs:
+        print(f"error: no finished run under {args.out / 'runs'}", file=sys.stderr)
+        return 1
     summary = summarize(runs)
+    if missing:
+        summary["missing"] = missing
     written = write_report(summary, runs, args.out, command)
     print(written[0].read_text())
     print("wrote " + ", ".join(str(p) for p in written))

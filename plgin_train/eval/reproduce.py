@@ -198,26 +198,32 @@ def checkpoint_step(path: Path) -> int:
     return int(read_checkpoint(path, required=("step",))["step"])
 
 
+def finished_checkpoint(run_dir: Path, steps: int | None) -> Path | None:
+    """The newest checkpoint of a finished run in ``run_dir``, else None: finished is ``steps`` steps or more,
+    or without ``steps``, a ``metrics.json`` (the trainer writes it when training ends)."""
+    existing = newest_checkpoint(run_dir)
+    if existing is None:
+        return None
+    if steps is None:
+        return existing if (run_dir / "metrics.json").is_file() else None
+    return existing if checkpoint_step(existing) >= steps else None
+
+
 def train_or_resume(
     label: str, config_file: Path, overrides: Sequence[str], run_dir: Path, steps: int | None, progress: bool = True
 ) -> Path:
     """Train a config into ``run_dir``, or reuse / resume what is there; returns the newest checkpoint.
 
-    A run folder with a checkpoint is reused as it is when it holds ``steps`` steps (without ``steps``: when
-    its ``metrics.json`` says training finished); otherwise training resumes from it (``train.resume=auto``),
-    which continues exactly where it stopped. ``overrides`` must set ``output.dir`` to ``run_dir``.
+    A finished run (:func:`finished_checkpoint`) is reused as it is; a run folder with an earlier checkpoint
+    resumes from it (``train.resume=auto``), which continues exactly where it stopped. ``overrides`` must set ``output.dir`` to ``run_dir``.
     """
     from plgin_train.trainer import Trainer
 
+    finished = finished_checkpoint(run_dir, steps)
+    if finished is not None:
+        print(f"[{label}] reusing {finished}", flush=True)
+        return finished
     existing = newest_checkpoint(run_dir)
-    if existing is not None:
-        if steps is None:
-            finished = (run_dir / "metrics.json").is_file()
-        else:
-            finished = checkpoint_step(existing) >= steps
-        if finished:
-            print(f"[{label}] reusing {existing}", flush=True)
-            return existing
     overrides = list(overrides) + (["train.resume=auto"] if existing is not None else [])
     cfg = load_config(config_file, overrides)
     print(f"[{label}] training into {run_dir}" + (f" (resuming {existing.name})" if existing else ""), flush=True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 
 import numpy as np
 import pytest
@@ -246,3 +247,20 @@ def test_two_configs_two_seeds_end_to_end(synthetic_raw_root, tmp_path, capsys):
     assert main(["--configs", "quickstart", "--seeds", "0", *common, "--steps", "2"]) == 0
     printed = capsys.readouterr().out
     assert "(resuming step_00000001.pt)" in printed and "] done: 2 steps" in printed
+    # --report_only trains nothing: seed 2 was never run, and the second config's seed 1 is removed, so the
+    # pair is taken over seed 0 alone and both gaps are listed
+    shutil.rmtree(run_folder(out, "quickstart:train.lr=1e-3", 1))
+    assert main([*pair_args[:4], "0,1,2", *common, "--steps", "1", "--report_only"]) == 0
+    printed = capsys.readouterr().out
+    assert "training into" not in printed and printed.count("not finished under") == 3
+    partial = json.loads((out / "results.json").read_text())
+    assert partial["missing"] == ["quickstart seed 2", "quickstart:train.lr=1e-3 seed 1", "quickstart:train.lr=1e-3 seed 2"]
+    assert partial["configs"]["quickstart"]["seeds"] == [0, 1]  # seed 0 now has 2 steps (>= 1): finished
+    assert partial["configs"]["quickstart:train.lr=1e-3"]["seeds"] == [0]
+    assert partial["runs"]["quickstart:train.lr=1e-3"]["0"] == report["runs"]["quickstart:train.lr=1e-3"]["0"]
+    assert partial["runs"]["quickstart"]["1"] == report["runs"]["quickstart"]["1"]
+    (pair,) = partial["pairs"]
+    assert pair["seeds"] == [0]
+    assert "Not finished yet (left out above): `quickstart seed 2`" in (out / "results.md").read_text()
+    assert main(["--configs", "zhou", "--seeds", "0", "--out", str(tmp_path / "empty"), "--report_only"]) == 1
+    assert "error: no finished run under" in capsys.readouterr().err
