@@ -215,7 +215,8 @@ def train_or_resume(
     """Train a config into ``run_dir``, or reuse / resume what is there; returns the newest checkpoint.
 
     A finished run (:func:`finished_checkpoint`) is reused as it is; a run folder with an earlier checkpoint
-    resumes from it (``train.resume=auto``), which continues exactly where it stopped. ``overrides`` must set ``output.dir`` to ``run_dir``.
+    resumes from it (``train.resume=auto``), which continues exactly where it stopped. ``overrides`` must set
+    ``output.dir`` to ``run_dir``.
     """
     from plgin_train.trainer import Trainer
 
