@@ -65,6 +65,14 @@ DEPTH_TABLES = ("table1", "table3")
 #: Training settings of ``--synthetic`` (before the user's overrides).
 SYNTHETIC_TRAINING = ("data.height=96", "data.width=320", "train.batch_size=4", "train.scheduler_step=0",
                       "val.max_batches=2")
+#: Loss settings of ``--synthetic`` that differ from the paper rows' configs, by loss name (``--paper_losses``
+#: keeps the configs'). Both are failures from scratch on the synthetic data measured in the README (Results):
+#: auto-masking locks the low-contrast synthetic road into a wrong depth (Seeds), and the paper's second-order
+#: smoothness 0.5 on the raw disparity collapses DispNet to one input-independent map (the Zhou table).
+SYNTHETIC_LOSSES = {
+    "monodepth2_photometric": {"automask": "false"},
+    "second_order_smoothness": {"weight": "0.01"},
+}
 
 
 # ------------------------------------------------------------------------------------------ paper numbers
@@ -132,6 +140,7 @@ class Reproduction:
         eval_batch_size: images per evaluation batch.
         progress: show progress bars.
         synthetic_data: generator settings of ``--synthetic`` (kind is set per dataset).
+        paper_losses: ``--synthetic`` keeps the configs' loss settings instead of :data:`SYNTHETIC_LOSSES`.
     """
 
     out: Path
@@ -145,6 +154,7 @@ class Reproduction:
     eval_batch_size: int = 8
     progress: bool = True
     synthetic_data: SyntheticConfig = field(default_factory=SyntheticConfig)
+    paper_losses: bool = False
 
     def data_root(self, kind: str) -> Path:
         """The dataset of a depth or pose row; raises ValueError naming the missing option."""
@@ -168,6 +178,8 @@ class Reproduction:
                           "data.gt_depth_source=camera_z", "data.gt_rounding=round", *SYNTHETIC_TRAINING]
             if self.steps is not None:
                 overrides.append("train.epochs=1000000")  # synthetic epochs are tiny: let --steps decide
+            if not self.paper_losses:
+                overrides += synthetic_loss_overrides(config_path(row, self.configs_dir))
         overrides += list(self.overrides)
         overrides.append(f"output.dir={self.run_dir(row)}")
         if self.steps is not None:
@@ -185,6 +197,14 @@ class Reproduction:
                 setattr(self, attribute, Path(self.out) / "data" / f"synthetic_{name}")
             data = DataConfig(path=str(getattr(self, attribute)), synthetic=replace(self.synthetic_data, kind=name))
             ensure_synthetic(data, progress=self.progress)
+
+
+def synthetic_loss_overrides(config_file: Path) -> list[str]:
+    """``losses.<i>.<key>=<value>`` for each loss of the config named in :data:`SYNTHETIC_LOSSES`."""
+    losses = load_yaml_chain(config_file).get("losses") or []
+    return [f"losses.{index}.{key}={value}"
+            for index, entry in enumerate(losses)
+            for key, value in SYNTHETIC_LOSSES.get(entry.get("name"), {}).items()]
 
 
 def newest_checkpoint(run_dir: Path) -> Path | None:
@@ -520,6 +540,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--synthetic", action="store_true", help="small synthetic data on the CPU (not comparable)")
     parser.add_argument("--synthetic_size", type=_parse_size, default=(192, 640), help="rendered HEIGHTxWIDTH")
     parser.add_argument("--synthetic_frames", type=int, default=60, help="frames per synthetic drive / sequence")
+    parser.add_argument("--paper_losses", action="store_true",
+                        help="--synthetic: keep the configs' loss settings (default: auto-masking off, "
+                        "second-order smoothness 0.01; see SYNTHETIC_LOSSES)")
     parser.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
     parser.add_argument("--eval_batch_size", type=int, default=8, help="images per evaluation batch")
     parser.add_argument("--no_progress", action="store_true", help="no progress bars")
@@ -554,6 +577,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         synthetic=args.synthetic, device=args.device, overrides=list(args.overrides),
         eval_batch_size=args.eval_batch_size, progress=not args.no_progress,
         synthetic_data=SyntheticConfig(height=height, width=width, frames=args.synthetic_frames),
+        paper_losses=args.paper_losses,
     )
     try:
         kinds = {row: row_kind(row) for row in rows}
