@@ -24,9 +24,10 @@ A *row* is a config name: the path under ``configs/`` without ``.yaml`` (``monod
 
 ``--synthetic`` runs the same pipeline on small synthetic KITTI-format data generated into
 ``<out>/data/synthetic_{raw,odom}`` (or the folders given with ``--kitti_raw`` / ``--kitti_odom``), on the CPU
-in minutes: images are PNG, training at 96x320 with batch 4 and a constant learning rate, depth evaluated
-against the synthetic Velodyne scans projected with camera z and plain rounding, pose on the synthetic test
-sequence. Its numbers show that the pipeline works end to end; they are not comparable with the paper's.
+in minutes: images are PNG, training at 96x320 with batch 4 and a constant learning rate, auto-masking off and
+Zhou's second-order smoothness at 0.01 (:data:`SYNTHETIC_LOSSES`; ``--paper_losses`` keeps the configs'), depth
+evaluated against the synthetic Velodyne scans projected with camera z and plain rounding, pose on the synthetic
+test sequence. Its numbers show that the pipeline works end to end; they are not comparable with the paper's.
 """
 
 from __future__ import annotations
