@@ -253,14 +253,15 @@ def test_synthetic_mode_turns_off_the_losses_that_fail_from_scratch(tmp_path):
     for row in ("monodepth2_416x128", "monodepth2_416x128_wcl", "monodepth2_odom_416x128"):
         assert [e.get("automask") for e in _trained_losses(row, synthetic) if "automask" in e] == [False]
     for row in ("zhou", "zhou_odom"):
-        paper = [e for e in load_yaml_chain(CONFIGS_DIR / f"{row}.yaml")["losses"]]
+        paper = load_yaml_chain(CONFIGS_DIR / f"{row}.yaml")["losses"]
         trained = _trained_losses(row, synthetic)
         assert [e["weight"] for e in trained if e["name"] == "second_order_smoothness"] == [0.01]
         # nothing else moves
         assert [e for e in trained if e["name"] != "second_order_smoothness"] == \
             [e for e in paper if e["name"] != "second_order_smoothness"]
     assert _trained_losses("vid2depth", synthetic) == load_yaml_chain(CONFIGS_DIR / "vid2depth.yaml")["losses"]
-    for kept in (Reproduction(out=tmp_path, synthetic=True, paper_losses=True, **roots), Reproduction(out=tmp_path, **roots)):
+    paper_losses = Reproduction(out=tmp_path, synthetic=True, paper_losses=True, **roots)
+    for kept in (paper_losses, Reproduction(out=tmp_path, **roots)):
         assert _trained_losses("monodepth2_416x128", kept)[0]["automask"] is True
         assert _trained_losses("zhou", kept)[2]["weight"] == 0.5
     user = Reproduction(out=tmp_path, synthetic=True, overrides=["losses.0.automask=true"], **roots)
