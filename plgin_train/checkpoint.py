@@ -18,6 +18,7 @@ from __future__ import annotations
 import os
 import random
 import re
+import warnings
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -64,11 +65,30 @@ def capture_rng_state() -> dict[str, Any]:
     }
 
 
+def restore_cuda_rng_states(states: list[torch.Tensor]) -> None:
+    """Restore the saved CUDA generator states of the devices that exist here, and warn once about the rest.
+
+    A run saved on N GPUs can resume on fewer (or on the CPU): device i gets saved state i for every visible
+    device i < N; the states of devices that are not visible cannot be restored, so the warning names them
+    (the random draws on those devices, such as tie-break noise, then differ from an uninterrupted run).
+    """
+    if not states:
+        return
+    visible = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    for index, cuda_state in enumerate(states[:visible]):
+        torch.cuda.set_rng_state(cuda_state.cpu(), index)
+    if len(states) > visible:
+        warnings.warn(
+            f"the checkpoint holds CUDA RNG states of {len(states)} device(s), {visible} visible here: restored "
+            f"{min(visible, len(states))}, the states of devices {visible}..{len(states) - 1} were not restored",
+            stacklevel=2,
+        )
+
+
 def restore_rng_state(state: dict[str, Any]) -> None:
     """Set every generator back to a :func:`capture_rng_state` result (CUDA states only where CUDA exists)."""
     torch.set_rng_state(state["torch"].cpu())
-    if state["cuda"] and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all([s.cpu() for s in state["cuda"]])
+    restore_cuda_rng_states(state["cuda"])
     numpy_state = state["numpy"]
     np.random.set_state(
         (

@@ -11,8 +11,10 @@ Batch (what a dataset item holds; the DataLoader adds the leading batch dimensio
 ``("K", s)``             (B, 4, 4) intrinsics of the image at scale ``s`` (pixel units, KITTI P_rect
                          scaled to the training size and divided by 2^s; principal point mirrored on flip).
 ``("inv_K", s)``         (B, 4, 4) its inverse.
-``"depth_gt"``           (B, 1, H_gt, W_gt) Velodyne-projected depth at the original image size, 0 = no
-                         return (only when the dataset is built with ``load_depth=True``).
+``"depth_gt"``           list of B tensors (1, H_gt, W_gt): Velodyne-projected depth at each image's original
+                         size, which differs between KITTI's dates (a list, not a stacked tensor:
+                         ``data.build.collate_batch``), 0 = no return (only when the dataset is built with
+                         ``load_depth=True``).
 ``"index"``              (B,) int64 line index in the split file.
 Odometry datasets add ``("pose_gt", f)`` (B, 4, 4): camera pose of frame ``f`` in the coordinates of
 camera 0 at frame 0 (KITTI ``poses/NN.txt``), when poses exist.

@@ -47,7 +47,7 @@ from plgin_train.checkpoint import (
     write_checkpoint,
 )
 from plgin_train.config import Config, config_to_dict, save_config
-from plgin_train.data.build import build_dataset, ensure_synthetic
+from plgin_train.data.build import build_dataset, collate_batch, ensure_synthetic
 from plgin_train.data.check import check_config
 from plgin_train.errors import ReportedError
 from plgin_train.geometry.camera import NonFiniteGridError
@@ -156,7 +156,16 @@ class ResumableSampler(Sampler[tuple[int, int]]):
 
 
 def to_device(batch: dict, device: torch.device) -> dict:
-    return {k: (v.to(device, non_blocking=True) if torch.is_tensor(v) else v) for k, v in batch.items()}
+    """Move a batch's tensors, and the per-image tensor lists (``collate_batch``), to ``device``."""
+
+    def move(value: Any) -> Any:
+        if torch.is_tensor(value):
+            return value.to(device, non_blocking=True)
+        if isinstance(value, list):
+            return [move(v) for v in value]
+        return value
+
+    return {key: move(value) for key, value in batch.items()}
 
 
 class NonFiniteLossError(ReportedError, RuntimeError):
@@ -305,6 +314,7 @@ class Trainer:
             pin_memory=self.device.type == "cuda",
             drop_last=sampler is not None,
             persistent_workers=persistent and self.cfg.train.num_workers > 0,
+            collate_fn=collate_batch,
             # An explicit generator keeps worker seeding from consuming the global RNG (exact resume);
             # augmentation does not depend on worker seeds (SeededAugmentation).
             generator=torch.Generator().manual_seed(self.cfg.train.seed),

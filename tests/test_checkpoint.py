@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import random
+import warnings
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from plgin_train.checkpoint import (
     capture_rng_state,
     read_checkpoint,
     remove_stale_temporaries,
+    restore_cuda_rng_states,
     restore_rng_state,
     write_checkpoint,
 )
@@ -37,6 +39,25 @@ def test_rng_state_round_trip_through_a_weights_only_file(tmp_path):
     assert loaded["format"] == 2
     restore_rng_state(loaded["rng"])
     assert draws() == expected
+
+
+@pytest.mark.parametrize("visible, restored", [(4, [0, 1, 2]), (2, [0, 1]), (0, [])])
+def test_cuda_rng_states_restored_on_fewer_devices(monkeypatch, visible, restored):
+    """A checkpoint from 3 GPUs resumed with 4, 2 or no visible devices: device i < min(3, visible) gets saved
+    state i; the others' states are named in one warning, and nothing touches a device that does not exist."""
+    states = [torch.full((4,), i, dtype=torch.uint8) for i in range(3)]
+    calls = []
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: visible > 0)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: visible)
+    monkeypatch.setattr(torch.cuda, "set_rng_state", lambda state, device: calls.append((device, int(state[0]))))
+    if visible >= 3:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            restore_cuda_rng_states(states)
+    else:
+        with pytest.warns(UserWarning, match=f"3 device\\(s\\), {visible} visible.*devices {visible}..2 were not restored"):
+            restore_cuda_rng_states(states)
+    assert calls == [(i, i) for i in restored]
 
 
 def test_read_checkpoint_errors(tmp_path):

@@ -11,11 +11,28 @@ from pathlib import Path
 from typing import Sequence
 
 import yaml
-from torch.utils.data import Dataset
+from torch.utils.data import Dataset, default_collate
 
 from plgin_train.config import DataConfig
 from plgin_train.data.splits import SplitLineError, read_split_lines, resolve_split, split_file
 from plgin_train.registry import DATASETS, ConfigError
+
+
+#: Batch keys whose per-item tensors differ in size between KITTI's dates; they are collated as lists.
+PER_IMAGE_KEYS = ("depth_gt",)
+
+
+def collate_batch(items: list[dict]) -> dict:
+    """The DataLoader's ``collate_fn`` for dataset items (``plgin_train.schema``): every key stacked as
+    ``default_collate`` does, except ``PER_IMAGE_KEYS``, kept as a list of per-item tensors because their size
+    is the original image's, which differs between KITTI's dates (1242x375 on 2011_09_26, 1224x370 on
+    2011_09_28, ...) while the network inputs are resized to one training size."""
+    if not items:
+        return {}
+    kept = {key: [item.pop(key) for item in items] for key in PER_IMAGE_KEYS if key in items[0]}
+    batch = default_collate(items)
+    batch.update(kept)
+    return batch
 
 
 def resolve_split_folder(split: str, data_path: str) -> Path:

@@ -246,7 +246,7 @@ def _depth_errors_torch(gt: torch.Tensor, pred: torch.Tensor) -> torch.Tensor:
 
 
 def depth_metrics_batch(
-    gt: torch.Tensor,
+    gt: torch.Tensor | Sequence[torch.Tensor],
     pred_depth: torch.Tensor,
     median_scaling: bool = True,
     scale_factor: float = 1.0,
@@ -256,13 +256,15 @@ def depth_metrics_batch(
 ) -> dict[str, float]:
     """The Eigen protocol on a batch of tensors, for validation during training.
 
-    Same steps as :func:`evaluate_depth_maps`: the disparity ``1 / pred_depth`` is resized bilinearly
-    (``align_corners=False``, which matches ``cv2.resize``) to the ground-truth size and inverted; the median
-    is the interpolated one (``torch.quantile(x, 0.5)``, like ``np.median``), not ``torch.median``'s lower
-    value. Computed on the inputs' device in their dtype promoted to at least float32.
+    Same steps as :func:`evaluate_depth_maps`, image by image at each image's own ground-truth size (a KITTI
+    batch mixes dates, whose images differ in size): the disparity ``1 / pred_depth`` is resized bilinearly
+    (``align_corners=False``, which matches ``cv2.resize``) to that ground truth's size and inverted; the
+    median is the interpolated one (``torch.quantile(x, 0.5)``, like ``np.median``), not ``torch.median``'s
+    lower value. Computed on the inputs' device in their dtype promoted to at least float32.
 
     Args:
-        gt: (B, 1, H, W) ground-truth depth, 0 = no point (the batch's ``"depth_gt"``).
+        gt: the batch's ``"depth_gt"``: a list of (1, H_i, W_i) ground-truth depths (``collate_batch``), or
+            one (B, 1, H, W) tensor; 0 = no point.
         pred_depth: (B, 1, h, w) predicted depth (e.g. ``("depth", 0, 0)``), positive.
 
     Returns:
@@ -270,34 +272,40 @@ def depth_metrics_batch(
         ``sum(metric * n_images) / sum(n_images)``.
     """
     _check_scaling(median_scaling, scale_factor)
-    if gt.dim() != 4 or pred_depth.dim() != 4 or gt.shape[1] != 1 or pred_depth.shape[1] != 1:
-        raise ValueError(f"gt and pred_depth must be (B, 1, H, W), got {tuple(gt.shape)} and {tuple(pred_depth.shape)}")
-    if gt.shape[0] != pred_depth.shape[0]:
-        raise ValueError(f"batch sizes differ: gt has {gt.shape[0]} images, pred_depth {pred_depth.shape[0]}")
+    gts = list(gt)
+    if pred_depth.dim() != 4 or pred_depth.shape[1] != 1 or any(g.dim() != 3 or g.shape[0] != 1 for g in gts):
+        shapes = sorted({tuple(g.shape) for g in gts})
+        raise ValueError(f"gt must be (1, H, W) per image and pred_depth (B, 1, H, W), got {shapes} and "
+                         f"{tuple(pred_depth.shape)}")
+    if len(gts) != pred_depth.shape[0]:
+        raise ValueError(f"batch sizes differ: gt has {len(gts)} images, pred_depth {pred_depth.shape[0]}")
     dtype = torch.promote_types(pred_depth.dtype, torch.float32)
     pred_depth = pred_depth.detach().to(dtype)
-    gt = gt.detach().to(device=pred_depth.device, dtype=dtype)
     bad = ~(torch.isfinite(pred_depth) & (pred_depth > 0)).flatten(1).all(dim=1)
     if bad.any():
         index = int(bad.nonzero()[0, 0])
         raise ValueError(f"image {index}: predicted depth contains NaN, inf or non-positive values")
-    height, width = gt.shape[-2:]
-    disp = F.interpolate(1.0 / pred_depth, size=(height, width), mode="bilinear", align_corners=False)
-    depth = 1.0 / disp
-    mask = (gt > min_depth) & (gt < max_depth)
-    if garg_crop:
-        mask &= torch.from_numpy(garg_crop_mask(height, width)).to(mask.device)
     errors = []
-    for index in range(gt.shape[0]):
-        gt_valid = gt[index, 0][mask[index, 0]]
+    crops: dict[tuple[int, int], torch.Tensor] = {}
+    for index, gt_image in enumerate(gts):
+        gt_image = gt_image.detach().to(device=pred_depth.device, dtype=dtype)[0]
+        height, width = gt_image.shape
+        disp = F.interpolate(1.0 / pred_depth[index : index + 1], size=(height, width), mode="bilinear",
+                             align_corners=False)
+        mask = (gt_image > min_depth) & (gt_image < max_depth)
+        if garg_crop:
+            if (height, width) not in crops:
+                crops[height, width] = torch.from_numpy(garg_crop_mask(height, width)).to(mask.device)
+            mask &= crops[height, width]
+        gt_valid = gt_image[mask]
         if gt_valid.numel() == 0:
             raise ValueError(f"image {index}: no valid ground-truth pixel (in ({min_depth}, {max_depth}) and the crop)")
-        pred_valid = depth[index, 0][mask[index, 0]]
+        pred_valid = 1.0 / disp[0, 0][mask]
         ratio = torch.quantile(gt_valid, 0.5) / torch.quantile(pred_valid, 0.5) if median_scaling else scale_factor
         errors.append(_depth_errors_torch(gt_valid, (pred_valid * ratio).clamp(min_depth, max_depth)))
     means = torch.stack(errors).mean(dim=0).tolist()
     result = dict(zip(METRIC_NAMES, means))
-    result["n_images"] = int(gt.shape[0])
+    result["n_images"] = len(gts)
     return result
 
 

@@ -55,7 +55,7 @@ from tqdm import tqdm
 from plgin_train.checkpoint import CheckpointError, read_checkpoint
 from plgin_train.config import Config, config_from_dict
 from plgin_train.data.augment import resize_image
-from plgin_train.data.build import build_dataset
+from plgin_train.data.build import build_dataset, collate_batch
 from plgin_train.data.kitti import KittiOdomDataset, read_image
 from plgin_train.errors import add_debug_flag, one_line_errors
 from plgin_train.model import DepthPoseModel, build_model
@@ -169,7 +169,7 @@ def predict_split_disparities(
     if data_path is not None:
         data_cfg = type(cfg.data)(**{**cfg.data.__dict__, "path": data_path})
     dataset = build_dataset(data_cfg, "test", is_train=False, load_depth=load_depth, frame_ids=[0], split=split, scales=[0])
-    loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=0)
+    loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=0, collate_fn=collate_batch)
     model.eval()
     disps, gts = [], []
     for batch in tqdm(loader, desc="predicting", disable=not progress, dynamic_ncols=True):
@@ -359,7 +359,7 @@ def _windows(
 
     Each frame is read once; the last ``length - 1`` frames of a batch are carried into the next.
     """
-    loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=0)
+    loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=0, collate_fn=collate_batch)
     carry: torch.Tensor | None = None
     for batch in tqdm(loader, desc="predicting poses", disable=not progress, dynamic_ncols=True):
         frames = batch[("color", 0, 0)].to(device)

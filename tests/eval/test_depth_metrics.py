@@ -204,6 +204,22 @@ def test_torch_batch_matches_numpy(dtype: torch.dtype, rel: float) -> None:
         assert unscaled[name] == pytest.approx(reference[name], rel=1e-4, abs=1e-7), name
 
 
+def test_torch_batch_of_mixed_sizes_matches_numpy() -> None:
+    """A batch mixing two dates' GT sizes (48 x 160 and 46 x 154, like 2011_09_26 and 2011_09_28 at a quarter
+    scale) as collate_batch delivers it, a list: each image is scored at its own size (its own resize and
+    Garg crop), so the batch means equal the numpy evaluator's over the same images."""
+    rng = np.random.default_rng(5)
+    gts = [_sparse_gt(rng, 48, 160), _sparse_gt(rng, 46, 154), _sparse_gt(rng, 48, 160)]
+    depth = rng.uniform(1.0, 60.0, (3, 20, 70))
+    batch = depth_metrics_batch([torch.from_numpy(g)[None] for g in gts], torch.from_numpy(depth)[:, None])
+    reference = evaluate_depth_maps(gts, list(1.0 / depth))
+    assert batch["n_images"] == 3
+    for name in METRIC_NAMES:
+        assert batch[name] == pytest.approx(reference[name], rel=1e-9, abs=1e-9), name
+    with pytest.raises(ValueError, match="batch sizes differ"):
+        depth_metrics_batch([torch.from_numpy(g)[None] for g in gts[:2]], torch.from_numpy(depth)[:, None])
+
+
 def test_torch_batch_errors() -> None:
     gt = torch.full((2, 1, 8, 8), 5.0)
     depth = torch.ones(2, 1, 4, 4)
