@@ -3,8 +3,9 @@
 # drive's calibrated K instead of one fixed K; the warp with align_corners=True (monodepth2 is half a pixel off
 # at the borders); StepLR stepped after the epoch; seeded tie-break noise; the image pyramid resized from
 # scale 0 with antialiased bilinear instead of PIL's Lanczos chain (only the smoothness edge weights read it).
-# ImageNet initialisation: set model.depth.pretrained / model.pose.pretrained to a local torchvision file
-# (e.g. ~/.cache/torch/hub/checkpoints/resnet18-f37072fd.pth); without it the encoders start from scratch.
+# ImageNet initialisation of both encoders, as monodepth2's default (--weights_init pretrained): torchvision's
+# resnet18-f37072fd.pth from its cache ($TORCH_HOME/hub/checkpoints), downloaded there on first use; a local
+# file path works too, and null trains from scratch.
 data:
   dataset: kitti_raw
   path: data/kitti_raw
@@ -18,8 +19,8 @@ data:
   gt_depth_source: lidar_x
   gt_rounding: monodepth2
 model:
-  depth: {name: resnet_depth, num_layers: 18, pretrained: null, min_depth: 0.1, max_depth: 100.0}
-  pose: {name: resnet_pose, num_layers: 18, pretrained: null}
+  depth: {name: resnet_depth, num_layers: 18, pretrained: imagenet, min_depth: 0.1, max_depth: 100.0}
+  pose: {name: resnet_pose, num_layers: 18, pretrained: imagenet}
   scales: [0, 1, 2, 3]
 train:
   batch_size: 12

@@ -17,6 +17,10 @@ data:
 # measurement made with the evaluator before the test-time depth fix) starts the depth at ~0.02 against the
 # pose decoder's ~1e-3 translations; with it one seed in six saturated at max_depth within 46 steps and never
 # recovered, and the other five scored worse at 60 steps than with [0.1, 100] (README, Results: Seeds).
+# From scratch (monodepth2.yaml starts from ImageNet), so that the quickstart runs offline.
+model:
+  depth: {pretrained: null}
+  pose: {pretrained: null}
 losses:
   # monodepth2's losses without auto-masking. On this data auto-masking locked one seed in 5 into a wrong depth
   # (README, Seeds): the synthetic asphalt's texture is low-contrast, so where the near road is predicted too

@@ -3,14 +3,22 @@
 ``synthetic_raw_root``: raw layout, 3 drives x 14 frames at 64x192 (drives 0001/0002 train/val, 0003 test).
 ``synthetic_odom_root``: odometry layout, sequences 00-02 x 14 frames at 64x192 (02 is the test sequence).
 Both come from ``plgin_train.data.synthetic`` with seed 0; treat them as read-only.
+
+``imagenet_cache`` (session-wide, automatic): ``TORCH_HOME`` points at a temporary torchvision cache that holds a
+ResNet18 ``resnet18-f37072fd.pth`` (torchvision's random initialisation with seed 0 standing in for the ImageNet
+weights), and ``PLGIN_TRAIN_OFFLINE=1``, so the configs with ``pretrained: imagenet`` build as on a user's
+machine with a filled cache and no test ever downloads. Subprocesses inherit both.
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 import pytest
+import torch
+import torchvision
 
 from plgin_train.data.synthetic import generate_odom, generate_raw
 
@@ -41,3 +49,27 @@ def synthetic_raw_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def synthetic_odom_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Root of a synthetic KITTI odometry tree (``<root>/sequences``, ``<root>/poses``, ``<root>/splits``)."""
     return _generate_small(generate_odom, tmp_path_factory.mktemp("synthetic_odom"), "n_sequences")
+
+
+#: torchvision's file name of the ResNet18 ImageNet checkpoint (IMAGENET1K_V1).
+RESNET18_FILE = "resnet18-f37072fd.pth"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def imagenet_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """The stand-in ResNet18 checkpoint in a temporary torchvision cache (module docstring); returns its path."""
+    torch_home = tmp_path_factory.mktemp("torch_home")
+    path = torch_home / "hub" / "checkpoints" / RESNET18_FILE
+    path.parent.mkdir(parents=True)
+    generator_state = torch.get_rng_state()
+    torch.manual_seed(0)
+    torch.save(torchvision.models.resnet18(weights=None).state_dict(), path)
+    torch.set_rng_state(generator_state)
+    saved = {key: os.environ.get(key) for key in ("TORCH_HOME", "PLGIN_TRAIN_OFFLINE")}
+    os.environ["TORCH_HOME"], os.environ["PLGIN_TRAIN_OFFLINE"] = str(torch_home), "1"
+    yield path
+    for key, value in saved.items():
+        if value is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = value

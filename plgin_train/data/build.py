@@ -29,8 +29,8 @@ def collate_batch(items: list[dict]) -> dict:
     2011_09_28, ...) while the network inputs are resized to one training size."""
     if not items:
         return {}
-    kept = {key: [item.pop(key) for item in items] for key in PER_IMAGE_KEYS if key in items[0]}
-    batch = default_collate(items)
+    kept = {key: [item[key] for item in items] for key in PER_IMAGE_KEYS if key in items[0]}
+    batch = default_collate([{k: v for k, v in item.items() if k not in kept} for item in items])
     batch.update(kept)
     return batch
 

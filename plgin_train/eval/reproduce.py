@@ -24,9 +24,9 @@ A *row* is a config name: the path under ``configs/`` without ``.yaml`` (``monod
 
 ``--synthetic`` runs the same pipeline on small synthetic KITTI-format data generated into
 ``<out>/data/synthetic_{raw,odom}`` (or the folders given with ``--kitti_raw`` / ``--kitti_odom``), on the CPU
-in minutes: images are PNG, training at 96x320 with batch 4 and a constant learning rate, auto-masking off and
-Zhou's second-order smoothness at 0.01 (:data:`SYNTHETIC_LOSSES`; ``--paper_losses`` keeps the configs'), depth
-evaluated against the synthetic Velodyne scans projected with camera z and plain rounding, pose on the synthetic
+in minutes: images are PNG, training from scratch (no ImageNet weights) at 96x320 with batch 4 and a constant
+learning rate, auto-masking off and Zhou's second-order smoothness at 0.01 (:data:`SYNTHETIC_LOSSES`;
+``--paper_losses`` keeps the configs'), depth evaluated against the synthetic Velodyne scans projected with camera z and plain rounding, pose on the synthetic
 test sequence. Its numbers show that the pipeline works end to end; they are not comparable with the paper's.
 """
 
@@ -181,6 +181,7 @@ class Reproduction:
                 overrides.append("train.epochs=1000000")  # synthetic epochs are tiny: let --steps decide
             if not self.paper_losses:
                 overrides += synthetic_loss_overrides(config_path(row, self.configs_dir))
+            overrides += from_scratch_overrides(config_path(row, self.configs_dir))
         overrides += list(self.overrides)
         overrides.append(f"output.dir={self.run_dir(row)}")
         if self.steps is not None:
@@ -206,6 +207,13 @@ def synthetic_loss_overrides(config_file: Path) -> list[str]:
     return [f"losses.{index}.{key}={value}"
             for index, entry in enumerate(losses)
             for key, value in SYNTHETIC_LOSSES.get(entry.get("name"), {}).items()]
+
+
+def from_scratch_overrides(config_file: Path) -> list[str]:
+    """``model.<net>.pretrained=null`` for each network of the config that names ``pretrained`` (``--synthetic``
+    trains from scratch, offline, like the quickstart; an override of the user's comes later and wins)."""
+    model = load_yaml_chain(config_file).get("model") or {}
+    return [f"model.{net}.pretrained=null" for net in ("depth", "pose") if "pretrained" in (model.get(net) or {})]
 
 
 def newest_checkpoint(run_dir: Path) -> Path | None:

@@ -86,7 +86,8 @@ class ResnetDepthNet(DepthNet):
 
     Args:
         num_layers: ResNet depth (18, 34, 50, 101, 152).
-        pretrained: path of a local torchvision ImageNet checkpoint for that depth, or None.
+        pretrained: ``imagenet`` (torchvision's cache, downloaded on first use), the path of a local torchvision
+            ImageNet checkpoint for that depth, or None (from scratch); see ``networks.resnet_encoder``.
         min_depth: depth of disparity 1.
         max_depth: depth of disparity 0.
         norm: encoder normalisation, ``batch`` (monodepth2) or ``randomized_layer`` (Gordon et al.).
@@ -152,8 +153,8 @@ class ResnetPoseNet(PoseNet):
 
     Args:
         num_layers: ResNet depth of the pose encoder.
-        pretrained: path of a local torchvision ImageNet checkpoint for that depth (``conv1`` is tiled over
-            the two frames and halved), or None.
+        pretrained: ``imagenet``, a local torchvision ImageNet checkpoint for that depth, or None, as for the
+            depth network (``conv1`` is tiled over the two frames and halved).
         learn_intrinsics: also predict the intrinsics (Gordon et al.; see the module docstring).
         scales: scales of the returned ``("K", s)`` (injected by the framework from ``model.scales``).
     """

@@ -17,8 +17,11 @@ bottleneck ResNets (50/101/152).
 pretrained weights its ImageNet kernel is tiled N times along the input channels and divided by N, so that N
 identical images give the same first activation as one image through the original network.
 
-ImageNet weights are never downloaded: ``pretrained`` is the path of a local torchvision checkpoint (a
-``state_dict`` saved with ``torch.save``, e.g. ``resnet18-f37072fd.pth``).
+ImageNet weights: ``pretrained: imagenet`` takes torchvision's ImageNet checkpoint (``IMAGENET1K_V1``, as
+monodepth2's ``--weights_init pretrained`` does) from torchvision's cache, ``$TORCH_HOME/hub/checkpoints/``
+(``~/.cache/torch/hub/checkpoints/`` by default), downloading it there on first use like torchvision's weights
+API; with ``PLGIN_TRAIN_OFFLINE=1`` nothing is downloaded. Any other string is the path of a local torchvision
+checkpoint (a ``state_dict`` saved with ``torch.save``, e.g. ``resnet18-f37072fd.pth``).
 
 ``norm="randomized_layer"`` replaces every batch norm by Gordon et al.'s ``RandomizedLayerNorm``
 (``plgin_train.networks.layer_norm``). ImageNet weights then initialise its ``weight`` and ``bias`` (gamma and
@@ -28,6 +31,9 @@ variables from the ImageNet checkpoint.
 
 from __future__ import annotations
 
+import os
+import socket
+import sys
 from pathlib import Path
 
 import torch
@@ -66,6 +72,49 @@ def imagenet_checkpoint_url(num_layers: int) -> str:
     return _RESNETS[num_layers][1].IMAGENET1K_V1.url
 
 
+#: The ``pretrained`` value that selects torchvision's ImageNet weights through its cache.
+IMAGENET = "imagenet"
+#: Environment variable: when set to a non-empty value other than ``0``, ImageNet weights are never downloaded.
+OFFLINE_ENV = "PLGIN_TRAIN_OFFLINE"
+#: Seconds a download may wait for the server (per connection attempt and per read), so that a machine without
+#: network fails in seconds rather than hanging.
+DOWNLOAD_TIMEOUT = 30.0
+
+
+def imagenet_weights_file(num_layers: int, progress: bool = True) -> Path:
+    """Path of torchvision's ImageNet checkpoint for a ResNet depth in torchvision's cache, downloaded there first
+    when it is absent (``torch.hub.get_dir()/checkpoints/<file>``, the file torchvision's weights API uses).
+
+    Raises:
+        FileNotFoundError: the file is not cached and cannot be downloaded (offline, or ``PLGIN_TRAIN_OFFLINE``);
+            the message names the file, the cache folder and the URL.
+    """
+    url = imagenet_checkpoint_url(num_layers)
+    name = url.rsplit("/", 1)[-1]
+    cache = Path(torch.hub.get_dir()) / "checkpoints"
+    path = cache / name
+    if path.is_file():
+        return path
+    remedy = (f"put {name} (from {url}) into {cache} (TORCH_HOME moves that cache), or set model.depth.pretrained / "
+              "model.pose.pretrained to a local file, or to null to train from scratch")
+    if os.environ.get(OFFLINE_ENV, "") not in ("", "0"):
+        raise FileNotFoundError(f"ImageNet weights for ResNet{num_layers} are not in torchvision's cache and "
+                                f"{OFFLINE_ENV} forbids downloading: {remedy}")
+    previous = socket.getdefaulttimeout()
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        socket.setdefaulttimeout(DOWNLOAD_TIMEOUT)
+        print(f"downloading ImageNet weights for ResNet{num_layers} into {path}", file=sys.stderr, flush=True)
+        torch.hub.download_url_to_file(url, str(path), progress=progress)
+    except (OSError, ValueError) as error:  # URLError and socket timeouts are OSErrors
+        reason = str(getattr(error, "reason", error)).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise FileNotFoundError(f"ImageNet weights for ResNet{num_layers} could not be downloaded ({reason}): "
+                                f"{remedy}") from None
+    finally:
+        socket.setdefaulttimeout(previous)
+    return path
+
+
 def normalize_image(image: Tensor) -> Tensor:
     """monodepth2's network-input normalisation ``(x - 0.45) / 0.225`` of images in [0, 1]."""
     return (image - IMAGE_MEAN) / IMAGE_STD
@@ -77,8 +126,9 @@ class ResnetEncoder(nn.Module):
     Args:
         num_layers: ResNet depth, one of 18, 34, 50, 101, 152.
         num_input_images: number N of RGB images stacked along channels (``conv1`` takes 3 N channels).
-        pretrained: path of a local torchvision ImageNet checkpoint for this depth, or None for random
-            initialisation (torchvision's).
+        pretrained: ``imagenet`` (torchvision's ImageNet checkpoint for this depth through its cache, see the
+            module docstring), the path of a local torchvision checkpoint, or None for random initialisation
+            (torchvision's).
         norm: ``batch`` or ``randomized_layer`` (see the module docstring).
 
     Attributes:
@@ -108,7 +158,9 @@ class ResnetEncoder(nn.Module):
             replace_batch_norms(self)
         expansion = 4 if num_layers >= 50 else 1
         self.num_ch_enc = [64, 64 * expansion, 128 * expansion, 256 * expansion, 512 * expansion]
-        if pretrained is not None:
+        if pretrained == IMAGENET:
+            self.load_imagenet(imagenet_weights_file(num_layers))
+        elif pretrained is not None:
             self.load_imagenet(pretrained)
 
     def load_imagenet(self, path: str | Path) -> None:
@@ -122,9 +174,9 @@ class ResnetEncoder(nn.Module):
         url = imagenet_checkpoint_url(self.num_layers)
         if not path.is_file():
             raise FileNotFoundError(
-                f"ImageNet weights for ResNet{self.num_layers} not found at '{path}'. They cannot be downloaded at "
-                f"run time: fetch torchvision's checkpoint {url} (file {url.rsplit('/', 1)[-1]}) on a machine with "
-                "internet access and give its local path, or set pretrained to null to train from scratch."
+                f"ImageNet weights for ResNet{self.num_layers} not found at '{path}': give the path of torchvision's "
+                f"checkpoint {url.rsplit('/', 1)[-1]}, or set pretrained to 'imagenet' (torchvision's cache, downloaded "
+                "on first use) or null (from scratch)"
             )
         try:
             state = torch.load(path, map_location="cpu", weights_only=True)

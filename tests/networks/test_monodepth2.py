@@ -193,7 +193,7 @@ def test_depth_net_routes_pretrained(resnet18_file: tuple[Path, dict[str, torch.
 
 def test_missing_pretrained_file_names_path_and_download(tmp_path: Path) -> None:
     missing = tmp_path / "resnet18-f37072fd.pth"
-    expected = f"not found at '{missing}'.*cannot be downloaded.*resnet18-f37072fd.pth"
+    expected = f"not found at '{missing}'.*resnet18-f37072fd.pth.*'imagenet' .*null"
     with pytest.raises(FileNotFoundError, match=expected):
         ResnetEncoder(18, pretrained=str(missing))
 
