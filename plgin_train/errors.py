@@ -35,8 +35,12 @@ def one_line(error: BaseException) -> str:
 
     A message that carries a traceback as text (what ``DataLoader`` re-raises from a worker process: a
     "Caught X in DataLoader worker process N" headline, the worker's traceback, then the original
-    ``X: message``) is reduced to its last line, the original error; any other message to its first line.
+    ``X: message``) is reduced to its last line, the original error; any other message to its first line,
+    except a report the project wrote (an error whose class sets ``is_report = True``, e.g. the data check's,
+    bounded by its writer), which is returned whole: its lines name what is wrong.
     """
+    if getattr(error, "is_report", False):
+        return str(error).strip() or type(error).__name__
     lines = [line.strip() for line in str(error).splitlines() if line.strip()]
     if not lines:
         return type(error).__name__

@@ -6,8 +6,9 @@ Every split file of the split folder (``train_files.txt``, ``val_files.txt``, ``
 and each line classified; a line may have several problems and is counted once under each:
 
 * ``missing target image``: the line's own frame;
-* ``missing neighbour frames``: a source frame of the frame ids (``--frame_ids``, or the config's);
-* ``missing calibration``: the intrinsics file cannot be read (raw: ``<date>/calib_cam_to_cam.txt``;
+* ``missing neighbour frames``: a source frame of the frame ids (``--frame_ids``, or the config's) of a train
+  or val line (test lines need only their target frame: the Eigen test split has frame-0 lines);
+* ``missing or bad calibration``: the intrinsics file cannot be read or holds a bad value (raw: ``<date>/calib_cam_to_cam.txt``;
   odometry: ``sequences/NN/calib.txt``), or for raw test lines ``<date>/calib_velo_to_cam.txt`` is absent;
 * ``missing Velodyne scan``: raw test lines only (the ground truth of the evaluation);
 * ``unreadable image``: an existing image that does not decode: by default the first target image of every
@@ -16,7 +17,8 @@ and each line classified; a line may have several problems and is counted once u
 
 Existence is checked with one directory listing per folder, so the Eigen splits take seconds. The images
 are those the dataset would read: ``.png`` or ``.jpg`` (``data.png``), from the resized cache of the
-training size when there is one (``plgin_train.data.prepare``). The exit status is 1 when any line has a
+training size when there is one (``plgin_train.data.prepare``); where a target image is missing but exists
+with the other extension, the report says which flag reads it. The exit status is 1 when any line has a
 problem; the report gives the counts and the first examples of each. Training runs the same check at
 start-up (:func:`check_config`).
 """
@@ -40,7 +42,7 @@ if TYPE_CHECKING:
 PROBLEMS = (
     "missing target image",
     "missing neighbour frames",
-    "missing calibration",
+    "missing or bad calibration",
     "missing Velodyne scan",
     "unreadable image",
 )
@@ -48,7 +50,10 @@ EXAMPLES = 3
 
 
 class DataCheckError(FileNotFoundError):
-    """The data check found lines with missing or unreadable files; the message is the report."""
+    """The data check found lines with missing or unreadable files; the message is the report (printed whole by
+    the entry points: ``plgin_train.errors.one_line``)."""
+
+    is_report = True
 
 
 @dataclass
@@ -59,6 +64,7 @@ class SplitReport:
     lines: int = 0
     problems: dict[str, list[str]] = field(default_factory=lambda: {p: [] for p in PROBLEMS})
     bad: set[int] = field(default_factory=set)  # numbers of the lines with any problem
+    hints: list[str] = field(default_factory=list)  # what would fix the problems, once each
 
     def add(self, problem: str, number: int, line: str, detail: str) -> None:
         self.problems[problem].append(f"line {number} '{line}': {detail}")
@@ -99,7 +105,8 @@ class DataReport:
 
     def format(self) -> str:
         verdict = "everything a run needs is there" if self.ok else "problems found (a run would fail)"
-        return "\n".join([self.header, *(s.format() for s in self.splits), verdict])
+        hints = list(dict.fromkeys(hint for s in self.splits for hint in s.hints))
+        return "\n".join([self.header, *(s.format() for s in self.splits), *(f"hint: {h}" for h in hints), verdict])
 
 
 def split_modes(folder: Path) -> list[str]:
@@ -124,13 +131,18 @@ def check_split_file(dataset: _KittiDataset, name: str, lines: Sequence[str], fu
         present = {f: listing.exists(p) for f, p in images.items()}
         if not present[0]:
             report.add("missing target image", number, line, images[0])
+            other = _other_extension(images[0])
+            if other and listing.exists(other) and not report.hints:
+                flag = "--png (data.png=true)" if other.endswith(".png") else "no --png (data.png=false)"
+                found, wanted = Path(other).suffix, Path(images[0]).suffix
+                report.hints.append(f"the missing {wanted} images exist as {found} files: use {flag}")
         absent = [images[f] for f in frame_ids if f != 0 and not present[f]]
         if absent:
             report.add("missing neighbour frames", number, line, ", ".join(absent))
         if (folder, side) not in calibration:
             calibration[(folder, side)] = _calibration_problem(dataset, folder, side, depth)
         if calibration[(folder, side)]:
-            report.add("missing calibration", number, line, calibration[(folder, side)])
+            report.add("missing or bad calibration", number, line, calibration[(folder, side)])
         if depth:
             scan = dataset.velodyne_path(folder, frame)  # type: ignore[attr-defined]  (raw only: see ``depth``)
             if not listing.exists(scan):
@@ -148,6 +160,12 @@ def check_split_file(dataset: _KittiDataset, name: str, lines: Sequence[str], fu
         if unreadable:
             report.add("unreadable image", number, line, "; ".join(unreadable))
     return report
+
+
+def _other_extension(path: str) -> str | None:
+    """The same image path with the other of the two extensions the datasets read (.png / .jpg)."""
+    stem, suffix = path.rsplit(".", 1) if "." in Path(path).name else (path, "")
+    return {"png": f"{stem}.jpg", "jpg": f"{stem}.png"}.get(suffix)
 
 
 def _calibration_problem(dataset: _KittiDataset, folder: str, side: str, depth: bool) -> str | None:
@@ -198,8 +216,10 @@ def check_data(
         if not lines:
             reports.append(SplitReport(f"{mode}.txt"))
             continue
+        # the evaluations read a test line's own frame only (odometry snippets are runs of consecutive lines)
+        ids = [0] if mode.startswith("test") else list(frame_ids)
         probe = cls(root=str(Path(data_path).expanduser()), filenames=lines, height=height, width=width,
-                    frame_ids=list(frame_ids), scales=[0], png=png, use_resized=use_resized, check_files=False)
+                    frame_ids=ids, scales=[0], png=png, use_resized=use_resized, check_files=False)
         reports.append(check_split_file(probe, f"{mode}.txt", lines, full, mode.startswith("test")))
     images = getattr(probe, "image_root", data_path) if probe is not None else data_path
     header = (f"data check of {data_path} (images from {images}), split {split} ({folder}): {dataset}, "

@@ -102,8 +102,8 @@ def test_missing_calibration_and_velodyne(tree):
     (tree / DATE / "calib_cam_to_cam.txt").unlink()
     report = check_data(tree, str(tree / "splits"), png=True)
     for split in report.splits:
-        assert split.counts()["missing calibration"] == split.lines and split.ok == 0
-    assert "calibration file not found" in report.splits[0].problems["missing calibration"][0]
+        assert split.counts()["missing or bad calibration"] == split.lines and split.ok == 0
+    assert "calibration file not found" in report.splits[0].problems["missing or bad calibration"][0]
 
 
 def test_training_stops_with_the_summary(tree):
@@ -116,3 +116,78 @@ def test_training_stops_with_the_summary(tree):
                              "data.height=64", "data.width=192", "train.device=cpu"])
     with pytest.raises(DataCheckError, match=r"(?s)train_files.txt: \d+ lines, \d+ OK, \d+ with missing neighbour"):
         Trainer(cfg, progress=False)
+
+
+def _calib(tree: Path) -> Path:
+    return tree / DATE / "calib_cam_to_cam.txt"
+
+
+def _set_key(path: Path, key: str, value: str) -> None:
+    path.write_text("".join(f"{key}: {value}\n" if line.startswith(f"{key}:") else line
+                            for line in path.read_text().splitlines(keepends=True)))
+
+
+#: Damage done to a copy of the tree, and what the report must name (a file and the reason).
+DAMAGE = {
+    "missing image": (lambda tree, line: image(tree, line[0], line[1], line[2]).unlink(),
+                      lambda tree, line: f"missing target image: line 1 '{line[0]} {line[1]:010d} {line[2]}': "
+                                         f"{image(tree, line[0], line[1], line[2])}"),
+    "missing neighbour": (lambda tree, line: image(tree, line[0], line[1] + 1, line[2]).unlink(),
+                          lambda tree, line: f"missing neighbour frames: line 1 '{line[0]} {line[1]:010d} {line[2]}': "
+                                             f"{image(tree, line[0], line[1] + 1, line[2])}"),
+    "missing calibration": (lambda tree, line: _calib(tree).unlink(),
+                            lambda tree, line: f"calibration file not found: {_calib(tree)}"),
+    "garbled calibration": (lambda tree, line: _calib(tree).write_bytes(b"\x00\xff garbage\nP_rect_02: 1 2\n"),
+                            lambda tree, line: f"{_calib(tree)}"),
+    "NaN calibration": (lambda tree, line: _set_key(_calib(tree), "P_rect_02", "nan 0 1 0 0 1 0 0 0 0 1 0"),
+                        lambda tree, line: f"{_calib(tree)}: key 'P_rect_02' holds non-finite values"),
+    "singular calibration": (lambda tree, line: _set_key(_calib(tree), "P_rect_02", " ".join(["0"] * 12)),
+                             lambda tree, line: f"{_calib(tree)}: key 'P_rect_02': not a camera matrix"),
+}
+
+
+@pytest.mark.parametrize("damage", list(DAMAGE))
+def test_a_training_run_stops_with_the_whole_report(tree, damage, capsys):
+    """Each class of bad input that stopped a run with only the report's header line: the run exits 1 and
+    stderr holds the report's body naming the file (and the split line where there is one), no traceback."""
+    from plgin_train.cli import main as cli_main
+
+    lines = lines_of(tree, "train")
+    line = next(x for x in lines if x[0].startswith(DATE) and x[2] == "l")
+    # put that line first so that its examples are listed (the report shows the first few per problem)
+    train_file = tree / "splits" / "train_files.txt"
+    text = [x for x in train_file.read_text().splitlines() if x]
+    chosen = f"{line[0]} {line[1]:010d} {line[2]}"
+    train_file.write_text("\n".join([chosen, *[x for x in text if x != chosen]]) + "\n")
+    do, expected = DAMAGE[damage]
+    do(tree, line)
+    status = cli_main(["--config", "quickstart", f"data.path={tree}", f"data.split={tree / 'splits'}",
+                       f"eval.split={tree / 'splits'}", "data.synthetic.kind=", "train.max_steps=1",
+                       f"output.dir={tree / 'run'}", "--no-progress"])
+    err = capsys.readouterr().err
+    assert status == 1
+    assert err.startswith("error: data check of ") and "Traceback" not in err
+    assert expected(tree, line) in err, err
+    assert err.rstrip().endswith("problems found (a run would fail)")
+    assert len(err.splitlines()) < 40  # bounded: the first few per problem and a count
+
+
+def test_test_lines_need_only_their_target(tree):
+    """The Eigen test split has frame-0 lines (no frame -1 exists): a test line needs only its own frame, so a
+    frame-0 test line is OK while the same line in val lacks its neighbour."""
+    folder, _, side = lines_of(tree, "test")[0]
+    for mode in ("test", "val"):
+        path = tree / "splits" / f"{mode}_files.txt"
+        path.write_text(path.read_text() + f"{folder} {0:010d} {side}\n")
+    report = check_data(tree, str(tree / "splits"), png=True)
+    test_lines, val_lines = len(lines_of(tree, "test")), len(lines_of(tree, "val"))
+    assert counts(report, "test_files.txt") == {"lines": test_lines, "ok": test_lines}
+    assert counts(report, "val_files.txt") == {"lines": val_lines, "ok": val_lines - 1, "missing neighbour frames": 1}
+
+
+def test_png_dataset_without_png_gets_a_hint(tree, capsys):
+    """Every .jpg is missing, but the .png files are there: the report says which flag reads them."""
+    assert main(["--data_path", str(tree), "--split", str(tree / "splits")]) == 1
+    out = capsys.readouterr().out
+    assert "hint: the missing .jpg images exist as .png files: use --png (data.png=true)" in out
+    assert out.count("hint:") == 1
