@@ -12,7 +12,7 @@ data:
   width: 192
   gt_depth_source: camera_z
   gt_rounding: round
-  synthetic: {kind: raw, height: 192, width: 640, drives: 3, frames: 60, seed: 0}
+  synthetic: {kind: raw, height: 192, width: 640, drives: 3, frames: 60, seed: 0, dates: 2}
 # The model is monodepth2.yaml's, depth range [0.1, 100] included. The earlier [0.01, 10] (chosen on a
 # measurement made with the evaluator before the test-time depth fix) starts the depth at ~0.02 against the
 # pose decoder's ~1e-3 translations; with it one seed in six saturated at max_depth within 46 steps and never

@@ -40,6 +40,10 @@ class SyntheticConfig:
     drives: int = 3  # drives (raw) or sequences (odom); the last one is the test drive
     frames: int = 60  # frames per drive
     seed: int = 0  # scene and trajectory seed
+    dates: int = 2  # recording dates (1-5), each with its own image size and calibration (KITTI's mix); 1 = one size
+    test_drives: int = 1  # the last drives (raw) or sequences (odom) form the test split
+    moving_cars: int = 0  # cars per drive driving along the street (masks in synthetic_gt); 0 = static street
+    exposure: float = 0.0  # per-frame image gain amplitude in [0, 0.5] (gain 1 +- exposure, images only); 0 = off
 
 
 @dataclass
@@ -391,12 +395,12 @@ def validate_registries(cfg: Config) -> None:
 #: Settings that must be at least 1 (sizes, counts, rates that divide or repeat something).
 AT_LEAST_ONE = (
     "data.height", "data.width", "data.synthetic.height", "data.synthetic.width", "data.synthetic.drives",
-    "data.synthetic.frames", "train.batch_size", "train.epochs", "train.max_nonfinite_steps", "eval.batch_size",
+    "data.synthetic.frames", "data.synthetic.dates", "data.synthetic.test_drives", "train.batch_size", "train.epochs", "train.max_nonfinite_steps", "eval.batch_size",
     "output.log_every", "output.keep_checkpoints",
 )
 #: Settings that must be >= 0 (0 means "off", "no limit" or "the default", see each key's comment).
 NON_NEGATIVE = (
-    "data.scale_crop", "train.max_steps", "train.weight_decay", "train.scheduler_step", "train.grad_clip",
+    "data.scale_crop", "data.synthetic.moving_cars", "data.synthetic.exposure", "train.max_steps", "train.weight_decay", "train.scheduler_step", "train.grad_clip",
     "train.num_workers", "val.every", "val.max_batches", "val.batch_size", "output.image_every",
     "output.checkpoint_every",
 )
@@ -434,6 +438,17 @@ def validate_values(cfg: Config) -> None:
     scales = cfg.model.scales
     if not scales or min(scales) < 0 or len(set(scales)) != len(scales):
         raise ConfigError(f"'model.scales': must be distinct integers >= 0, got {scales!r}")
+    syn = cfg.data.synthetic
+    if syn.dates > 5:
+        raise ConfigError(f"'data.synthetic.dates': must be at most 5 (KITTI's recording dates), got {syn.dates!r}")
+    if syn.kind and syn.dates > syn.drives:
+        raise ConfigError(f"'data.synthetic.dates': must be at most data.synthetic.drives ({syn.drives}), got {syn.dates!r}")
+    if syn.kind and syn.test_drives >= syn.drives:
+        raise ConfigError(
+            f"'data.synthetic.test_drives': must be less than data.synthetic.drives ({syn.drives}), got {syn.test_drives!r}"
+        )
+    if syn.exposure > 0.5:
+        raise ConfigError(f"'data.synthetic.exposure': must be in [0, 0.5], got {syn.exposure!r}")
 
 
 def _check_choice(value: str, choices: tuple[str, ...], where: str) -> None:

@@ -30,23 +30,33 @@ def resolve_split_folder(split: str, data_path: str) -> Path:
     return resolve_split(split)
 
 
+#: Generator settings that ``synthetic.yaml`` files written before they existed were generated with.
+SYNTHETIC_LEGACY_DEFAULTS = {"dates": 1, "test_drives": 1, "moving_cars": 0, "exposure": 0.0}
+
+
 def ensure_synthetic(cfg: DataConfig, progress: bool = True) -> None:
     """Generate the synthetic dataset into ``data.path`` when ``data.synthetic.kind`` is set and it is absent.
 
     The generator settings are recorded in ``<data.path>/synthetic.yaml``; an existing folder generated
     with other settings is an error (delete it or choose another ``data.path``) rather than silently stale.
+    A record without the later keys (``dates``, ``test_drives``, ``moving_cars``, ``exposure``) was written by
+    the single-date generator and reads as :data:`SYNTHETIC_LEGACY_DEFAULTS` (one date), so such a folder
+    still matches a config asking for ``dates: 1`` and is reported as different data under ``dates: 2``.
     """
     syn = cfg.synthetic
     if not syn.kind:
         return
     root = Path(cfg.path).expanduser()
     wanted = {"kind": syn.kind, "height": syn.height, "width": syn.width, "drives": syn.drives,
-              "frames": syn.frames, "seed": syn.seed}
+              "frames": syn.frames, "seed": syn.seed, "dates": syn.dates, "test_drives": syn.test_drives,
+              "moving_cars": syn.moving_cars, "exposure": float(syn.exposure)}
     record = root / "synthetic.yaml"
     if root.exists() and any(root.iterdir()):
         if not record.is_file():
             return  # a user-provided dataset at that path: use it as it is
         found = yaml.safe_load(record.read_text())
+        if isinstance(found, dict):
+            found = {**SYNTHETIC_LEGACY_DEFAULTS, **found}
         if found != wanted:
             raise ConfigError(
                 f"data.path {root} holds synthetic data generated with {found}, but the config asks for {wanted}; "
@@ -59,7 +69,8 @@ def ensure_synthetic(cfg: DataConfig, progress: bool = True) -> None:
     generate = synthetic.generate_raw if syn.kind == "raw" else synthetic.generate_odom
     count_key = "n_drives" if syn.kind == "raw" else "n_sequences"
     generate(root, height=syn.height, width=syn.width, n_frames=syn.frames, seed=syn.seed, progress=progress,
-             **{count_key: syn.drives})
+             n_dates=syn.dates, n_test_drives=syn.test_drives, moving_cars=syn.moving_cars,
+             exposure=float(syn.exposure), **{count_key: syn.drives})
     record.write_text(yaml.safe_dump(wanted))
 
 

@@ -10,6 +10,7 @@ depth x1.5; at half resolution (32x96) 0.0234 vs 0.0641, 0.0366 with x1.5.
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 from pathlib import Path
@@ -17,6 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import yaml
 
 from plgin_train.data import calib
 from plgin_train.data.splits import parse_line
@@ -28,11 +30,45 @@ from plgin_train.data.synthetic import (
     generate_raw,
     load_camera_poses,
     load_dense_depth,
+    load_exposure,
+    load_moving_mask,
     main,
 )
+from plgin_train.data.synthetic.scene import drive_world
 
 DRIVE = f"{DATE}/{DATE}_drive_0001_sync"
 FRAMES = range(2, 10)
+#: KITTI's rectified size (width, height) and P_rect_02 f, cx, cy per date, written out for the tests.
+KITTI = {
+    "2011_09_26": (1242, 375, 721.5377, 609.5593, 172.854),
+    "2011_09_28": (1224, 370, 707.0493, 604.0814, 180.5066),
+    "2011_09_29": (1238, 374, 718.3351, 600.3891, 181.5122),
+    "2011_09_30": (1226, 370, 707.0912, 601.8873, 183.1104),
+    "2011_10_03": (1241, 376, 718.8560, 607.1928, 185.2157),
+}
+
+
+def meta(root: Path) -> dict:
+    return json.loads((root / "synthetic_gt" / "meta.json").read_text())
+
+
+def expected_size(date: str, height: int, width: int) -> tuple[int, int]:
+    """(height, width) of ``date`` when 2011_09_26 is ``height`` x ``width``: KITTI's size x the same factors."""
+    kitti_width, kitti_height = KITTI[date][:2]
+    return int(np.floor(kitti_height * height / 375 + 0.5)), int(np.floor(kitti_width * width / 1242 + 0.5))
+
+
+def expected_K(date: str, height: int, width: int) -> np.ndarray:
+    """KITTI's P_rect_02 intrinsics of ``date`` scaled to that date's image size (x by W'/W_d, y by H'/H_d)."""
+    kitti_width, kitti_height, focal, cx, cy = KITTI[date]
+    sx, sy = width / kitti_width, height / kitti_height
+    return np.array([[focal * sx, 0.0, cx * sx], [0.0, focal * sy, cy * sy], [0.0, 0.0, 1.0]])
+
+
+def image_size(path: Path) -> tuple[int, int]:
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    assert image is not None, path
+    return image.shape[0], image.shape[1]
 
 
 def read_rgb(path: Path) -> np.ndarray:
@@ -174,36 +210,50 @@ def test_stereo_warp_with_calibrated_baseline(synthetic_raw_root: Path) -> None:
     assert warped_right < 0.3 * identity_right
 
 
-def velodyne_errors(calib_dir: Path, root: Path, frame: int, **projection: str) -> np.ndarray:
+def velodyne_errors(
+    calib_dir: Path, root: Path, frame: int, folder: str = DRIVE, min_pixels: int = 2000, **projection: str
+) -> np.ndarray:
     """|sparse - dense| / dense at pixels where both the projected scan and the dense depth are valid."""
-    scan = root / DRIVE / "velodyne_points" / "data" / f"{frame:010d}.bin"
+    scan = root / folder / "velodyne_points" / "data" / f"{frame:010d}.bin"
     sparse = calib.velodyne_to_depth_map(calib_dir, scan, cam=2, **projection)
-    dense = load_dense_depth(root, DRIVE, frame, "l")
+    dense = load_dense_depth(root, folder, frame, "l")
+    assert sparse.shape == dense.shape
     both = (sparse > 0) & (dense > 0)
-    assert both.sum() > 2000
+    assert both.sum() > min_pixels
     return np.abs(sparse[both] - dense[both]) / dense[both]
 
 
+def first_drive_per_date(root: Path) -> list[str]:
+    """The first drive folder of each date of a generated raw tree (from meta.json)."""
+    firsts: dict[str, str] = {}
+    for drive in meta(root)["drives"]:
+        firsts.setdefault(drive["date"], drive["folder"])
+    return list(firsts.values())
+
+
 def test_velodyne_projection_lands_on_dense_depth(synthetic_raw_root: Path, tmp_path: Path) -> None:
-    """Scans projected by ``P_rect_02 R_rect_00 [R|T]_velo2cam`` (camera z, plain rounding) match the dense depth:
-    a point lies <= 0.5 px from the pixel centre it is rounded to, which on the ground 5-20 m away changes the
-    depth by < 1 % (measured median 0.5 %, 0.04 m). Dropping R_rect_00 (a 0.46 deg, ~1 px rotation) more than
-    doubles the error; monodepth2's legacy recipe (LiDAR x, round - 1) is off by ~0.24 m as REFERENCE 6 says."""
-    date_dir = synthetic_raw_root / DATE
-    no_rect = tmp_path / "no_rect"
-    no_rect.mkdir()
-    shutil.copy(date_dir / "calib_velo_to_cam.txt", no_rect)
-    entries = calib.read_calib_file(date_dir / "calib_cam_to_cam.txt")
-    entries["R_rect_00"] = np.eye(3)
-    calib.write_calib_file(no_rect / "calib_cam_to_cam.txt", entries)
-    for frame in (3, 8):
-        plain = dict(depth_source="camera_z", rounding="round")
-        correct = np.median(velodyne_errors(date_dir, synthetic_raw_root, frame, **plain))
-        without_rect = np.median(velodyne_errors(no_rect, synthetic_raw_root, frame, **plain))
-        legacy = velodyne_errors(date_dir, synthetic_raw_root, frame, depth_source="lidar_x", rounding="monodepth2")
-        assert correct < 0.008
-        assert without_rect > 1.8 * correct
-        assert np.median(legacy) > 3 * correct
+    """Scans projected by ``P_rect_02 R_rect_00 [R|T]_velo2cam`` (camera z, plain rounding) with each date's own
+    calibration files match the dense depth: a point lies <= 0.5 px from the pixel centre it is rounded to,
+    which on the ground 5-20 m away changes the depth by < 1 % (measured median 0.5 %, 0.04 m). Dropping
+    R_rect_00 (a 0.46 deg, ~1 px rotation) more than doubles the error; monodepth2's legacy recipe (LiDAR x,
+    round - 1) is off by ~0.24 m as REFERENCE 6 says. Runs over the first drive of every date of the fixture."""
+    for folder in first_drive_per_date(synthetic_raw_root):
+        date_dir = synthetic_raw_root / folder.split("/")[0]
+        no_rect = tmp_path / folder.split("/")[0] / "no_rect"
+        no_rect.mkdir(parents=True)
+        shutil.copy(date_dir / "calib_velo_to_cam.txt", no_rect)
+        entries = calib.read_calib_file(date_dir / "calib_cam_to_cam.txt")
+        entries["R_rect_00"] = np.eye(3)
+        calib.write_calib_file(no_rect / "calib_cam_to_cam.txt", entries)
+        for frame in (3, 8):
+            plain = dict(depth_source="camera_z", rounding="round")
+            correct = np.median(velodyne_errors(date_dir, synthetic_raw_root, frame, folder, **plain))
+            without_rect = np.median(velodyne_errors(no_rect, synthetic_raw_root, frame, folder, **plain))
+            legacy = velodyne_errors(date_dir, synthetic_raw_root, frame, folder, depth_source="lidar_x",
+                                     rounding="monodepth2")
+            assert correct < 0.008, folder
+            assert without_rect > 1.8 * correct, folder
+            assert np.median(legacy) > 3 * correct, folder
     scan = calib.load_velodyne_points(synthetic_raw_root / DRIVE / "velodyne_points" / "data" / f"{3:010d}.bin")
     distance = np.linalg.norm(scan[:, :3], axis=1)
     elevation = np.degrees(np.arcsin(scan[:, 2] / distance))
@@ -244,19 +294,20 @@ def test_odometry_poses_follow_the_generated_motion(synthetic_odom_root: Path) -
 
 def test_raw_camera_poses_follow_the_calibration_chain(synthetic_raw_root: Path) -> None:
     """``poses_02.txt`` of drive k+1 equals ``inv(W_0) W_i`` with ``W_i = world_T_velo_i (rect2_T_velo)^-1``
-    and ``rect2_T_velo = [I | (b_2, 0, 0)] R_rect_00 [R|T]_velo2cam`` read from the calibration files."""
-    date_dir = synthetic_raw_root / DATE
-    cam2cam = calib.read_calib_file(date_dir / "calib_cam_to_cam.txt")
-    velo2cam = calib.read_calib_file(date_dir / "calib_velo_to_cam.txt")
-    for cam, side in ((2, "l"), (3, "r")):
-        rect_T_velo = np.eye(4)
-        rect_T_velo[:3, :3] = cam2cam["R_rect_00"].reshape(3, 3) @ velo2cam["R"].reshape(3, 3)
-        rect_T_velo[:3, 3] = cam2cam["R_rect_00"].reshape(3, 3) @ velo2cam["T"]
-        p_rect = cam2cam[f"P_rect_0{cam}"].reshape(3, 4)
-        rect_T_velo[0, 3] += p_rect[0, 3] / p_rect[0, 0]
-        poses = load_camera_poses(synthetic_raw_root, DRIVE, side)
-        world_T_cam = drive_trajectory(0, 0, len(poses)) @ np.linalg.inv(rect_T_velo)
-        np.testing.assert_allclose(poses, np.linalg.inv(world_T_cam[0]) @ world_T_cam, atol=1e-7)
+    and ``rect2_T_velo = [I | (b_2, 0, 0)] R_rect_00 [R|T]_velo2cam`` read from its date's calibration files."""
+    for drive, folder in enumerate(meta(synthetic_raw_root)["folders"]):
+        date_dir = synthetic_raw_root / folder.split("/")[0]
+        cam2cam = calib.read_calib_file(date_dir / "calib_cam_to_cam.txt")
+        velo2cam = calib.read_calib_file(date_dir / "calib_velo_to_cam.txt")
+        for cam, side in ((2, "l"), (3, "r")):
+            rect_T_velo = np.eye(4)
+            rect_T_velo[:3, :3] = cam2cam["R_rect_00"].reshape(3, 3) @ velo2cam["R"].reshape(3, 3)
+            rect_T_velo[:3, 3] = cam2cam["R_rect_00"].reshape(3, 3) @ velo2cam["T"]
+            p_rect = cam2cam[f"P_rect_0{cam}"].reshape(3, 4)
+            rect_T_velo[0, 3] += p_rect[0, 3] / p_rect[0, 0]
+            poses = load_camera_poses(synthetic_raw_root, folder, side)
+            world_T_cam = drive_trajectory(0, drive, len(poses)) @ np.linalg.inv(rect_T_velo)
+            np.testing.assert_allclose(poses, np.linalg.inv(world_T_cam[0]) @ world_T_cam, atol=1e-7)
 
 
 def test_calibration_files_are_complete_and_kitti_like(synthetic_raw_root: Path, synthetic_odom_root: Path) -> None:
@@ -287,6 +338,14 @@ def test_calibration_files_are_complete_and_kitti_like(synthetic_raw_root: Path,
     p2 = cam2cam["P_rect_02"].reshape(3, 4)
     np.testing.assert_allclose(p2[:, :3], [[721.5377 * 192 / 1242, 0, 609.5593 * 192 / 1242],
                                            [0, 721.5377 * 64 / 375, 172.854 * 64 / 375], [0, 0, 1]], atol=1e-6)
+    # every date folder: its own size (KITTI's scaled like 1242x375 -> 192x64) and its own intrinsics
+    for date in meta(synthetic_raw_root)["dates"]:
+        height, width = expected_size(date, 64, 192)
+        cam2cam_d = calib.read_calib_file(synthetic_raw_root / date / "calib_cam_to_cam.txt")
+        for cam in range(4):
+            np.testing.assert_array_equal(cam2cam_d[f"S_rect_0{cam}"], [width, height])
+            np.testing.assert_allclose(cam2cam_d[f"P_rect_0{cam}"].reshape(3, 4)[:, :3],
+                                       expected_K(date, height, width), atol=1e-6)
     velo2cam = calib.read_calib_file(date_dir / "calib_velo_to_cam.txt")
     np.testing.assert_allclose(velo2cam["R"].reshape(3, 3), [[0, -1, 0], [0, 0, -1], [1, 0, 0]], atol=0.02)
     np.testing.assert_allclose(velo2cam["T"], [-0.004, -0.076, -0.27], atol=0.005)
@@ -305,16 +364,21 @@ def test_calibration_files_are_complete_and_kitti_like(synthetic_raw_root: Path,
 def test_layout_timestamps_and_ground_truth(synthetic_raw_root: Path, synthetic_odom_root: Path) -> None:
     """Every frame has both images, a scan and both depth maps; timestamps are KITTI lines at 10 Hz; depth is
     float32 at the image size, 0 only on the sky (top rows) and positive on the road (bottom rows)."""
-    for drive in (1, 2, 3):
-        folder = synthetic_raw_root / DATE / f"{DATE}_drive_{drive:04d}_sync"
+    drives = meta(synthetic_raw_root)["drives"]
+    assert [drive["folder"].split("/")[1] for drive in drives][:3] == [f"{d['date']}_drive_{k + 1:04d}_sync"
+                                                                       for k, d in enumerate(drives[:3])]
+    for drive in drives:
+        folder = synthetic_raw_root / drive["folder"]
         for sub, ext in (("image_02", "png"), ("image_03", "png"), ("velodyne_points", "bin")):
             names = sorted(p.name for p in (folder / sub / "data").iterdir())
             assert names == [f"{i:010d}.{ext}" for i in range(14)]
             stamps = (folder / sub / "timestamps.txt").read_text().splitlines()
             assert len(stamps) == 14
-            assert all(re.fullmatch(r"2011-09-26 \d\d:\d\d:\d\d\.\d{9}", line) for line in stamps)
+            day = drive["date"].replace("_", "-")
+            assert all(re.fullmatch(rf"{day} \d\d:\d\d:\d\d\.\d{{9}}", line) for line in stamps)
             seconds = [float(line[-12:]) for line in stamps]
             np.testing.assert_allclose(np.diff(seconds) % 60, 0.1, atol=1e-6)
+        assert image_size(folder / "image_03" / "data" / f"{13:010d}.png") == (drive["height"], drive["width"])
     depth = load_dense_depth(synthetic_raw_root, DRIVE, 0, "r")
     image = raw_image(synthetic_raw_root, DRIVE, 3, 0)
     assert depth.dtype == np.float32 and depth.shape == image.shape[:2] == (64, 192)
@@ -329,14 +393,15 @@ def test_layout_timestamps_and_ground_truth(synthetic_raw_root: Path, synthetic_
 
 
 def test_splits_frames_exist_with_neighbours(synthetic_raw_root: Path, synthetic_odom_root: Path) -> None:
-    """Split frames and their +-2 neighbours exist; train/val mix both sides; the test drive (raw 0003, odom
-    02) appears in no train/val line; odometry test lines cover every frame of sequence 02 with side l."""
+    """Split frames and their +-2 neighbours exist; train/val mix both sides; the test drives (meta.json's
+    test_folders / test_sequences, the last ones) appear in no train/val line; odometry test lines cover every
+    frame of each test sequence with side l."""
     splits = synthetic_raw_root / "splits"
     lines = {mode: (splits / f"{mode}_files.txt").read_text().split("\n")[:-1] for mode in ("train", "val", "test")}
     for mode, mode_lines in lines.items():
         assert mode_lines
         for line in mode_lines:
-            assert re.fullmatch(rf"{DATE}/{DATE}_drive_\d{{4}}_sync \d{{10}} [lr]", line)
+            assert re.fullmatch(r"(2011_\d\d_\d\d)/\1_drive_\d{4}_sync \d{10} [lr]", line)
             folder, frame, side = parse_line(line)
             for offset in (0, -2, -1, 1, 2):
                 camera = f"image_0{2 if side == 'l' else 3}"
@@ -344,7 +409,7 @@ def test_splits_frames_exist_with_neighbours(synthetic_raw_root: Path, synthetic
                 assert image.is_file(), line
     train_val = [parse_line(line) for line in lines["train"] + lines["val"]]
     test = [parse_line(line) for line in lines["test"]]
-    assert {folder for folder, _, _ in test} == {f"{DATE}/{DATE}_drive_0003_sync"}
+    assert {folder for folder, _, _ in test} == set(meta(synthetic_raw_root)["test_folders"])
     assert not {folder for folder, _, _ in test} & {folder for folder, _, _ in train_val}
     assert {side for _, _, side in train_val} == {"l", "r"} and {side for _, _, side in test} == {"l"}
     assert not set(lines["train"]) & set(lines["val"])
@@ -357,9 +422,12 @@ def test_splits_frames_exist_with_neighbours(synthetic_raw_root: Path, synthetic
             camera = f"image_{2 if side == 'l' else 3}"
             image = synthetic_odom_root / "sequences" / f"{int(folder):02d}" / camera / f"{frame + offset:06d}.png"
             assert image.is_file()
-    assert {folder for folder, _, _ in train_val} == {"0", "1"}
-    test = (splits / "test_files_02.txt").read_text().splitlines()
-    assert test == [f"2 {frame} l" for frame in range(14)]
+    sequences = meta(synthetic_odom_root)["sequences"]
+    tested = meta(synthetic_odom_root)["test_sequences"]
+    assert {folder for folder, _, _ in train_val} == {str(int(n)) for n in sequences if n not in tested}
+    for sequence in tested:
+        test = (splits / f"test_files_{sequence}.txt").read_text().splitlines()
+        assert test == [f"{int(sequence)} {frame} l" for frame in range(14)]
 
 
 def test_same_seed_same_bytes_other_seed_other_images(tmp_path: Path) -> None:
@@ -413,3 +481,327 @@ def test_errors_name_the_problem(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert "exists and is not empty" in capsys.readouterr().err
     assert main(args + ["--overwrite"]) == 0
     assert (Path(out) / "poses" / "01.txt").is_file()
+
+
+# ------------------------------------------------------------------------------- the KITTI-shaped twin
+#: Tiny twin trees: 2 dates (2011_09_26 at 32x96, 2011_09_28 at 32x95), 4 drives x 7 frames, the last 2 tested.
+TWIN = dict(height=32, width=96, n_drives=4, n_frames=7, n_dates=2, n_test_drives=2, seed=0, workers=2, progress=False)
+
+
+@pytest.fixture(scope="module")
+def twin_static(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return generate_raw(tmp_path_factory.mktemp("twin") / "static", **TWIN)
+
+
+@pytest.fixture(scope="module")
+def twin_moving(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The same drives with 3 moving cars each."""
+    return generate_raw(tmp_path_factory.mktemp("twin") / "moving", moving_cars=3, **TWIN)
+
+
+def test_twin_dates_have_their_own_size_and_calibration(twin_static: Path) -> None:
+    """Drive k is on date k mod 2; each date's images, depth maps, S_rect_0c and P_rect_0c have that date's size
+    (KITTI's scaled by 96/1242 and 32/375: 2011_09_28's 1224x370 -> 95x32) and intrinsics (its P_rect_02 scaled);
+    the unrectified S_0c is 1392x512 scaled alike."""
+    info = meta(twin_static)
+    assert info["dates"] == ["2011_09_26", "2011_09_28"]
+    assert info["sizes"] == {"2011_09_26": [32, 96], "2011_09_28": [32, 95]}
+    assert expected_size("2011_09_28", 32, 96) == (32, 95) and expected_size("2011_09_28", 64, 192) == (63, 189)
+    folders = [drive["folder"] for drive in info["drives"]]
+    assert folders == ["2011_09_26/2011_09_26_drive_0001_sync", "2011_09_28/2011_09_28_drive_0002_sync",
+                       "2011_09_26/2011_09_26_drive_0003_sync", "2011_09_28/2011_09_28_drive_0004_sync"]
+    assert sorted(p.name for p in twin_static.iterdir()) == ["2011_09_26", "2011_09_28", "splits", "synthetic_gt"]
+    for drive in info["drives"]:
+        date, folder = drive["date"], drive["folder"]
+        height, width = expected_size(date, 32, 96)
+        assert (drive["height"], drive["width"]) == (height, width)
+        for cam, side in ((2, "l"), (3, "r")):
+            assert image_size(twin_static / folder / f"image_0{cam}" / "data" / f"{3:010d}.png") == (height, width)
+            assert load_dense_depth(twin_static, folder, 3, side).shape == (height, width)
+        cam2cam = calib.read_calib_file(twin_static / date / "calib_cam_to_cam.txt")
+        kitti_width, kitti_height = KITTI[date][:2]
+        for cam in range(4):
+            np.testing.assert_array_equal(cam2cam[f"S_rect_0{cam}"], [width, height])
+            p_rect = cam2cam[f"P_rect_0{cam}"].reshape(3, 4)
+            np.testing.assert_allclose(p_rect[:, :3], expected_K(date, height, width), atol=1e-9)
+            np.testing.assert_array_equal(cam2cam[f"S_0{cam}"],
+                                          [round(1392 * width / kitti_width), round(512 * height / kitti_height)])
+        p_rect, size = calib.raw_projection(twin_static / date, 2)
+        assert size == (height, width)
+    k26 = calib.raw_projection(twin_static / "2011_09_26", 2)[0][:, :3]
+    k28 = calib.raw_projection(twin_static / "2011_09_28", 2)[0][:, :3]
+    assert abs(k26[1, 2] - k28[1, 2]) > 0.5  # cy 14.75 vs 15.61 px: the dates differ by more than rounding
+
+
+def test_twin_splits_mix_dates(twin_static: Path) -> None:
+    """Train, val and test lines each hold both dates (so both image sizes); the test split is the last two
+    drives' middle frames and no train/val line comes from them."""
+    splits = twin_static / "splits"
+    dates = {}
+    for mode in ("train", "val", "test"):
+        lines = [parse_line(line) for line in (splits / f"{mode}_files.txt").read_text().splitlines()]
+        dates[mode] = {folder.split("/")[0] for folder, _, _ in lines}
+        assert dates[mode] == {"2011_09_26", "2011_09_28"}, mode
+        if mode == "test":
+            assert [(folder, frame) for folder, frame, _ in lines] == [
+                (folder, frame) for folder in meta(twin_static)["test_folders"] for frame in range(2, 5)]
+        else:
+            assert {folder for folder, _, _ in lines} <= {"2011_09_26/2011_09_26_drive_0001_sync",
+                                                          "2011_09_28/2011_09_28_drive_0002_sync"}
+    assert meta(twin_static)["test_folders"] == ["2011_09_26/2011_09_26_drive_0003_sync",
+                                                 "2011_09_28/2011_09_28_drive_0004_sync"]
+
+
+def test_twin_velodyne_matches_dense_depth_per_date(twin_moving: Path, tmp_path: Path) -> None:
+    """Each date's scans projected with that date's calibration files land on its dense depth (moving cars
+    included: scan and images see the cars at the same per-frame positions): median error < 1.5 % at 32x96
+    (measured 0.6-0.9 %; ~0.5 px of rounding on a ~55 px focal length), errors > 5 % (at occlusion edges)
+    on < 12 % of the points (measured 6-9 %). With the other date's intrinsics at the same size (cy differs by
+    0.9 px) that fraction more than doubles (measured 16-34 %). Returns on moving-car pixels agree as well."""
+    other = {"2011_09_26": "2011_09_28", "2011_09_28": "2011_09_26"}
+    for folder in first_drive_per_date(twin_moving):
+        date = folder.split("/")[0]
+        height, width = expected_size(date, 32, 96)
+        wrong = tmp_path / date
+        wrong.mkdir()
+        shutil.copy(twin_moving / date / "calib_velo_to_cam.txt", wrong)
+        entries = calib.read_calib_file(twin_moving / date / "calib_cam_to_cam.txt")
+        p_rect = entries["P_rect_02"].reshape(3, 4).copy()
+        K_wrong = expected_K(other[date], height, width)
+        p_rect[:, :3] = K_wrong
+        p_rect[0, 3] = K_wrong[0, 0] * 0.06
+        entries["P_rect_02"] = p_rect
+        calib.write_calib_file(wrong / "calib_cam_to_cam.txt", entries)
+        on_cars = []
+        for frame in (1, 3, 5):
+            errors = velodyne_errors(twin_moving / date, twin_moving, frame, folder, min_pixels=1500)
+            wrong_errors = velodyne_errors(wrong, twin_moving, frame, folder, min_pixels=1500)
+            assert np.median(errors) < 0.015, (folder, frame)
+            outliers, wrong_outliers = (errors > 0.05).mean(), (wrong_errors > 0.05).mean()
+            assert outliers < 0.12 and wrong_outliers > 1.8 * outliers, (folder, frame)
+            scan = twin_moving / folder / "velodyne_points" / "data" / f"{frame:010d}.bin"
+            sparse = calib.velodyne_to_depth_map(twin_moving / date, scan, cam=2)
+            dense = load_dense_depth(twin_moving, folder, frame, "l")
+            cars = load_moving_mask(twin_moving, folder, frame, "l") & (sparse > 0)
+            on_cars.append(np.abs(sparse[cars] - dense[cars]) / dense[cars])
+        on_cars_all = np.concatenate(on_cars)
+        assert len(on_cars_all) > 50 and np.median(on_cars_all) < 0.015
+
+
+def test_odometry_sequences_cycle_through_the_dates_sizes(tmp_path: Path) -> None:
+    """Sequence k has the size and calib.txt of date k mod n_dates (here 3 dates at 24x80 for 2011_09_26:
+    24x80, 24x79, 24x80 with different intrinsics), PNG images, poses from its own Tr; the sizes differ."""
+    root = generate_odom(tmp_path / "odom", height=24, width=80, n_sequences=3, n_frames=5, n_dates=3, workers=2,
+                         progress=False)
+    info = meta(root)
+    sizes = set()
+    for k, (drive, date) in enumerate(zip(info["drives"], ["2011_09_26", "2011_09_28", "2011_09_29"])):
+        assert drive["folder"] == f"{k:02d}" and drive["date"] == date
+        height, width = expected_size(date, 24, 80)
+        sizes.add((height, width))
+        sequence = root / "sequences" / f"{k:02d}"
+        for cam in (2, 3):
+            names = sorted(p.name for p in (sequence / f"image_{cam}").iterdir())
+            assert names == [f"{i:06d}.png" for i in range(5)]
+            assert image_size(sequence / f"image_{cam}" / "000004.png") == (height, width)
+        odom = calib.read_odometry_calib(sequence / "calib.txt")
+        for cam in range(4):
+            np.testing.assert_allclose(odom[f"P{cam}"][:, :3], expected_K(date, height, width), atol=1e-9)
+        assert load_dense_depth(root, str(k), 4, "r").shape == (height, width)
+        poses = calib.read_odometry_poses(root / "poses" / f"{k:02d}.txt")
+        world_T_cam0 = drive_trajectory(0, k, 5) @ np.linalg.inv(odom["Tr"])
+        np.testing.assert_allclose(poses, np.linalg.inv(world_T_cam0[0]) @ world_T_cam0, atol=1e-7)
+    assert len(sizes) == 2  # 24x80 twice (2011_09_26, 2011_09_29) and 24x79
+    assert expected_size("2011_09_28", 24, 80) == (24, 79)
+
+
+def test_one_date_is_the_single_date_layout(tmp_path: Path) -> None:
+    """``n_dates=1`` puts every drive on 2011_09_26 at one size; drive 0001 (always on 2011_09_26) is
+    byte-identical whatever ``n_dates``, as are its ground truth and scans: a date changes only its drives'
+    folders, size and calibration."""
+    kwargs = dict(height=16, width=48, n_drives=2, n_frames=5, workers=2, progress=False)
+    one = generate_raw(tmp_path / "one", n_dates=1, **kwargs)
+    two = generate_raw(tmp_path / "two", n_dates=2, **kwargs)
+    assert meta(one)["folders"] == [f"{DATE}/{DATE}_drive_0001_sync", f"{DATE}/{DATE}_drive_0002_sync"]
+    assert meta(two)["folders"][1] == "2011_09_28/2011_09_28_drive_0002_sync"
+    assert sorted(p.name for p in one.iterdir()) == [DATE, "splits", "synthetic_gt"]
+    for base in (Path(DRIVE), Path("synthetic_gt") / DRIVE, Path(DATE) / "calib_cam_to_cam.txt"):
+        files = sorted(p.relative_to(one) for p in (one / base).rglob("*") if p.is_file()) if (one / base).is_dir() \
+            else [base]
+        assert files
+        for relative in files:
+            assert (one / relative).read_bytes() == (two / relative).read_bytes(), relative
+    assert image_size(one / f"{DATE}/{DATE}_drive_0002_sync/image_02/data/{0:010d}.png") == (16, 48)
+    assert image_size(two / f"2011_09_28/2011_09_28_drive_0002_sync/image_02/data/{0:010d}.png") == (16, 47)
+
+
+def test_moving_car_masks_are_where_a_moving_car_is_hit(twin_static: Path, twin_moving: Path) -> None:
+    """The static street is the same with and without moving cars (their own random stream), so a pixel centre's
+    ray hits a moving car exactly where the two depth maps differ: the mask equals that set, for both cameras
+    of every frame. Off the (dilated) masks the images are identical; masks are non-empty."""
+    for drive in meta(twin_moving)["drives"]:
+        folder = drive["folder"]
+        for frame in range(7):
+            for cam, side in ((2, "l"), (3, "r")):
+                mask = load_moving_mask(twin_moving, folder, frame, side)
+                static = load_dense_depth(twin_static, folder, frame, side)
+                moving = load_dense_depth(twin_moving, folder, frame, side)
+                assert mask.shape == static.shape == (drive["height"], drive["width"])
+                np.testing.assert_array_equal(mask, static != moving)
+                assert np.all(moving[mask] > 0) and np.all((moving < static)[mask & (static > 0)])
+                near_car = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+                image = Path(folder) / f"image_0{cam}" / "data" / f"{frame:010d}.png"
+                np.testing.assert_array_equal(read_rgb(twin_static / image)[~near_car],
+                                              read_rgb(twin_moving / image)[~near_car])
+        assert sum(load_moving_mask(twin_moving, folder, frame).sum() for frame in range(7)) > 100
+
+
+def test_moving_cars_move_by_their_speed(twin_moving: Path) -> None:
+    """Box k at frame i is at its frame-0 position + i x speed (static boxes stay); ego-lane cars drive ahead at
+    1.45-1.8 m/frame, oncoming ones at 0.8-1.4 m/frame the other way. Back-projected, the masked pixels of
+    frame i lie on the surface of a moving box at its frame-i position, not at its frame-0 one."""
+    info = meta(twin_moving)
+    for drive, entry in enumerate(info["drives"]):
+        folder, date = entry["folder"], entry["date"]
+        _, scene = drive_world(0, drive, 7, 3)
+        moving = scene.moving
+        assert moving.sum() == 3
+        speeds = scene.motion[moving]
+        assert np.all(speeds[:, 1:] == 0.0)
+        same = (scene.box_min[moving, 1] + scene.box_max[moving, 1]) / 2 < 0
+        assert np.all((speeds[same, 0] >= 1.45) & (speeds[same, 0] <= 1.8))
+        assert np.all((speeds[~same, 0] <= -0.8) & (speeds[~same, 0] >= -1.4))
+        K = calib.raw_projection(twin_moving / date, 2)[0][:, :3]
+        poses = load_camera_poses(twin_moving, folder, "l")
+        world_T_cam0 = drive_trajectory(0, drive, 7)
+        cam2cam = calib.read_calib_file(twin_moving / date / "calib_cam_to_cam.txt")
+        velo2cam = calib.read_calib_file(twin_moving / date / "calib_velo_to_cam.txt")
+        rect_T_velo = np.eye(4)
+        rect_T_velo[:3, :3] = cam2cam["R_rect_00"].reshape(3, 3) @ velo2cam["R"].reshape(3, 3)
+        rect_T_velo[:3, 3] = cam2cam["R_rect_00"].reshape(3, 3) @ velo2cam["T"]
+        rect_T_velo[0, 3] += 0.06
+        for frame in (0, 3, 6):
+            now = scene.at_frame(frame)
+            np.testing.assert_allclose(now.box_min[moving] - scene.box_min[moving], frame * scene.motion[moving],
+                                       atol=1e-12)
+            np.testing.assert_array_equal(now.box_min[~moving], scene.box_min[~moving])
+            mask = load_moving_mask(twin_moving, folder, frame, "l")
+            depth = load_dense_depth(twin_moving, folder, frame, "l").astype(np.float64)
+            v, u = np.nonzero(mask)
+            points = np.linalg.inv(K) @ np.stack([u, v, np.ones_like(u)]).astype(np.float64) * depth[v, u]
+            world_T_cam = world_T_cam0[frame] @ np.linalg.inv(rect_T_velo)
+            assert np.allclose(poses[frame], np.linalg.inv(world_T_cam0[0] @ np.linalg.inv(rect_T_velo)) @ world_T_cam)
+            world = (world_T_cam[:3, :3] @ points + world_T_cam[:3, 3:]).T
+
+            def on_a_box(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+                inside = np.all((world[:, None] > lo[None] - 1e-3) & (world[:, None] < hi[None] + 1e-3), axis=2)
+                return inside.any(axis=1)
+
+            assert len(world) > 0
+            assert np.all(on_a_box(now.box_min[moving], now.box_max[moving]))
+            if frame == 6:
+                assert not np.any(on_a_box(scene.box_min[moving], scene.box_max[moving]))
+
+
+def test_exposure_scales_the_images_only(twin_static: Path, tmp_path: Path) -> None:
+    """With ``exposure=0.15`` every frame's images are the static ones times its gain (both cameras alike): away
+    from clipping ``|exposed - g static| <= 0.5 + 0.5 g`` grey levels (both are rounded), gains within 1 +- 0.15,
+    changing smoothly (< 0.6 x 0.15 per frame) and not constant; depth and scans are byte-identical."""
+    root = generate_raw(tmp_path / "exposed", exposure=0.15, **{**TWIN, "n_drives": 3, "n_test_drives": 1})
+    for drive in meta(root)["drives"][:2]:
+        folder = drive["folder"]
+        gains = load_exposure(root, folder)
+        assert gains.shape == (7,)
+        assert np.all(np.abs(gains - 1.0) <= 0.15) and gains.std() > 0.005
+        assert np.all(np.abs(np.diff(gains)) < 0.6 * 0.15)
+        for frame, gain in enumerate(gains):
+            for cam, side in ((2, "l"), (3, "r")):
+                image = Path(folder) / f"image_0{cam}" / "data" / f"{frame:010d}.png"
+                static, exposed = read_rgb(twin_static / image) * 255, read_rgb(root / image) * 255
+                usable = (static > 20) & (static * gain < 250)
+                assert usable.mean() > 0.6
+                assert np.all(np.abs(exposed - gain * static)[usable] <= 0.5 + 0.5 * gain + 1e-9)
+                ratio = exposed[usable].sum() / static[usable].sum()
+                assert ratio == pytest.approx(gain, abs=0.005)
+                depth = Path("synthetic_gt") / folder / f"depth_0{cam}" / f"{frame:010d}.npy"
+                assert (root / depth).read_bytes() == (twin_static / depth).read_bytes()
+            scan = Path(folder) / "velodyne_points" / "data" / f"{frame:010d}.bin"
+            assert (root / scan).read_bytes() == (twin_static / scan).read_bytes()
+    assert not (twin_static / "synthetic_gt" / meta(twin_static)["folders"][0] / "exposure.txt").exists()
+    with pytest.raises(SyntheticDataError, match="exposure gains not found.*exposure=0"):
+        load_exposure(twin_static, meta(twin_static)["folders"][0])
+    with pytest.raises(SyntheticDataError, match="moving-car mask not found.*moving_cars=0"):
+        load_moving_mask(twin_static, meta(twin_static)["folders"][0], 0)
+
+
+def test_twin_arguments_are_checked(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Dates outside 1-5 or above the drive count, no train/val drive left, negative cars, exposure outside
+    [0, 0.5] fail with the argument's name; the command line passes the new flags through."""
+    small = dict(height=16, width=32, n_frames=5, progress=False)
+    cases = [
+        (dict(n_dates=0), "n_dates must be >= 1"),
+        (dict(n_dates=6, n_drives=6), "n_dates must be at most 5"),
+        (dict(n_dates=3, n_drives=2), r"at most n_drives \(2\)"),
+        (dict(n_test_drives=2, n_drives=2), "n_test_drives must be less than n_drives"),
+        (dict(n_test_drives=0), "n_test_drives must be >= 1"),
+        (dict(moving_cars=-1), "moving_cars must be >= 0"),
+        (dict(exposure=0.6), r"exposure must be a number in \[0, 0.5\]"),
+        (dict(exposure=-0.1), "exposure must be a number"),
+        (dict(exposure=True), "exposure must be a number"),
+    ]
+    for extra, message in cases:
+        with pytest.raises(SyntheticDataError, match=message):
+            generate_raw(tmp_path / "x", **{**small, **extra})
+    with pytest.raises(SyntheticDataError, match=r"at most n_sequences \(2\)"):
+        generate_odom(tmp_path / "x", n_sequences=2, n_dates=3, **small)
+    assert not (tmp_path / "x").exists()
+
+    out = tmp_path / "cli"
+    args = ["raw", "--out", str(out), "--height", "16", "--width", "32", "--drives", "3", "--frames", "5",
+            "--dates", "3", "--test-drives", "2", "--moving-cars", "1", "--exposure", "0.1", "--workers", "1",
+            "--no-progress"]
+    assert main(args) == 0
+    info = meta(out)
+    assert (info["n_dates"], info["n_test_drives"], info["moving_cars"], info["exposure"]) == (3, 2, 1, 0.1)
+    assert [drive["date"] for drive in info["drives"]] == ["2011_09_26", "2011_09_28", "2011_09_29"]
+    assert load_moving_mask(out, info["folders"][0], 4).shape == (16, 32)
+    assert load_exposure(out, info["folders"][2]).shape == (5,)
+    capsys.readouterr()
+    assert main(["odom", "--out", str(tmp_path / "bad"), "--dates", "6", "--no-progress"]) == 2
+    assert "n_dates must be at most 5" in capsys.readouterr().err
+
+
+def test_ensure_synthetic_records_the_twin_settings(tmp_path: Path) -> None:
+    """``ensure_synthetic`` passes dates/test_drives/moving_cars/exposure to the generator and records them; a
+    folder recorded before those keys existed reads as one date (it matches ``dates: 1`` and is "generated
+    with other settings" under ``dates: 2``); the config rejects impossible values by key."""
+    from plgin_train.config import DataConfig, SyntheticConfig, load_config
+    from plgin_train.data.build import ensure_synthetic
+    from plgin_train.registry import ConfigError
+
+    syn = SyntheticConfig(kind="raw", height=16, width=32, drives=3, frames=5, dates=2, test_drives=2, moving_cars=1)
+    data = DataConfig(path=str(tmp_path / "data"), synthetic=syn)
+    ensure_synthetic(data, progress=False)
+    record = yaml.safe_load((tmp_path / "data" / "synthetic.yaml").read_text())
+    assert record == {"kind": "raw", "height": 16, "width": 32, "drives": 3, "frames": 5, "seed": 0, "dates": 2,
+                      "test_drives": 2, "moving_cars": 1, "exposure": 0.0}
+    info = meta(tmp_path / "data")
+    assert (info["n_dates"], info["n_test_drives"], info["moving_cars"]) == (2, 2, 1)
+    ensure_synthetic(data, progress=False)  # same settings: nothing to do
+    with pytest.raises(ConfigError, match="generated with .*'exposure': 0.0.*asks for .*'exposure': 0.1"):
+        ensure_synthetic(DataConfig(path=data.path, synthetic=SyntheticConfig(**{**vars(syn), "exposure": 0.1})))
+    # a record of the single-date generator (no new keys)
+    legacy = {key: record[key] for key in ("kind", "height", "width", "drives", "frames", "seed")}
+    (tmp_path / "data" / "synthetic.yaml").write_text(yaml.safe_dump(legacy))
+    old = SyntheticConfig(kind="raw", height=16, width=32, drives=3, frames=5, dates=1)
+    ensure_synthetic(DataConfig(path=data.path, synthetic=old), progress=False)
+    with pytest.raises(ConfigError, match="'dates': 1.*asks for .*'dates': 2"):
+        ensure_synthetic(DataConfig(path=data.path, synthetic=SyntheticConfig(**{**vars(old), "dates": 2})))
+    for override, message in (("data.synthetic.dates=6", "'data.synthetic.dates': must be at most 5"),
+                              ("data.synthetic.dates=0", "'data.synthetic.dates': must be at least 1"),
+                              ("data.synthetic.test_drives=3", "'data.synthetic.test_drives': must be less than"),
+                              ("data.synthetic.exposure=0.7", "'data.synthetic.exposure': must be in"),
+                              ("data.synthetic.moving_cars=-1", "'data.synthetic.moving_cars': must be")):
+        with pytest.raises(ConfigError, match=message):
+            load_config(None, ["data.synthetic.kind=raw", override], check_registries=False)
+    assert load_config(None, check_registries=False).data.synthetic.dates == 2

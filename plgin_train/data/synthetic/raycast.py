@@ -144,26 +144,38 @@ def _pixel_rays(world_T_cam: np.ndarray, K: np.ndarray, u: np.ndarray, v: np.nda
 
 
 def render_view(
-    scene: Scene, world_T_cam: np.ndarray, K: np.ndarray, height: int, width: int, supersample: int = 2
+    scene: Scene, world_T_cam: np.ndarray, K: np.ndarray, height: int, width: int, supersample: int = 2,
+    gain: float = 1.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Render a pinhole camera (x right, y down, z forward; pixel centres at integer coordinates).
 
     Args:
-        scene: the street.
+        scene: the street (at the frame to render: :meth:`Scene.at_frame`).
         world_T_cam: (4, 4) camera -> world.
         K: (3, 3) intrinsics.
         height, width: image size.
         supersample: colour samples per pixel along each axis, averaged (box filter).
+        gain: exposure factor applied to the colour before quantisation (clipped at white).
 
     Returns:
         rgb (height, width, 3) uint8 and depth (height, width) float32: camera z at the pixel centre,
         ``SKY_DEPTH`` (0) where the ray escapes to the sky.
     """
+    rgb, depth, _ = render_view_hits(scene, world_T_cam, K, height, width, supersample, gain)
+    return rgb, depth
+
+
+def render_view_hits(
+    scene: Scene, world_T_cam: np.ndarray, K: np.ndarray, height: int, width: int, supersample: int = 2,
+    gain: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`render_view` plus the (height, width) int64 index of the box that each pixel centre's ray hits
+    first (the ray of the depth map): -1 for the ground, -2 for the sky."""
     origin = world_T_cam[:3, 3]
     # depth: one ray through each pixel centre
     u, v = np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64)
     rays = _pixel_rays(world_T_cam, K, u, v)
-    t, _, _ = _cast(scene, origin, rays, _camera_boxes(scene, world_T_cam, K, u, v))
+    t, centre_box, _ = _cast(scene, origin, rays, _camera_boxes(scene, world_T_cam, K, u, v))
     depth = np.where(np.isfinite(t), t, SKY_DEPTH).astype(np.float32)
     # colour: supersample x supersample rays per pixel, sub-pixel offsets symmetric about the centre
     u = (np.arange(width * supersample) + 0.5) / supersample - 0.5
@@ -183,8 +195,10 @@ def render_view(
     color[hit], _ = _surface_color(scene, points, dir_hit, box[hit], axis[hit], footprint)
     color[~hit] = sky_color(directions[~hit])
     color = color.reshape(height, supersample, width, supersample, 3).mean(axis=(1, 3))
+    if gain != 1.0:
+        color = color * gain
     rgb = np.round(np.clip(color, 0.0, 1.0) * 255.0).astype(np.uint8)
-    return rgb, depth
+    return rgb, depth, centre_box
 
 
 def _velodyne_boxes(scene: Scene, world_T_velo: np.ndarray, n_columns: int) -> list[tuple[int, slice, slice]]:

@@ -5,15 +5,25 @@ for the frames and conventions."""
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-#: The raw date folder used for every drive.
+#: The first raw date folder; the generators' ``height, width`` arguments give the size of its images.
 DATE = "2011_09_26"
 #: KITTI's rectified image size and intrinsics (2011_09_26), scaled to the requested size.
 KITTI_WIDTH, KITTI_HEIGHT = 1242, 375
 KITTI_FOCAL, KITTI_CX, KITTI_CY = 721.5377, 609.5593, 172.854
+#: KITTI raw's five recording dates: rectified width, height (``S_rect_02``) and ``P_rect_02``'s f, cx, cy.
+#: ``n_dates`` dates are the first ones of this order.
+KITTI_DATES: dict[str, tuple[int, int, float, float, float]] = {
+    "2011_09_26": (KITTI_WIDTH, KITTI_HEIGHT, KITTI_FOCAL, KITTI_CX, KITTI_CY),
+    "2011_09_28": (1224, 370, 707.0493, 604.0814, 180.5066),
+    "2011_09_29": (1238, 374, 718.3351, 600.3891, 181.5122),
+    "2011_09_30": (1226, 370, 707.0912, 601.8873, 183.1104),
+    "2011_10_03": (1241, 376, 718.8560, 607.1928, 185.2157),
+}
+DATES = tuple(KITTI_DATES)
 #: ``P_rect_0c[0, 3] / f``: the x offset of rectified camera c from rectified camera 0 (metres).
 BASELINES = {0: 0.0, 1: -0.5372, 2: 0.06, 3: -0.48}
 #: Velodyne (= vehicle frame origin) height above the ground.
@@ -69,6 +79,7 @@ class Calibration:
         height, width: rectified image size.
         r_rect_00: (3, 3) unrectified camera 0 -> rectified camera 0.
         cam0_T_velo: (4, 4) Velodyne -> unrectified camera 0 (``calib_velo_to_cam.txt``).
+        date: the raw date folder whose rig this is.
     """
 
     K: np.ndarray
@@ -76,6 +87,7 @@ class Calibration:
     width: int
     r_rect_00: np.ndarray
     cam0_T_velo: np.ndarray
+    date: str = DATE
 
     def p_rect(self, cam: int) -> np.ndarray:
         """(3, 4) ``P_rect_0c``: rectified camera 0 points -> homogeneous pixels of camera ``cam``."""
@@ -88,14 +100,32 @@ class Calibration:
         return _translation(BASELINES[cam]) @ r_rect @ self.cam0_T_velo
 
 
-def make_calibration(height: int, width: int) -> Calibration:
-    """KITTI-like calibration at ``height`` x ``width`` (intrinsics scaled from 1242x375)."""
-    sx, sy = width / KITTI_WIDTH, height / KITTI_HEIGHT
-    K = np.array([[KITTI_FOCAL * sx, 0.0, KITTI_CX * sx], [0.0, KITTI_FOCAL * sy, KITTI_CY * sy], [0.0, 0.0, 1.0]])
+def date_size(date: str, height: int, width: int) -> tuple[int, int]:
+    """Image size (height, width) of ``date`` when 2011_09_26's images are ``height`` x ``width``: the date's
+    KITTI size scaled by the same factors, ``round(H_d height / 375)`` x ``round(W_d width / 1242)``."""
+    if date not in KITTI_DATES:
+        raise SyntheticDataError(f"unknown date {date!r}; KITTI's are {', '.join(DATES)}")
+    date_width, date_height = KITTI_DATES[date][:2]
+    return (int(np.floor(date_height * height / KITTI_HEIGHT + 0.5)),
+            int(np.floor(date_width * width / KITTI_WIDTH + 0.5)))
+
+
+def make_calibration(height: int, width: int, date: str = DATE) -> Calibration:
+    """KITTI-like calibration of ``date``'s rig at ``height`` x ``width`` (that date's images' own size).
+
+    The intrinsics are the date's KITTI ``P_rect_02`` focal length and principal point scaled from the date's
+    KITTI size (x by ``width / W_d``, y by ``height / H_d``); the extrinsics (baselines, ``R_rect_00``,
+    Velodyne to camera) are the same for every date.
+    """
+    if date not in KITTI_DATES:
+        raise SyntheticDataError(f"unknown date {date!r}; KITTI's are {', '.join(DATES)}")
+    date_width, date_height, focal, cx, cy = KITTI_DATES[date]
+    sx, sy = width / date_width, height / date_height
+    K = np.array([[focal * sx, 0.0, cx * sx], [0.0, focal * sy, cy * sy], [0.0, 0.0, 1.0]])
     cam0_T_velo = np.eye(4)
     cam0_T_velo[:3, :3] = _VELO_BASE_R @ rotation_from_rotvec(_VELO_ROTVEC)
     cam0_T_velo[:3, 3] = _VELO_T
-    return Calibration(K, height, width, rotation_from_rotvec(_R_RECT_ROTVEC), cam0_T_velo)
+    return Calibration(K, height, width, rotation_from_rotvec(_R_RECT_ROTVEC), cam0_T_velo, date)
 
 
 def drive_trajectory(seed: int, drive: int, n_frames: int) -> np.ndarray:
@@ -140,15 +170,18 @@ def drive_trajectory(seed: int, drive: int, n_frames: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Scene:
-    """Axis-aligned boxes standing on the ground plane z = 0, in world coordinates.
+    """Axis-aligned boxes standing on the ground plane z = 0, in world coordinates, at one frame.
 
     Attributes:
-        box_min, box_max: (M, 3) box corners.
+        box_min, box_max: (M, 3) box corners at this frame.
         kind: (M,) material (building, car, pole, hedge).
         color: (M, 3) base albedo.
         params: (M, 5) facade parameters: window spacing, width, height, floor height, texture offset.
         sun: (3,) unit vector towards the sun.
         ground_offset: (2,) texture offset of the ground.
+        motion: (M, 3) displacement per frame (zero for static boxes, along x for moving cars).
+        shift: (M, 3) displacement of each box from its frame-0 position; textures are evaluated at
+            ``point - shift``, so a moving car carries its texture with it.
     """
 
     box_min: np.ndarray
@@ -158,6 +191,21 @@ class Scene:
     params: np.ndarray
     sun: np.ndarray
     ground_offset: np.ndarray
+    motion: np.ndarray
+    shift: np.ndarray
+
+    @property
+    def moving(self) -> np.ndarray:
+        """(M,) bool: the boxes that move (the moving cars)."""
+        return np.any(self.motion != 0.0, axis=1)
+
+    def at_frame(self, frame: int) -> Scene:
+        """The scene at ``frame``: every box at ``frame-0 position + frame * motion`` (itself if nothing moves)."""
+        if not self.moving.any():
+            return self
+        shift = self.motion * float(frame)
+        return replace(self, box_min=self.box_min - self.shift + shift, box_max=self.box_max - self.shift + shift,
+                       shift=shift)
 
 
 def build_scene(seed: int, drive: int, x_min: float, x_max: float) -> Scene:
@@ -234,15 +282,105 @@ def build_scene(seed: int, drive: int, x_min: float, x_max: float) -> Scene:
         params=np.array([b[4] for b in boxes], dtype=np.float64),
         sun=sun,
         ground_offset=rng.uniform(0.0, 200.0, size=2),
+        motion=np.zeros((len(boxes), 3)),
+        shift=np.zeros((len(boxes), 3)),
     )
 
 
+#: Lane centres of the moving cars: the ego lane (driving ahead, away from the camera) and the oncoming lane.
+_SAME_LANE, _ONCOMING_LANE = -1.75, 1.75
+
+
+def add_moving_cars(
+    scene: Scene, seed: int, drive: int, count: int, ego_x: np.ndarray, x_min: float, x_max: float
+) -> Scene:
+    """Append up to ``count`` cars driving along the street at constant speed (their own random stream, so the
+    static street is unchanged).
+
+    Even-numbered cars drive ahead in the ego lane (y ~ -1.75) at 1.45-1.8 m/frame, faster than the ego
+    vehicle (at most ~1.32 m/frame), starting 8-12 m ahead and 12-20 m apart, so they never reach the camera;
+    odd-numbered cars come the other way in the oncoming lane (y ~ +1.75) at 0.8-1.4 m/frame, spread so
+    that they pass the camera during the drive. The cars of one lane share a speed (they never overlap);
+    a car whose path over the drive would leave ``[x_min, x_max]`` (the street's end walls) is left out.
+
+    Args:
+        ego_x: (n_frames,) world x of the ego vehicle at each frame.
+    """
+    rng = np.random.default_rng([seed, drive, 5])
+    n_frames = len(ego_x)
+    speed_same, speed_oncoming = rng.uniform(1.45, 1.8), rng.uniform(0.8, 1.4)
+    gap_same = rng.uniform(12.0, 20.0)
+    n_oncoming = count // 2
+    ego_speed = (ego_x[-1] - ego_x[0]) / max(n_frames - 1, 1)
+    # oncoming car j meets the ego vehicle near frame (x0 - ego_x[0]) / (closing speed): spread over the drive
+    low = max(ego_x[0] + 10.0, x_min + 3.0 + speed_oncoming * (n_frames - 1))
+    high = max(ego_x[0] + 10.0 + (speed_oncoming + ego_speed) * (n_frames - 1), low + 8.0 * n_oncoming)
+    spacing = (high - low) / max(n_oncoming, 1)
+    boxes, motions = [], []
+    for k in range(count):
+        length, width, height = rng.uniform(3.8, 4.8), rng.uniform(1.6, 1.8), rng.uniform(1.35, 1.6)
+        centre = rng.uniform(-0.2, 0.2)
+        paint = tuple(np.clip(rng.uniform(0.05, 0.9, size=3) ** 1.2, 0.03, 0.95))
+        offset = rng.uniform(0.0, 200.0)
+        jitter = rng.uniform(0.0, 2.0)
+        if k % 2 == 0:
+            rear = ego_x[0] + rng.uniform(8.0, 12.0) + (k // 2) * gap_same
+            y, speed = _SAME_LANE + centre, speed_same
+            start, end = rear, rear + length + speed * (n_frames - 1)
+        else:
+            rear = low + (k // 2) * spacing + jitter
+            y, speed = _ONCOMING_LANE + centre, -speed_oncoming
+            start, end = rear + speed * (n_frames - 1), rear + length
+        if start < x_min + 1.0 or end > x_max - 1.0:
+            continue
+        boxes.append(((rear, y - 0.5 * width, 0.0), (rear + length, y + 0.5 * width, height), paint, offset))
+        motions.append((speed, 0.0, 0.0))
+    if not boxes:
+        return scene
+    n_new = len(boxes)
+    params = np.zeros((n_new, 5))
+    params[:, 4] = [b[3] for b in boxes]
+    return replace(
+        scene,
+        box_min=np.concatenate([scene.box_min, np.array([b[0] for b in boxes])]),
+        box_max=np.concatenate([scene.box_max, np.array([b[1] for b in boxes])]),
+        kind=np.concatenate([scene.kind, np.full(n_new, _CAR, dtype=np.int64)]),
+        color=np.concatenate([scene.color, np.array([b[2] for b in boxes])]),
+        params=np.concatenate([scene.params, params]),
+        motion=np.concatenate([scene.motion, np.array(motions)]),
+        shift=np.concatenate([scene.shift, np.zeros((n_new, 3))]),
+    )
+
+
+def exposure_gains(seed: int, drive: int, n_frames: int, amplitude: float) -> np.ndarray:
+    """(n_frames,) per-frame image gain ``1 + amplitude * w``, ``w`` a smooth random wave in [-1, 1].
+
+    ``w = 0.6 sin(2 pi i / P1 + a) + 0.4 sin(2 pi i / P2 + b)`` with periods P1 in [20, 40] and P2 in [8, 16]
+    frames, so the gain stays within ``1 +- amplitude`` and changes by at most ~0.5 ``amplitude`` per frame;
+    all ones when ``amplitude`` is 0.
+    """
+    if amplitude == 0.0:
+        return np.ones(n_frames)
+    rng = np.random.default_rng([seed, drive, 6])
+    periods = rng.uniform(20.0, 40.0), rng.uniform(8.0, 16.0)
+    phases = rng.uniform(0.0, 2.0 * np.pi, size=2)
+    frames = np.arange(n_frames, dtype=np.float64)
+    wave = 0.6 * np.sin(2.0 * np.pi * frames / periods[0] + phases[0])
+    wave += 0.4 * np.sin(2.0 * np.pi * frames / periods[1] + phases[1])
+    return 1.0 + amplitude * wave
+
+
 @functools.lru_cache(maxsize=8)
-def drive_world(seed: int, drive: int, n_frames: int) -> tuple[np.ndarray, Scene]:
-    """Trajectory and scene of a drive, cached per process (workers rebuild them from three integers)."""
+def drive_world(seed: int, drive: int, n_frames: int, moving_cars: int = 0) -> tuple[np.ndarray, Scene]:
+    """Trajectory and frame-0 scene of a drive (with ``moving_cars`` moving cars), cached per process
+    (workers rebuild them from four integers); :meth:`Scene.at_frame` moves the cars to a frame."""
     poses = drive_trajectory(seed, drive, n_frames)
     x = poses[:, 0, 3]
-    return poses, build_scene(seed, drive, float(x.min()) - 40.0, float(x.max()) + 150.0)
+    x_min, x_max = float(x.min()) - 40.0, float(x.max()) + 150.0
+    scene = build_scene(seed, drive, x_min, x_max)
+    if moving_cars:
+        scene = add_moving_cars(scene, seed, drive, moving_cars, x, x_min, x_max)
+    return poses, scene
 
 
 # ----------------------------------------------------------------------------------------------- textures
@@ -355,7 +493,10 @@ def box_albedo(
     """Albedo (N, 3) of hit points (N, 3) on boxes ``box`` (N,) through faces normal to ``axis`` (N,)."""
     kind = scene.kind[box]
     color, params = scene.color[box], scene.params[box]
-    lo, hi = scene.box_min[box], scene.box_max[box]
+    # textures live on the boxes at their frame-0 positions (shift is zero for static boxes)
+    shift = scene.shift[box]
+    lo, hi = scene.box_min[box] - shift, scene.box_max[box] - shift
+    points = points - shift
     x, y, z = points[:, 0], points[:, 1], points[:, 2]
     # texture coordinates (s along the face, t up the face); roofs use (x, y)
     s = np.where(axis == 0, y, x)

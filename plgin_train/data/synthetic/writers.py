@@ -15,18 +15,19 @@ import numpy as np
 from tqdm import tqdm
 
 from plgin_train.data.calib import write_calib_file
-from plgin_train.data.synthetic.raycast import render_view, scan_velodyne
+from plgin_train.data.synthetic.raycast import render_view_hits, scan_velodyne
 from plgin_train.data.synthetic.scene import (
     BASELINES,
-    DATE,
+    DATES,
     FPS,
-    KITTI_HEIGHT,
-    KITTI_WIDTH,
+    KITTI_DATES,
     SKY_DEPTH,
     SPLIT_MARGIN,
     Calibration,
     SyntheticDataError,
+    date_size,
     drive_world,
+    exposure_gains,
     make_calibration,
     rotation_from_rotvec,
 )
@@ -42,8 +43,9 @@ def write_raw_calibration(date_dir: Path, calib: Calibration) -> None:
     undo them, ``R_rect_0c = R_rect_00 R_0c^T`` and ``T_0c = R_0c R_rect_00^T (b_c, 0, 0)``, so that every
     rectified camera c satisfies ``X_c = R_rect_00 X_cam0 + (b_c, 0, 0)`` as ``P_rect_0c`` states.
     """
-    width_raw = int(round(calib.width * 1392 / KITTI_WIDTH))
-    height_raw = int(round(calib.height * 512 / KITTI_HEIGHT))
+    date_width, date_height = KITTI_DATES[calib.date][:2]
+    width_raw = int(round(calib.width * 1392 / date_width))
+    height_raw = int(round(calib.height * 512 / date_height))
     entries: dict[str, np.ndarray | str] = {"calib_time": _CALIB_TIME, "corner_dist": np.array([9.95e-02])}
     unrect_offsets = {
         0: (0.0, 0.0, 0.0), 1: (0.002, 0.001, -0.0015), 2: (-0.0012, 0.0021, 0.0008), 3: (0.0018, -0.0009, 0.0013)
@@ -102,9 +104,13 @@ class _FrameTask:
     frame: int
     height: int
     width: int
+    date: str
+    moving_cars: int
+    gain: float
     images: tuple[str, str]  # camera 2, camera 3
     depths: tuple[str, str]
     velodyne: str | None
+    masks: tuple[str, str] | None  # moving-car masks, None without moving cars
 
 
 def camera_world_poses(seed: int, drive: int, n_frames: int, calib: Calibration, cam: int) -> np.ndarray:
@@ -121,14 +127,22 @@ def relative_poses(world_T_cam: np.ndarray) -> np.ndarray:
 
 
 def _render_frame(task: _FrameTask) -> None:
-    world_T_velo, scene = drive_world(task.seed, task.drive, task.n_frames)
-    calib = make_calibration(task.height, task.width)
-    for cam, image_path, depth_path in zip((2, 3), task.images, task.depths):
+    world_T_velo, scene = drive_world(task.seed, task.drive, task.n_frames, task.moving_cars)
+    scene = scene.at_frame(task.frame)
+    calib = make_calibration(task.height, task.width, task.date)
+    for index, cam in enumerate((2, 3)):
         world_T_cam = world_T_velo[task.frame] @ np.linalg.inv(calib.rect_T_velo(cam))
-        rgb, depth = render_view(scene, world_T_cam, calib.K, task.height, task.width)
-        if not cv2.imwrite(image_path, np.ascontiguousarray(rgb[:, :, ::-1])):
-            raise OSError(f"could not write image {image_path}")
-        np.save(depth_path, depth)
+        rgb, depth, box = render_view_hits(scene, world_T_cam, calib.K, task.height, task.width, gain=task.gain)
+        if not cv2.imwrite(task.images[index], np.ascontiguousarray(rgb[:, :, ::-1])):
+            raise OSError(f"could not write image {task.images[index]}")
+        np.save(task.depths[index], depth)
+        if task.masks is not None:
+            # the pixels whose centre ray (the depth map's) hits a moving car first
+            moving = np.zeros(box.shape, dtype=bool)
+            on_box = box >= 0
+            moving[on_box] = scene.moving[box[on_box]]
+            if not cv2.imwrite(task.masks[index], moving.astype(np.uint8) * 255):
+                raise OSError(f"could not write mask {task.masks[index]}")
     if task.velodyne is not None:
         scan_velodyne(scene, world_T_velo[task.frame]).tofile(task.velodyne)
 
@@ -149,10 +163,19 @@ def _run_tasks(tasks: list[_FrameTask], workers: int, progress: bool, desc: str)
     bar.close()
 
 
-def _check_arguments(height: int, width: int, count_name: str, count: int, n_frames: int, workers: int) -> None:
-    """Sizes >= 16, at least 2 drives (one is the test split) and 5 frames (the splits need +-2 neighbours)."""
+#: Largest ``exposure`` amplitude (a gain of 1 +- 0.5).
+MAX_EXPOSURE = 0.5
+
+
+def _check_arguments(
+    height: int, width: int, count_name: str, count: int, n_frames: int, workers: int, n_dates: int,
+    n_test: int, moving_cars: int, exposure: float,
+) -> None:
+    """Sizes >= 16, at least 2 drives (at least one for the test split and one for train/val), 5 frames (the
+    splits need +-2 neighbours), 1-5 dates (no more than the drives), moving cars >= 0, exposure in [0, 0.5]."""
     checks = (("height", height, 16), ("width", width, 16), (count_name, count, 2),
-              ("n_frames", n_frames, 2 * SPLIT_MARGIN + 1), ("workers", workers, 1))
+              ("n_frames", n_frames, 2 * SPLIT_MARGIN + 1), ("workers", workers, 1), ("n_dates", n_dates, 1),
+              ("n_test_drives", n_test, 1), ("moving_cars", moving_cars, 0))
     for name, value, low in checks:
         if not isinstance(value, (int, np.integer)) or isinstance(value, bool):
             raise SyntheticDataError(f"{name} must be an integer, got {value!r}")
@@ -160,6 +183,18 @@ def _check_arguments(height: int, width: int, count_name: str, count: int, n_fra
             raise SyntheticDataError(f"{name} must be >= {low}, got {value}")
     if height > 4096 or width > 8192:
         raise SyntheticDataError(f"image size {height}x{width} is too large (at most 4096x8192)")
+    if n_dates > min(len(DATES), count):
+        raise SyntheticDataError(
+            f"n_dates must be at most {len(DATES)} (KITTI's dates) and at most {count_name} ({count}), got {n_dates}"
+        )
+    if n_test >= count:
+        raise SyntheticDataError(
+            f"n_test_drives must be less than {count_name} ({count}) so that train/val keep a drive, got {n_test}"
+        )
+    if isinstance(exposure, bool) or not isinstance(exposure, (int, float, np.floating, np.integer)) or not (
+        0.0 <= exposure <= MAX_EXPOSURE
+    ):
+        raise SyntheticDataError(f"exposure must be a number in [0, {MAX_EXPOSURE}], got {exposure!r}")
 
 
 def _prepare_out(out: str | Path, overwrite: bool) -> Path:
@@ -178,8 +213,9 @@ def _prepare_out(out: str | Path, overwrite: bool) -> Path:
     return out
 
 
-def _timestamp_lines(drive: int, n_frames: int) -> list[str]:
-    start = dt.datetime(2011, 9, 26, 13, 2, 25) + dt.timedelta(minutes=7 * drive)
+def _timestamp_lines(date: str, drive: int, n_frames: int) -> list[str]:
+    year, month, day = (int(part) for part in date.split("_"))
+    start = dt.datetime(year, month, day, 13, 2, 25) + dt.timedelta(minutes=7 * drive)
     lines = []
     for frame in range(n_frames):
         nanoseconds = 964389445 + frame * (1_000_000_000 // FPS)
@@ -193,17 +229,25 @@ def _write_poses(path: Path, poses: np.ndarray) -> None:
 
 
 def _split_frames(
-    rng: np.random.Generator, folders: list[str], n_frames: int, digits: int, val_fraction: float = 0.2
+    rng: np.random.Generator, folders: list[str], groups: list[str], n_frames: int, digits: int,
+    val_fraction: float = 0.2,
 ) -> tuple[list[str], list[str]]:
-    """Train/val lines: every frame with both neighbours at +-2, one random side each, ~20 % to val."""
-    train, val = [], []
-    for folder in folders:
+    """Train/val lines: every frame with both neighbours at +-2, one random side each, ~20 % to val.
+
+    ``groups`` names each folder's date: a date that drew no val line gets its last train line moved to val,
+    so that val mixes the dates (and image sizes) as train does.
+    """
+    train: list[tuple[str, str]] = []
+    val: list[tuple[str, str]] = []
+    for folder, group in zip(folders, groups):
         for frame in range(SPLIT_MARGIN, n_frames - SPLIT_MARGIN):
             line = f"{folder} {frame:0{digits}d} {'l' if rng.random() < 0.5 else 'r'}"
-            (val if rng.random() < val_fraction else train).append(line)
-    if not val:
-        val.append(train.pop())
-    return train, val
+            (val if rng.random() < val_fraction else train).append((group, line))
+    for group in dict.fromkeys(groups):
+        if not any(g == group for g, _ in val):
+            last = max(i for i, (g, _) in enumerate(train) if g == group)
+            val.append(train.pop(last))
+    return [line for _, line in train], [line for _, line in val]
 
 
 def _write_meta(out: Path, meta: dict[str, object], complete: bool) -> None:
@@ -226,44 +270,58 @@ def _generate(
     workers: int,
     progress: bool,
     overwrite: bool,
+    n_dates: int,
+    n_test: int,
+    moving_cars: int,
+    exposure: float,
 ) -> Path:
     """The body of :func:`generate_raw` (``kind="raw"``, ``count`` drives) and :func:`generate_odom`
     (``kind="odom"``, ``count`` sequences).
 
     The two trees differ only in their folder and file names and in the files beside the images (raw: the
-    date folder's calibration, per-camera timestamps and Velodyne scans; odometry: per-sequence calib.txt,
+    date folders' calibration, per-camera timestamps and Velodyne scans; odometry: per-sequence calib.txt,
     times.txt and camera-0 poses); the ground truth, the frame tasks, the splits and meta.json are written
-    alike. Drive ``k`` is rendered from ``(seed, k)`` in both, so odometry sequence ``k`` shows raw drive
-    ``k + 1``.
+    alike. Drive ``k`` is rendered from ``(seed, k)`` and recorded on date ``k mod n_dates`` in both, so
+    odometry sequence ``k`` shows raw drive ``k + 1``, at the same size and calibration.
     """
     raw = kind == "raw"
     count_name = "n_drives" if raw else "n_sequences"
-    _check_arguments(height, width, count_name, count, n_frames, workers)
+    _check_arguments(height, width, count_name, count, n_frames, workers, n_dates, n_test, moving_cars, exposure)
+    exposure = float(exposure)
     out = _prepare_out(out, overwrite)
+    dates = DATES[:n_dates]
+    drive_dates = [dates[drive % n_dates] for drive in range(count)]
+    calibs = {date: make_calibration(*date_size(date, height, width), date) for date in dates}
     if raw:
-        names = [f"{DATE}/{DATE}_drive_{drive + 1:04d}_sync" for drive in range(count)]
-        listing = {"folders": names, "test_folder": names[-1]}
+        names = [f"{date}/{date}_drive_{drive + 1:04d}_sync" for drive, date in enumerate(drive_dates)]
+        listing: dict[str, object] = {"folders": names, "test_folders": names[-n_test:]}
     else:
         names = [f"{sequence:02d}" for sequence in range(count)]
-        listing = {"sequences": names, "test_sequence": names[-1]}
+        listing = {"sequences": names, "test_sequences": names[-n_test:]}
+    drives_meta = [{"folder": name, "date": date, "height": calibs[date].height, "width": calibs[date].width}
+                   for name, date in zip(names, drive_dates)]
     meta = {"kind": kind, "height": height, "width": width, count_name: count, "n_frames": n_frames, "seed": seed,
-            **listing}
+            "n_dates": n_dates, "dates": list(dates),
+            "sizes": {date: [calibs[date].height, calibs[date].width] for date in dates},
+            "n_test_drives": n_test, "moving_cars": moving_cars, "exposure": exposure,
+            **listing, "drives": drives_meta}
     _write_meta(out, meta, complete=False)
-    calib = make_calibration(height, width)
     if raw:
-        (out / DATE).mkdir()
-        write_raw_calibration(out / DATE, calib)
+        for date in dates:
+            (out / date).mkdir()
+            write_raw_calibration(out / date, calibs[date])
     # Camera folder suffix and frame-name width (read back by _camera_suffix and _gt_folder).
     suffixes = {cam: f"0{cam}" if raw else f"{cam}" for cam in (2, 3)}
     digits = 10 if raw else 6
     tasks = []
-    for drive, name in enumerate(names):
+    for drive, (name, date) in enumerate(zip(names, drive_dates)):
+        calib = calibs[date]
         gt_dir = out / "synthetic_gt" / name
         if raw:
             drive_dir = out / name
             image_dirs = {cam: drive_dir / f"image_{suffixes[cam]}" / "data" for cam in (2, 3)}
             velodyne_dir: Path | None = drive_dir / "velodyne_points" / "data"
-            stamps = "\n".join(_timestamp_lines(drive, n_frames)) + "\n"
+            stamps = "\n".join(_timestamp_lines(date, drive, n_frames)) + "\n"
             for data_dir in (*image_dirs.values(), velodyne_dir):
                 data_dir.mkdir(parents=True)
                 (data_dir.parent / "timestamps.txt").write_text(stamps)
@@ -280,36 +338,46 @@ def _generate(
             _write_poses(out / "poses" / f"{name}.txt", poses)
         for cam in (2, 3):
             (gt_dir / f"depth_{suffixes[cam]}").mkdir(parents=True)
+            if moving_cars:
+                (gt_dir / f"moving_{suffixes[cam]}").mkdir()
             poses = relative_poses(camera_world_poses(seed, drive, n_frames, calib, cam))
             _write_poses(gt_dir / f"poses_{suffixes[cam]}.txt", poses)
+        gains = exposure_gains(seed, drive, n_frames, exposure)
+        if exposure:
+            (gt_dir / "exposure.txt").write_text("".join(f"{gain:.9f}\n" for gain in gains))
         for frame in range(n_frames):
             stem = f"{frame:0{digits}d}"
             tasks.append(
                 _FrameTask(
-                    seed, drive, n_frames, frame, height, width,
+                    seed, drive, n_frames, frame, calib.height, calib.width, date, moving_cars, float(gains[frame]),
                     images=tuple(str(image_dirs[cam] / f"{stem}.png") for cam in (2, 3)),
                     depths=tuple(str(gt_dir / f"depth_{suffixes[cam]}" / f"{stem}.npy") for cam in (2, 3)),
                     velodyne=None if velodyne_dir is None else str(velodyne_dir / f"{stem}.bin"),
+                    masks=tuple(str(gt_dir / f"moving_{suffixes[cam]}" / f"{stem}.png") for cam in (2, 3))
+                    if moving_cars else None,
                 )
             )
     if raw:
-        # Split lines name raw frames by folder and 10-digit frame; the test split is the last drive's middle.
-        rng, split_folders, split_digits = np.random.default_rng([seed, 3]), names[:-1], 10
-        test_file = "test_files.txt"
-        test = [f"{names[-1]} {frame:010d} l" for frame in range(SPLIT_MARGIN, n_frames - SPLIT_MARGIN)]
+        # Split lines name raw frames by folder and 10-digit frame; the test split is the test drives' middles.
+        rng, split_folders, split_digits = np.random.default_rng([seed, 3]), names[:-n_test], 10
+        test_files = {"test_files.txt": [f"{name} {frame:010d} l" for name in names[-n_test:]
+                                         for frame in range(SPLIT_MARGIN, n_frames - SPLIT_MARGIN)]}
     else:
-        # Odometry lines name the sequence and frame as plain numbers; the test split is every frame.
-        rng, split_folders, split_digits = np.random.default_rng([seed, 4]), [str(int(n)) for n in names[:-1]], 1
-        test_file = f"test_files_{names[-1]}.txt"
-        test = [f"{int(names[-1])} {frame} l" for frame in range(n_frames)]
-    train, val = _split_frames(rng, split_folders, n_frames, split_digits)
+        # Odometry lines name the sequence and frame as plain numbers; each test sequence has its own file
+        # with every frame.
+        rng, split_folders, split_digits = np.random.default_rng([seed, 4]), [str(int(n)) for n in names[:-n_test]], 1
+        test_files = {f"test_files_{name}.txt": [f"{int(name)} {frame} l" for frame in range(n_frames)]
+                      for name in names[-n_test:]}
+    train, val = _split_frames(rng, split_folders, drive_dates[:-n_test], n_frames, split_digits)
     splits = out / "splits"
     splits.mkdir()
-    for file_name, lines in (("train_files.txt", train), ("val_files.txt", val), (test_file, test)):
+    for file_name, lines in (("train_files.txt", train), ("val_files.txt", val), *test_files.items()):
         (splits / file_name).write_text("\n".join(lines) + "\n")
     _run_tasks(tasks, workers, progress, f"synthetic {kind}")
     _write_meta(out, meta, complete=True)
     return out
+
+
 
 
 def generate_raw(
@@ -322,20 +390,35 @@ def generate_raw(
     workers: int = 2,
     progress: bool = True,
     overwrite: bool = False,
+    n_dates: int = 2,
+    n_test_drives: int = 1,
+    moving_cars: int = 0,
+    exposure: float = 0.0,
 ) -> Path:
-    """Write a synthetic KITTI raw tree (see the module docstring) and return its root.
+    """Write a synthetic KITTI raw tree (see the package docstring) and return its root.
 
     Args:
         out: root folder; must be absent or empty unless ``overwrite`` (which only replaces an earlier output
             of this generator).
-        height, width: rectified image size (>= 16).
-        n_drives: drives ``2011_09_26_drive_0001_sync``...; the last one is the test split (>= 2).
+        height, width: rectified image size of the 2011_09_26 drives (>= 16); the other dates' sizes are
+            KITTI's scaled by the same factors (:func:`date_size`).
+        n_drives: drives ``<date>/<date>_drive_0001_sync``, ``..._0002_sync``... (numbered across dates; >= 2).
         n_frames: frames per drive (>= 5, so that the splits have frames with neighbours at +-2).
         seed: scene and trajectory seed; the same seed gives identical files.
         workers: processes rendering frames in parallel.
         progress: show a tqdm progress bar.
+        overwrite: replace an earlier output of this generator at ``out``.
+        n_dates: recording dates (1-5, at most the number of drives): the first ``n_dates`` of
+            :data:`DATES`, each with its own image size and calibration; drive ``k`` (0-based) is on date
+            ``k mod n_dates``. 1 gives the single-date, single-size layout.
+        n_test_drives: the last ``n_test_drives`` drives form the test split (>= 1, fewer than the drives).
+        moving_cars: cars per drive driving along the street (0 = a static street); their per-frame
+            masks are written to the ground truth (:func:`load_moving_mask`).
+        exposure: per-frame exposure gain amplitude in [0, 0.5] (0 = off): the images of frame i are scaled
+            by ``1 + exposure * w_i`` (:func:`load_exposure`); depth and Velodyne are unaffected.
     """
-    return _generate("raw", out, height, width, n_drives, n_frames, seed, workers, progress, overwrite)
+    return _generate("raw", out, height, width, n_drives, n_frames, seed, workers, progress, overwrite, n_dates,
+                     n_test_drives, moving_cars, exposure)
 
 
 def generate_odom(
@@ -348,19 +431,34 @@ def generate_odom(
     workers: int = 2,
     progress: bool = True,
     overwrite: bool = False,
+    n_dates: int = 2,
+    n_test_drives: int = 1,
+    moving_cars: int = 0,
+    exposure: float = 0.0,
 ) -> Path:
-    """Write a synthetic KITTI odometry tree (see the module docstring) and return its root.
+    """Write a synthetic KITTI odometry tree (see the package docstring) and return its root.
 
     Args:
         out: root folder; must be absent or empty unless ``overwrite``.
-        height, width: rectified image size (>= 16).
-        n_sequences: sequences ``00``, ``01``...; the last one is the test sequence (>= 2).
-        n_frames: frames per sequence (>= 5).
-        seed: scene and trajectory seed.
+        height, width: image size of the sequences recorded on 2011_09_26 (>= 16); sequence ``k`` has the
+            size and calibration of date ``k mod n_dates``.
+        n_sequences: sequences ``00``, ``01``... (>= 2); the last ``n_test_drives`` are the test sequences.
+        n_frames: frames per sequence (>= 5, so that the splits have frames with neighbours at +-2).
+        seed: scene and trajectory seed; the same seed gives identical files.
         workers: processes rendering frames in parallel.
         progress: show a tqdm progress bar.
+        overwrite: replace an earlier output of this generator at ``out``.
+        n_dates: recording dates (1-5, at most the number of drives): the first ``n_dates`` of
+            :data:`DATES`, each with its own image size and calibration; sequence ``k`` is on date
+            ``k mod n_dates``. 1 gives the single-date, single-size layout.
+        n_test_drives: the last ``n_test_drives`` sequences are tested, one ``test_files_<NN>.txt`` each.
+        moving_cars: cars per drive driving along the street (0 = a static street); their per-frame
+            masks are written to the ground truth (:func:`load_moving_mask`).
+        exposure: per-frame exposure gain amplitude in [0, 0.5] (0 = off): the images of frame i are scaled
+            by ``1 + exposure * w_i`` (:func:`load_exposure`); depth and Velodyne are unaffected.
     """
-    return _generate("odom", out, height, width, n_sequences, n_frames, seed, workers, progress, overwrite)
+    return _generate("odom", out, height, width, n_sequences, n_frames, seed, workers, progress, overwrite, n_dates,
+                     n_test_drives, moving_cars, exposure)
 
 
 # ------------------------------------------------------------------------------------------ ground truth
@@ -416,3 +514,33 @@ def load_camera_poses(root: str | Path, folder: str, side: str = "l") -> np.ndar
     poses = np.tile(np.eye(4), (len(values), 1, 1))
     poses[:, :3, :] = values.reshape(-1, 3, 4)
     return poses
+
+
+def load_moving_mask(root: str | Path, folder: str, frame: int, side: str = "l") -> np.ndarray:
+    """Moving-car mask of one synthetic frame (written when generated with ``moving_cars > 0``).
+
+    Args:
+        root, folder, frame, side: as :func:`load_dense_depth`.
+
+    Returns:
+        (H, W) bool: True where the ray through the pixel centre (the ray of the dense depth) hits a
+        moving car first.
+    """
+    gt_dir, style, digits = _gt_folder(root, folder)
+    path = gt_dir / f"moving_{_camera_suffix(side, style)}" / f"{int(frame):0{digits}d}.png"
+    if not path.is_file():
+        raise SyntheticDataError(f"synthetic moving-car mask not found: {path} (generated with moving_cars=0?)")
+    mask = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if mask is None:
+        raise SyntheticDataError(f"unreadable synthetic moving-car mask: {path}")
+    return mask > 127
+
+
+def load_exposure(root: str | Path, folder: str) -> np.ndarray:
+    """(N,) float64 exposure gain of each frame of a drive or sequence (written when ``exposure > 0``); both
+    colour cameras of a frame share it."""
+    gt_dir, _, _ = _gt_folder(root, folder)
+    path = gt_dir / "exposure.txt"
+    if not path.is_file():
+        raise SyntheticDataError(f"synthetic exposure gains not found: {path} (generated with exposure=0?)")
+    return np.loadtxt(path, dtype=np.float64, ndmin=1)
