@@ -1,7 +1,10 @@
 """Shared pytest fixtures: small synthetic KITTI trees generated once per test session.
 
-``synthetic_raw_root``: raw layout, 3 drives x 14 frames at 64x192 (drives 0001/0002 train/val, 0003 test).
-``synthetic_odom_root``: odometry layout, sequences 00-02 x 14 frames at 64x192 (02 is the test sequence).
+``synthetic_raw_root``: raw layout with KITTI's shape at a tiny size: 4 drives x 14 frames over two dates of two
+image sizes, 2011_09_26 at 64x192 (drives 0001, 0003) and 2011_09_28 at 63x189 (0002, 0004); drives 0001/0002
+train/val, 0003/0004 test, so every split mixes dates and sizes as the real ones do.
+``synthetic_odom_root``: odometry layout, sequences 00-03 x 14 frames, each with its own size and calibration
+(03 is the test sequence).
 Both come from ``plgin_train.data.synthetic`` with seed 0; treat them as read-only.
 
 ``imagenet_cache`` (session-wide, automatic): ``TORCH_HOME`` points at a temporary torchvision cache that holds a
@@ -22,7 +25,9 @@ import torchvision
 
 from plgin_train.data.synthetic import generate_odom, generate_raw
 
-SYNTHETIC_HEIGHT, SYNTHETIC_WIDTH, SYNTHETIC_FRAMES, SYNTHETIC_DRIVES = 64, 192, 14, 3
+SYNTHETIC_HEIGHT, SYNTHETIC_WIDTH, SYNTHETIC_FRAMES, SYNTHETIC_DRIVES = 64, 192, 14, 4
+#: Dates (raw) and test drives of the session trees: every split meets two image sizes.
+SYNTHETIC_DATES, SYNTHETIC_TEST_DRIVES = 2, 2
 
 
 def _generate_small(generate: Callable[..., Path], root: Path, count_name: str) -> Path:
@@ -35,6 +40,8 @@ def _generate_small(generate: Callable[..., Path], root: Path, count_name: str) 
         seed=0,
         workers=2,
         progress=False,
+        n_dates=SYNTHETIC_DATES,
+        n_test_drives=SYNTHETIC_TEST_DRIVES,
         **{count_name: SYNTHETIC_DRIVES},
     )
 

@@ -92,7 +92,8 @@ def test_missing_neighbour_and_truncated_png(tree, capsys):
 
 
 def test_missing_calibration_and_velodyne(tree):
-    """Without calib_cam_to_cam.txt every line of the single date fails; a removed test scan is one test line."""
+    """Without 2011_09_26's calib_cam_to_cam.txt every line of that date fails (and no line of the other date);
+    a removed test scan is one test line."""
     test = lines_of(tree, "test")
     folder, frame, _ = test[3]
     (tree / folder / "velodyne_points" / "data" / f"{frame:010d}.bin").unlink()
@@ -102,7 +103,9 @@ def test_missing_calibration_and_velodyne(tree):
     (tree / DATE / "calib_cam_to_cam.txt").unlink()
     report = check_data(tree, str(tree / "splits"), png=True)
     for split in report.splits:
-        assert split.counts()["missing or bad calibration"] == split.lines and split.ok == 0
+        on_date = sum(folder.startswith(DATE) for folder, _, _ in lines_of(tree, split.name.split("_")[0]))
+        assert 0 < on_date < split.lines
+        assert split.counts()["missing or bad calibration"] == on_date and split.bad_lines == on_date
     assert "calibration file not found" in report.splits[0].problems["missing or bad calibration"][0]
 
 

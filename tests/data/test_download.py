@@ -121,13 +121,26 @@ def corrupt(data: bytes) -> bytes:
 
 @pytest.fixture(scope="module")
 def raw_archives(synthetic_raw_root: Path) -> dict[str, bytes]:
-    """URL path -> zip bytes, for the calibration and each drive of the synthetic raw tree."""
-    date_dir = synthetic_raw_root / DATE
-    files = {f"raw_data/{DATE}_calib.zip": zip_tree(synthetic_raw_root, sorted(date_dir.glob("calib_*.txt")))}
-    for drive_dir in sorted(date_dir.glob("*_sync")):
-        drive = drive_dir.name.removesuffix("_sync")
-        files[f"raw_data/{drive}/{drive_dir.name}.zip"] = zip_tree(synthetic_raw_root, files_under(drive_dir))
+    """URL path -> zip bytes, for the calibration of each date and each drive of the synthetic raw tree."""
+    files = {}
+    for date_dir in dates_of(synthetic_raw_root):
+        files[f"raw_data/{date_dir.name}_calib.zip"] = zip_tree(synthetic_raw_root, sorted(date_dir.glob("calib_*.txt")))
+        for drive_dir in sorted(date_dir.glob("*_sync")):
+            drive = drive_dir.name.removesuffix("_sync")
+            files[f"raw_data/{drive}/{drive_dir.name}.zip"] = zip_tree(synthetic_raw_root, files_under(drive_dir))
     return files
+
+
+def dates_of(root: Path) -> list[Path]:
+    """The date folders of a raw tree (the session tree has two, of two image sizes)."""
+    return sorted(p for p in root.iterdir() if p.is_dir() and p.name.startswith("20"))
+
+
+def assert_same_dates(source: Path, copy: Path) -> None:
+    dates = dates_of(source)
+    assert [d.name for d in dates] == [d.name for d in dates_of(copy)]
+    for date in dates:
+        assert_same_tree(date, copy / date.name)
 
 
 def archive_list(tmp_path: Path, paths: list[str]) -> Path:
@@ -149,15 +162,17 @@ def raw_downloader(out: Path, url: str, retry: Retry = FAST) -> Downloader:
 
 
 def test_split_selects_its_drives_and_their_calibration(synthetic_raw_root, raw_archives, tmp_path):
-    """The synthetic split names drives 0001-0003 of one date: 3 drive archives + 1 calibration; an archive
+    """The synthetic split names drives 0001-0004 of two dates: 4 drive archives + 2 calibrations; an archive
     list entry that no split line names (drive 0009) is left out, and a drive missing from the list is an
     error naming it."""
     listed = download.read_archive_list(archive_list(tmp_path, [*raw_archives, "raw_data/x_0009/x_0009_sync.zip"]))
     chosen = download.raw_archives_for_split(str(synthetic_raw_root / "splits"), listed)
     assert sorted(a.path for a in chosen) == sorted(raw_archives)
-    assert len(download.raw_archives_for_split("all", listed)) == 5
-    with pytest.raises(DownloadError, match="2011_09_26_drive_0003_sync.zip"):
-        download.raw_archives_for_split(str(synthetic_raw_root / "splits"), listed[:3])
+    assert len(raw_archives) == 6 and sum(p.endswith("_calib.zip") for p in raw_archives) == 2
+    assert len(download.raw_archives_for_split("all", listed)) == 7
+    without = [a for a in listed if "2011_09_28_drive_0004" not in a.path]
+    with pytest.raises(DownloadError, match="2011_09_28_drive_0004_sync.zip"):
+        download.raw_archives_for_split(str(synthetic_raw_root / "splits"), without)
 
 
 def test_real_archive_list_covers_the_eigen_splits():
@@ -177,11 +192,11 @@ def test_clean_download_extracts_the_kitti_layout(synthetic_raw_root, raw_archiv
     out = tmp_path / "kitti"
     with Server(raw_archives) as server:
         handled = raw_downloader(out, server.url).run([Archive(p) for p in raw_archives])
-        assert len(handled) == 4
+        assert len(handled) == 6
         assert all(len(server.gets(p)) == 1 for p in raw_archives)
         assert raw_downloader(out, server.url).run([Archive(p) for p in raw_archives]) == []
-        assert len([e for e in server.log if e["method"] == "GET"]) == 4
-    assert_same_tree(synthetic_raw_root / DATE, out / DATE)
+        assert len([e for e in server.log if e["method"] == "GET"]) == 6
+    assert_same_dates(synthetic_raw_root, out)
     assert not list((out / ".download").glob("*.zip")) and not list((out / ".download").glob("*.tmp"))
 
 
@@ -203,19 +218,21 @@ def test_interrupted_download_resumes_without_refetching(synthetic_raw_root, raw
         first, second = server.gets(path)
     assert (first["range"], first["sent"]) == (None, size // 2)
     assert (second["range"], second["sent"]) == (f"bytes={size // 2}-", size - size // 2)
-    assert_same_tree(synthetic_raw_root / DATE, out / DATE)
+    assert_same_dates(synthetic_raw_root, out)
 
 
-def test_dropped_connection_is_resumed_within_a_run(raw_archives, tmp_path):
+def test_dropped_connection_is_resumed_within_a_run(synthetic_raw_root, raw_archives, tmp_path):
     """With retries, a cut mid-file is continued in the same run from where it stopped."""
     path = next(p for p in raw_archives if "drive_0002" in p)
     size = len(raw_archives[path])
+    drive = "2011_09_28/2011_09_28_drive_0002_sync"
     with Server(raw_archives) as server:
         server.faults[path] = ["cut"]
         raw_downloader(tmp_path, server.url).run([Archive(path)])
         assert [(e["range"], e["sent"]) for e in server.gets(path)] == [
             (None, size // 2), (f"bytes={size // 2}-", size - size // 2)
         ]
+    assert_same_tree(synthetic_raw_root / drive, tmp_path / drive)
 
 
 def test_corrupt_zip_is_detected_and_fetched_again(synthetic_raw_root, raw_archives, tmp_path):
@@ -266,7 +283,7 @@ def test_dry_run_prints_counts_and_sizes(synthetic_raw_root, raw_archives, tmp_p
         assert not server.gets(next(iter(raw_archives)))
     lines = capsys.readouterr().out.splitlines()
     assert status == 0 and not (tmp_path / "kitti").exists()
-    assert lines[0] == (f"{synthetic_raw_root / 'splits'}: 4 archives (3 drives + 1 calibration), "
+    assert lines[0] == (f"{synthetic_raw_root / 'splits'}: 6 archives (4 drives + 2 calibration), "
                         f"{download.format_bytes(total)}")
 
 
@@ -301,6 +318,6 @@ def test_not_enough_space_is_refused_before_fetching(raw_archives, tmp_path, mon
     """Free space below downloads + contents (2 x the zip sizes here): an error stating both, no GET."""
     monkeypatch.setattr(download.shutil, "disk_usage", lambda path: type("Usage", (), {"free": 1000})())
     with Server(raw_archives) as server:
-        with pytest.raises(DownloadError, match=r"4 archives need .* \(downloads \+ extracted contents\), .* 1.0 KB free"):
+        with pytest.raises(DownloadError, match=r"6 archives need .* \(downloads \+ extracted contents\), .* 1.0 KB free"):
             raw_downloader(tmp_path, server.url).run([Archive(p) for p in raw_archives])
         assert not [e for e in server.log if e["method"] == "GET"]

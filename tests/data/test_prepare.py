@@ -1,4 +1,5 @@
-"""``plgin_train.data.prepare`` on copies of the synthetic trees (3 drives x 14 frames x 2 cameras = 84 images)."""
+"""``plgin_train.data.prepare`` on copies of the synthetic trees (4 drives x 14 frames x 2 cameras = 112 images, on
+two dates of two image sizes)."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from plgin_train.data.check import check_data
 from plgin_train.data.kitti import KittiOdomDataset, KittiRawDataset
 from plgin_train.data.prepare import PrepareError, main, prepare
 
-N_IMAGES = 3 * 14 * 2
+N_IMAGES = 4 * 14 * 2
 
 
 @pytest.fixture()
@@ -30,9 +31,9 @@ def pngs(root: Path) -> list[Path]:
 
 
 def test_jpeg_in_place_resumable_then_delete(tree, capsys):
-    """84 JPEGs next to the PNGs, each decoding to exactly what PIL's own encoding of the PNG at monodepth2's
+    """112 JPEGs next to the PNGs, each decoding to exactly what PIL's own encoding of the PNG at monodepth2's
     settings (quality 92, 4:2:0) decodes to; a rerun writes only what is missing; --delete_png then removes
-    the 84 PNGs and the check passes on JPEG."""
+    the 112 PNGs and the check passes on JPEG."""
     assert main(["--data_path", str(tree), "--jpeg", "--no-progress"]) == 0
     assert capsys.readouterr().out.startswith(f"{N_IMAGES} images: {N_IMAGES} written, 0 already there")
     for png in pngs(tree)[:3]:
@@ -88,8 +89,10 @@ def test_resized_cache_is_picked_up_at_the_training_size(tree):
     manifest = json.loads((cache / "prepare.json").read_text())
     assert manifest["complete"] and manifest["ext"] == ".png"
     assert manifest["original_sizes"]["2011_09_26/2011_09_26_drive_0001_sync/image_02/data"] == [64, 192]
-    lines = (tree / "splits" / "train_files.txt").read_text().split()
-    lines = [" ".join(lines[i:i + 3]) for i in range(0, 12, 3)]
+    assert manifest["original_sizes"]["2011_09_28/2011_09_28_drive_0002_sync/image_02/data"] == [63, 189]
+    every = (tree / "splits" / "train_files.txt").read_text().splitlines()
+    # lines of both dates: the cache holds each date's images at the one training size
+    lines = [x for x in every if x.startswith("2011_09_26")][:2] + [x for x in every if x.startswith("2011_09_28")][:2]
     direct, cached = dataset_pair(KittiRawDataset, tree, lines, 32, 96)
     assert cached.image_root == cache and direct.image_root == tree
     for index in range(len(lines)):
