@@ -35,9 +35,9 @@ from plgin_train.resources import CONFIGS_DIR, available_configs, find_config
 @dataclass
 class SyntheticConfig:
     kind: str = ""  # "raw" or "odom": generate synthetic KITTI-format data into data.path when it is absent; "" = never
-    height: int = 192  # rendered image height (the dataset resizes to data.height)
-    width: int = 640  # rendered image width
-    drives: int = 3  # drives (raw) or sequences (odom); the last one is the test drive
+    height: int = 192  # rendered image height of the 2011_09_26 drives (other dates: KITTI's sizes scaled alike)
+    width: int = 640  # rendered image width of the 2011_09_26 drives (the dataset resizes to data.width)
+    drives: int = 3  # drives (raw) or sequences (odom); the last test_drives of them are the test split
     frames: int = 60  # frames per drive
     seed: int = 0  # scene and trajectory seed
     dates: int = 2  # recording dates (1-5), each with its own image size and calibration (KITTI's mix); 1 = one size
@@ -395,14 +395,16 @@ def validate_registries(cfg: Config) -> None:
 #: Settings that must be at least 1 (sizes, counts, rates that divide or repeat something).
 AT_LEAST_ONE = (
     "data.height", "data.width", "data.synthetic.height", "data.synthetic.width", "data.synthetic.drives",
-    "data.synthetic.frames", "data.synthetic.dates", "data.synthetic.test_drives", "train.batch_size", "train.epochs", "train.max_nonfinite_steps", "eval.batch_size",
+    "data.synthetic.frames", "train.batch_size", "train.epochs", "train.max_nonfinite_steps", "eval.batch_size",
     "output.log_every", "output.keep_checkpoints",
+    "data.synthetic.dates", "data.synthetic.test_drives",
 )
 #: Settings that must be >= 0 (0 means "off", "no limit" or "the default", see each key's comment).
 NON_NEGATIVE = (
-    "data.scale_crop", "data.synthetic.moving_cars", "data.synthetic.exposure", "train.max_steps", "train.weight_decay", "train.scheduler_step", "train.grad_clip",
+    "data.scale_crop", "train.max_steps", "train.weight_decay", "train.scheduler_step", "train.grad_clip",
     "train.num_workers", "val.every", "val.max_batches", "val.batch_size", "output.image_every",
     "output.checkpoint_every",
+    "data.synthetic.moving_cars", "data.synthetic.exposure",
 )
 #: Settings that must be > 0.
 POSITIVE = ("train.lr", "train.scheduler_gamma")
@@ -442,11 +444,12 @@ def validate_values(cfg: Config) -> None:
     if syn.dates > 5:
         raise ConfigError(f"'data.synthetic.dates': must be at most 5 (KITTI's recording dates), got {syn.dates!r}")
     if syn.kind and syn.dates > syn.drives:
-        raise ConfigError(f"'data.synthetic.dates': must be at most data.synthetic.drives ({syn.drives}), got {syn.dates!r}")
-    if syn.kind and syn.test_drives >= syn.drives:
         raise ConfigError(
-            f"'data.synthetic.test_drives': must be less than data.synthetic.drives ({syn.drives}), got {syn.test_drives!r}"
+            f"'data.synthetic.dates': must be at most data.synthetic.drives ({syn.drives}), got {syn.dates!r}"
         )
+    if syn.kind and syn.test_drives >= syn.drives:
+        raise ConfigError(f"'data.synthetic.test_drives': must be less than data.synthetic.drives ({syn.drives}), "
+                          f"got {syn.test_drives!r}")
     if syn.exposure > 0.5:
         raise ConfigError(f"'data.synthetic.exposure': must be in [0, 0.5], got {syn.exposure!r}")
 
