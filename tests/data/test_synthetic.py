@@ -590,9 +590,10 @@ def test_twin_velodyne_matches_dense_depth_per_date(twin_moving: Path, tmp_path:
 
 def test_odometry_sequences_cycle_through_the_dates_sizes(tmp_path: Path) -> None:
     """Sequence k has the size and calib.txt of date k mod n_dates (here 3 dates at 24x80 for 2011_09_26:
-    24x80, 24x79, 24x80 with different intrinsics), PNG images, poses from its own Tr; the sizes differ."""
+    24x80, 24x79, 24x80 with different intrinsics), PNG images, poses from its own Tr; the sizes differ. The
+    last two sequences have a test file each; masks and gains are written as for raw."""
     root = generate_odom(tmp_path / "odom", height=24, width=80, n_sequences=3, n_frames=5, n_dates=3, workers=2,
-                         progress=False)
+                         progress=False, n_test_drives=2, moving_cars=2, exposure=0.1)
     info = meta(root)
     sizes = set()
     for k, (drive, date) in enumerate(zip(info["drives"], ["2011_09_26", "2011_09_28", "2011_09_29"])):
@@ -608,10 +609,16 @@ def test_odometry_sequences_cycle_through_the_dates_sizes(tmp_path: Path) -> Non
         for cam in range(4):
             np.testing.assert_allclose(odom[f"P{cam}"][:, :3], expected_K(date, height, width), atol=1e-9)
         assert load_dense_depth(root, str(k), 4, "r").shape == (height, width)
+        assert load_moving_mask(root, str(k), 4, "r").shape == (height, width)
+        assert load_exposure(root, f"{k:02d}").shape == (5,)
         poses = calib.read_odometry_poses(root / "poses" / f"{k:02d}.txt")
         world_T_cam0 = drive_trajectory(0, k, 5) @ np.linalg.inv(odom["Tr"])
         np.testing.assert_allclose(poses, np.linalg.inv(world_T_cam0[0]) @ world_T_cam0, atol=1e-7)
     assert len(sizes) == 2  # 24x80 twice (2011_09_26, 2011_09_29) and 24x79
+    assert sorted(p.name for p in (root / "splits").iterdir()) == [
+        "test_files_01.txt", "test_files_02.txt", "train_files.txt", "val_files.txt"]
+    train_val = [(root / "splits" / f"{mode}_files.txt").read_text().splitlines() for mode in ("train", "val")]
+    assert {line.split()[0] for lines in train_val for line in lines if line} == {"0"}
     assert expected_size("2011_09_28", 24, 80) == (24, 79)
 
 
