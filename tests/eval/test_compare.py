@@ -24,6 +24,9 @@ from plgin_train.eval.compare import (
 from plgin_train.config import load_config
 from plgin_train.eval.depth import METRIC_NAMES, depth_bounds, depth_range_fractions
 from plgin_train.eval.reproduce import CONFIGS_DIR, train_or_resume
+
+#: Test lines of the session's raw tree: 2 test drives (one per date) x 10 frames with neighbours.
+N_TEST_LINES = 20
 from plgin_train.networks import build_network
 
 
@@ -226,7 +229,7 @@ def test_two_configs_two_seeds_end_to_end(synthetic_raw_root, tmp_path, capsys):
             assert entry["std"][name] == pytest.approx(np.std(per_seed, ddof=1), abs=1e-12)
             for s in ("0", "1"):
                 run = report["runs"][label][s]
-                assert len(run["per_image"][name]) == run["metrics"]["n_images"] == 10
+                assert len(run["per_image"][name]) == run["metrics"]["n_images"] == N_TEST_LINES
                 assert run["metrics"][name] == pytest.approx(np.mean(run["per_image"][name]), abs=1e-12)
         assert 0 <= entry["mean"]["at_min_depth"] <= 1 and entry["mean"]["median_scale"] > 0
     # the two seeds trained different networks, the two configs too

@@ -63,10 +63,13 @@ def test_export_writes_one_map_per_line(synthetic_raw_root: Path, exports: dict)
     with np.load(exports[CHOICES[0]], allow_pickle=False) as archive:
         assert sorted(archive.files) == [f"{i:06d}" for i in range(n_lines)]
     maps = load_gt_depths(exports[CHOICES[0]])
-    assert len(maps) == n_lines == 10
-    for depth in maps:
-        assert depth.dtype == np.float32 and depth.shape == (64, 192)
+    assert len(maps) == n_lines == 20  # 2 test drives x 10 lines
+    sizes = {"2011_09_26": (64, 192), "2011_09_28": (63, 189)}  # each at its own date's image size
+    lines = read_split(synthetic_raw_root / "splits", "test")
+    for depth, line in zip(maps, lines):
+        assert depth.dtype == np.float32 and depth.shape == sizes[line.split("/")[0]]
         assert (depth > 0).mean() > 0.3
+    assert {line.split("/")[0] for line in lines} == set(sizes)
 
 
 def test_camera_z_round_agrees_with_dense_truth(exports: dict, dense_truth: list[np.ndarray]) -> None:

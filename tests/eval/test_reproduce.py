@@ -230,9 +230,10 @@ def test_synthetic_reproduction_end_to_end(synthetic_raw_root, synthetic_odom_ro
     assert report["synthetic"] is True
     depth, pose = report["rows"]
     assert (depth["row"], depth["kind"], depth["steps"], depth["resolution"]) == ("monodepth2_416x128", "depth", 1, "192x64")
-    assert depth["metrics"]["n_images"] == 10 and all(math.isfinite(depth["metrics"][m]) for m in METRICS)
-    assert depth["metrics"]["constant_baseline"]["n_images"] == 10
-    assert list(pose["metrics"]) == ["02"] and pose["metrics"]["02"]["n_snippets"] == 14 - 4
+    assert depth["metrics"]["n_images"] == 20 and all(math.isfinite(depth["metrics"][m]) for m in METRICS)
+    assert depth["metrics"]["constant_baseline"]["n_images"] == 20  # 2 test drives of two dates x 10 lines
+    assert list(pose["metrics"]) == ["02", "03"]  # both test sequences, each 14 frames: 10 5-frame snippets
+    assert all(pose["metrics"][sequence]["n_snippets"] == 14 - 4 for sequence in ("02", "03"))
     assert (out / "results.md").read_text().startswith("# PLG-IN reproduction")
     assert (out / "figure1.png").is_file()
     checkpoint = out / "monodepth2_416x128" / "checkpoints" / "step_00000001.pt"
@@ -299,7 +300,7 @@ def test_kitti_mode_evaluation(synthetic_raw_root, synthetic_odom_root, tmp_path
     settings = Reproduction(out=tmp_path, kitti_raw=synthetic_raw_root, kitti_odom=odom, progress=False)
     metrics = evaluate_depth_row(model, cfg, settings, torch.device("cpu"))
     legacy = load_gt_depths(split / "gt_depths.npz")
-    assert len(legacy) == metrics["n_images"] == 10
+    assert len(legacy) == metrics["n_images"] == 20
     synthetic = evaluate_depth_row(model, cfg, Reproduction(out=tmp_path, kitti_raw=synthetic_raw_root, synthetic=True,
                                                             progress=False), torch.device("cpu"))
     assert metrics["abs_rel"] != pytest.approx(synthetic["abs_rel"], rel=1e-3)
