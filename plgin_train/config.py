@@ -82,7 +82,7 @@ class TrainConfig:
     scheduler_gamma: float = 0.1  # StepLR factor
     grad_clip: float = 0.0  # clip the global gradient norm to this value; 0 = off
     device: str = "auto"  # auto | cpu | cuda | cuda:N
-    amp: str = "none"  # none | bf16 | fp16 mixed precision (CUDA only)
+    amp: str = "none"  # none | bf16 | fp16: the networks under autocast, the losses in float32; fp16 CUDA only
     compile: bool = False  # torch.compile the depth and pose networks (eager fallback with a warning); slower on CPU
     seed: int = 0  # seeds data order, augmentation and model randomness
     num_workers: int = 2  # DataLoader worker processes

@@ -155,6 +155,46 @@ class ResumableSampler(Sampler[tuple[int, int]]):
         return (self.batches_per_epoch() - self.start_batch) * self.batch_size
 
 
+def float32_outputs(outputs: dict) -> dict:
+    """``outputs`` with every half-precision (bfloat16 / float16) tensor cast to float32 (a differentiable cast)."""
+    return {k: (v.float() if torch.is_tensor(v) and v.dtype in (torch.float16, torch.bfloat16) else v)
+            for k, v in outputs.items()}
+
+
+def compute_loss_terms(
+    losses: list[Loss], labels: list[str], batch: dict, outputs: dict
+) -> tuple[torch.Tensor, dict[str, torch.Tensor], dict]:
+    """Every term of every loss and their sum, computed in float32 whatever autocast state the caller is in.
+
+    Mixed precision (``train.amp``) covers the networks only: their outputs are cast to float32 here and the
+    losses run with autocast disabled, so the warp, SSIM, smoothness, the consistency losses and Sinkhorn give
+    the numbers of a float32 run on the same network outputs.
+
+    Returns:
+        (total, {"<label>/<term>": value}, {"_aux": tensors for images}).
+
+    Raises:
+        NonFiniteGridError: a loss met a non-finite sampling grid; the message starts with the loss label.
+    """
+    outputs = float32_outputs(outputs)
+    terms: dict[str, torch.Tensor] = {}
+    aux: dict[str, torch.Tensor] = {}
+    device = next((v.device.type for v in outputs.values() if torch.is_tensor(v)), "cpu")
+    with torch.autocast(device_type=device, enabled=False):
+        for label, loss in zip(labels, losses):
+            try:
+                values = loss(batch, outputs)
+            except NonFiniteGridError as error:
+                raise NonFiniteGridError(f"{label}: {error}") from None
+            for key, value in values.items():
+                if key.startswith("_"):
+                    aux[key] = value
+                else:
+                    terms[f"{label}/{key}"] = value
+        total = torch.stack([v.float() for v in terms.values()]).sum()
+    return total, terms, aux
+
+
 def to_device(batch: dict, device: torch.device) -> dict:
     return {k: (v.to(device, non_blocking=True) if torch.is_tensor(v) else v) for k, v in batch.items()}
 
@@ -246,9 +286,12 @@ class Trainer:
         )
         step_size = cfg.train.scheduler_step if cfg.train.scheduler_step > 0 else 10**9
         self.scheduler = torch.optim.lr_scheduler.StepLR(self.optimizer, step_size, cfg.train.scheduler_gamma)
+        # Mixed precision: the networks under autocast, the losses in float32 (compute_loss_terms). bf16 runs on
+        # CUDA and on the CPU (torch's CPU autocast); fp16 needs CUDA, for its GradScaler and half kernels.
         self.amp_dtype = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(cfg.train.amp)
-        if self.amp_dtype is not None and self.device.type != "cuda":
-            raise ValueError(f"train.amp={cfg.train.amp} needs a CUDA device (train.device is {self.device})")
+        if self.amp_dtype == torch.float16 and self.device.type != "cuda":
+            raise ConfigError(f"'train.amp': fp16 needs a CUDA device (train.device is {self.device}); "
+                              f"use train.amp=bf16 on the CPU")
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp_dtype == torch.float16)
 
         self.step = 0
@@ -312,25 +355,13 @@ class Trainer:
 
     # ------------------------------------------------------------------------------------------- losses
     def compute_losses(self, batch: dict, outputs: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor], dict]:
-        """Sum every loss term. Returns (total, {"loss/term": value}, {"_aux": tensors for images}).
+        """Sum every loss term, in float32 (``compute_loss_terms``). Returns (total, {"loss/term": value},
+        {"_aux": tensors for images}).
 
         Raises:
             NonFiniteGridError: a loss met a non-finite sampling grid; the message starts with the loss label.
         """
-        terms: dict[str, torch.Tensor] = {}
-        aux: dict[str, torch.Tensor] = {}
-        for label, loss in zip(self.loss_names, self.losses):
-            try:
-                values = loss(batch, outputs)
-            except NonFiniteGridError as error:
-                raise NonFiniteGridError(f"{label}: {error}") from None
-            for key, value in values.items():
-                if key.startswith("_"):
-                    aux[key] = value
-                else:
-                    terms[f"{label}/{key}"] = value
-        total = torch.stack([v.float() for v in terms.values()]).sum()
-        return total, terms, aux
+        return compute_loss_terms(self.losses, self.loss_names, batch, outputs)
 
     def train_step(self, batch: dict) -> tuple[bool, torch.Tensor, dict, dict, dict, str]:
         """One optimiser step; a non-finite step is skipped (no parameter or optimiser state changes).
@@ -342,13 +373,16 @@ class Trainer:
         """
         self.net.train()
         autocast = (
-            torch.autocast(device_type="cuda", dtype=self.amp_dtype) if self.amp_dtype is not None else nullcontext()
+            torch.autocast(device_type=self.device.type, dtype=self.amp_dtype)
+            if self.amp_dtype is not None
+            else nullcontext()
         )
         problem = ""
         try:
             with autocast:
                 outputs = self.net(batch, self.needs)
-                total, terms, aux = self.compute_losses(batch, outputs)
+            outputs = float32_outputs(outputs)
+            total, terms, aux = self.compute_losses(batch, outputs)
         except NonFiniteGridError as error:
             # Backward through grid_sample with a non-finite grid can crash the process (CPU), so the step
             # ends here, before any backward.

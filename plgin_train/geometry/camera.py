@@ -26,7 +26,11 @@ given to ``pixels_to_grid`` and ``grid_sample``, which ``warp_image`` guarantees
 Non-finite input: ``warp_image`` raises :class:`NonFiniteGridError` (naming the non-finite inputs) rather than
 sample with a NaN grid, because ``grid_sample`` with ``padding_mode="border"`` on the CPU maps NaN
 coordinates to finite samples (the loss looks finite) and its backward then crashes the process (PyTorch's
-open bug with border padding and NaN grids). The trainer treats the error as a non-finite step.
+open bug with border padding and NaN grids). The trainer treats the error as a non-finite step. Off the CPU the
+test would cost a host sync per warp, so there the samples with a NaN grid get a NaN warp instead (``check_grid``).
+
+Precision: every function runs in float32 (or the inputs' float64) with autocast disabled
+(``plgin_train.geometry.precision``), so mixed-precision training never projects in bfloat16 or float16.
 
 Intrinsics may be given as ``(B, 3, 3)`` or as the ``(B, 4, 4)`` homogeneous form of the batch schema; only the
 upper-left 3x3 block is used (the 4x4 form is ``[[K3, 0], [0, 1]]``). Every function works for any batch size,
@@ -39,6 +43,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from plgin_train.geometry.precision import float32_geometry
+
 _PADDING_MODES = ("zeros", "border", "reflection")
 
 
@@ -46,20 +52,34 @@ class NonFiniteGridError(FloatingPointError):
     """A sampling grid holds NaN; the message names the function and the inputs that were not finite."""
 
 
-def check_grid(grid: Tensor, where: str, inputs: dict[str, Tensor]) -> None:
-    """Raise :class:`NonFiniteGridError` if ``grid`` holds a NaN.
+def check_grid(grid: Tensor, where: str, inputs: dict[str, Tensor], raise_error: bool | None = None) -> Tensor | None:
+    """Raise :class:`NonFiniteGridError` if ``grid`` holds a NaN (on the CPU), or flag it without a host sync.
 
     Infinite coordinates are let through: they come from finite points on the camera plane (z = 0), which
     ``grid_sample`` clamps like any point outside the image (forward and backward stay finite) and the
     losses mask as invalid; only NaN breaks ``grid_sample`` (module docstring).
 
+    Raising needs the NaN test on the host, which on an accelerator is a blocking sync per warp. The backward
+    crash the error prevents is the CPU kernel's, so elsewhere the test stays on the device: the result is a
+    (B,) bool tensor, True for the samples whose grid holds a NaN, and ``warp_image`` makes those samples' warp
+    NaN. The loss is then non-finite and the trainer skips the step before any backward (its skip decision is
+    the step's one sync); the skipped-step message names the loss term instead of the warp input.
+
     Args:
         grid: (B, H, W, 2) sampling grid about to be given to ``grid_sample``.
         where: the caller, for the message.
         inputs: the tensors the grid was computed from, by name; the message lists the non-finite ones.
+        raise_error: True raises (host sync), False returns the flag; None (default) raises on the CPU only.
+
+    Returns:
+        None when raising is on (and the grid has no NaN), else the per-sample NaN flag.
     """
+    if raise_error is None:
+        raise_error = grid.device.type == "cpu"
+    if not raise_error:
+        return torch.isnan(grid).flatten(1).any(dim=1)
     if not bool(torch.isnan(grid).any()):
-        return
+        return None
     bad = [name for name, value in inputs.items() if not bool(torch.isfinite(value).all())]
     source = f"non-finite {', '.join(bad)}" if bad else "finite inputs (0 / 0 in the projection)"
     raise NonFiniteGridError(f"{where}: NaN in the sampling grid, from {source}")
@@ -97,6 +117,7 @@ def pixel_grid(height: int, width: int, device: torch.device | None = None, dtyp
     return torch.stack([u, v, torch.ones_like(u)]).unsqueeze(0)
 
 
+@float32_geometry
 def backproject(depth: Tensor, inv_K: Tensor) -> Tensor:
     """Lift every pixel to the 3-D point at its depth, in the camera frame.
 
@@ -116,6 +137,7 @@ def backproject(depth: Tensor, inv_K: Tensor) -> Tensor:
     return rays.reshape(batch, 3, height, width) * depth
 
 
+@float32_geometry
 def transform_points(T: Tensor, points: Tensor) -> Tensor:
     """Apply a rigid transform to a batch of 3-D points.
 
@@ -137,6 +159,7 @@ def transform_points(T: Tensor, points: Tensor) -> Tensor:
     return moved.reshape(points.shape)
 
 
+@float32_geometry
 def project(points: Tensor, K: Tensor, eps: float = 1e-7) -> tuple[Tensor, Tensor]:
     """Project camera-frame points to pixel coordinates.
 
@@ -158,6 +181,7 @@ def project(points: Tensor, K: Tensor, eps: float = 1e-7) -> tuple[Tensor, Tenso
     return image[:, :2] / (z + eps), z
 
 
+@float32_geometry
 def pixels_to_grid(pixels: Tensor, height: int, width: int, align_corners: bool) -> Tensor:
     """Normalise pixel coordinates to ``grid_sample``'s ``[-1, 1]`` range (see the module docstring).
 
@@ -186,6 +210,7 @@ def pixels_to_grid(pixels: Tensor, height: int, width: int, align_corners: bool)
     return torch.stack([x_n, y_n], dim=-1)
 
 
+@float32_geometry
 def warp_image(
     source: Tensor,
     depth: Tensor,
@@ -194,6 +219,7 @@ def warp_image(
     inv_K: Tensor,
     align_corners: bool = True,
     padding_mode: str = "border",
+    check_nan: bool | None = None,
 ) -> tuple[Tensor, Tensor]:
     """Inverse-warp a source image into the target view using the target's depth and the relative pose.
 
@@ -208,6 +234,8 @@ def warp_image(
         inv_K: (B, 3, 3) or (B, 4, 4) inverse intrinsics.
         align_corners: pixel-coordinate normalisation, used for ``pixels_to_grid`` and ``grid_sample`` alike.
         padding_mode: ``grid_sample`` padding for samples outside the source ("zeros", "border", "reflection").
+        check_nan: ``check_grid``'s ``raise_error``: None raises on the CPU and, elsewhere, returns NaN warps for
+            the samples whose grid holds a NaN (no host sync).
 
     Returns:
         warped: (B, C, H, W) the source sampled bilinearly where each target pixel lands.
@@ -216,7 +244,8 @@ def warp_image(
         source dtype.
 
     Raises:
-        NonFiniteGridError: the grid holds a NaN (module docstring); names the non-finite inputs.
+        NonFiniteGridError: the grid holds a NaN and ``check_nan`` resolves to raising (module docstring); names the
+        non-finite inputs.
     """
     if source.dim() != 4:
         raise ValueError(f"warp_image: source must have shape (B, C, H, W), got {tuple(source.shape)}")
@@ -229,10 +258,12 @@ def warp_image(
     pixels, z = project(points, K)
     grid = pixels_to_grid(pixels, height, width, align_corners)
     inputs = {"depth": depth, "T_target_to_source": T_target_to_source, "K": K, "inv_K": inv_K}
-    check_grid(grid, "warp_image", inputs)
+    nan_grid = check_grid(grid, "warp_image", inputs, raise_error=check_nan)
     warped = F.grid_sample(
         source, grid.to(source.dtype), mode="bilinear", padding_mode=padding_mode, align_corners=align_corners
     )
+    if nan_grid is not None:
+        warped = torch.where(nan_grid.view(-1, 1, 1, 1), torch.full_like(warped, float("nan")), warped)
     # Inside means within the image area [-0.5, W - 0.5], not within grid [-1, 1]: with align_corners=True the
     # latter puts border pixels of an identity warp outside through round-off, and it would depend on the flag.
     u, v = pixels[:, :1], pixels[:, 1:]

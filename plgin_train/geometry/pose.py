@@ -13,6 +13,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from plgin_train.geometry.precision import float32_geometry
+
 #: Added to the rotation angle before dividing the axis-angle vector by it (monodepth2's Rodrigues), so that
 #: a zero vector gives the identity with finite gradients.
 AXIS_ANGLE_EPS = 1e-7
@@ -32,6 +34,7 @@ def _matrix_from_rows(rows: list[list[Tensor]]) -> Tensor:
     return torch.stack([torch.stack(row, dim=-1) for row in rows], dim=-2)
 
 
+@float32_geometry
 def axis_angle_to_matrix(axis_angle: Tensor) -> Tensor:
     """Rotation matrix of an axis-angle vector by Rodrigues' formula (monodepth2's variant).
 
@@ -67,6 +70,7 @@ def axis_angle_to_matrix(axis_angle: Tensor) -> Tensor:
     )
 
 
+@float32_geometry
 def matrix_to_axis_angle(R: Tensor) -> Tensor:
     """Axis-angle vector of a rotation matrix, the inverse of ``axis_angle_to_matrix`` for angles in [0, pi).
 
@@ -109,6 +113,7 @@ def matrix_to_axis_angle(R: Tensor) -> Tensor:
     return torch.where((cos < 0)[..., None], large, small)
 
 
+@float32_geometry
 def euler_to_matrix(angles: Tensor) -> Tensor:
     """Rotation matrix ``R = Rx(rx) @ Ry(ry) @ Rz(rz)`` of Euler angles (Zhou et al.'s order).
 
@@ -137,6 +142,7 @@ def euler_to_matrix(angles: Tensor) -> Tensor:
     )
 
 
+@float32_geometry
 def matrix_to_euler(R: Tensor) -> Tensor:
     """Euler angles ``(rx, ry, rz)`` with ``R = Rx @ Ry @ Rz``, the inverse of ``euler_to_matrix``.
 
@@ -157,6 +163,7 @@ def matrix_to_euler(R: Tensor) -> Tensor:
     return torch.stack([rx, ry, rz], dim=-1)
 
 
+@float32_geometry
 def make_transform(R: Tensor, t: Tensor) -> Tensor:
     """Homogeneous rigid transform ``[[R, t], [0, 0, 0, 1]]``, mapping ``p -> R p + t``.
 
@@ -171,10 +178,14 @@ def make_transform(R: Tensor, t: Tensor) -> Tensor:
     _check_last_dims(t, (3,), "t")
     batch = torch.broadcast_shapes(R.shape[:-2], t.shape[:-1])
     top = torch.cat([R.expand(*batch, 3, 3), t.expand(*batch, 3)[..., None]], dim=-1)
-    bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=top.dtype, device=top.device).expand(*batch, 1, 4)
+    # the last row [0, 0, 0, 1] made on the device (a tensor from Python values would be a blocking host copy)
+    bottom = torch.zeros(4, dtype=top.dtype, device=top.device)
+    bottom[3] = 1.0
+    bottom = bottom.expand(*batch, 1, 4)
     return torch.cat([top, bottom], dim=-2)
 
 
+@float32_geometry
 def invert_transform(T: Tensor) -> Tensor:
     """Exact inverse of a rigid transform, ``[[R^T, -R^T t], [0, 1]]``.
 
@@ -192,6 +203,7 @@ def invert_transform(T: Tensor) -> Tensor:
     return make_transform(R_inv, -(R_inv @ T[..., :3, 3:])[..., 0])
 
 
+@float32_geometry
 def pose_vec_to_transform(axis_angle: Tensor, translation: Tensor, invert: bool = False) -> Tensor:
     """Transform of a monodepth2 pose prediction: ``M = T(t) @ R`` or, inverted, ``R^T @ T(-t)``.
 
@@ -216,6 +228,7 @@ def pose_vec_to_transform(axis_angle: Tensor, translation: Tensor, invert: bool 
     return make_transform(R_inv, -(R_inv @ translation[..., None])[..., 0])
 
 
+@float32_geometry
 def euler_pose_vec_to_transform(vec: Tensor) -> Tensor:
     """Transform ``[[R, t], [0, 1]]`` of a Zhou et al. pose vector ``(tx, ty, tz, rx, ry, rz)``.
 
