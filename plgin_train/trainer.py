@@ -195,6 +195,32 @@ def compute_loss_terms(
     return total, terms, aux
 
 
+def unused_parameters(model: nn.Module, compute_losses, batch: dict, needs: set[str]) -> list[str]:
+    """Names of the trainable parameters that get no gradient from the losses on ``batch`` (a dry step).
+
+    The forward runs in eval mode (batch-norm statistics untouched) with the RNG states restored afterwards,
+    and every gradient is cleared again, so training is not changed by the check. A step that fails (a
+    non-finite grid) counts every parameter as possibly unused.
+    """
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.random.fork_rng(devices=[batch_device(batch)] if batch_device(batch).type == "cuda" else []):
+            try:
+                total, _, _ = compute_losses(batch, model(batch, needs))
+            except NonFiniteGridError:
+                return [name for name, p in model.named_parameters() if p.requires_grad]
+            total.backward()
+        return [name for name, p in model.named_parameters() if p.requires_grad and p.grad is None]
+    finally:
+        model.zero_grad(set_to_none=True)
+        model.train(was_training)
+
+
+def batch_device(batch: dict) -> torch.device:
+    return next((v.device for v in batch.values() if torch.is_tensor(v)), torch.device("cpu"))
+
+
 def to_device(batch: dict, device: torch.device) -> dict:
     return {k: (v.to(device, non_blocking=True) if torch.is_tensor(v) else v) for k, v in batch.items()}
 
@@ -233,7 +259,10 @@ class Trainer:
         self.device = resolve_device(cfg.train.device, self.local_rank)
         self.distributed = self.world_size > 1
         if self.distributed and not dist.is_initialized():
-            dist.init_process_group("nccl" if self.device.type == "cuda" else "gloo")
+            if self.device.type == "cuda":
+                dist.init_process_group("nccl", device_id=self.device)  # binds the process to its GPU up front
+            else:
+                dist.init_process_group("gloo")
         self.is_main = self.rank == 0
         if self.device.type == "cuda":
             torch.cuda.set_device(self.device)
@@ -260,13 +289,9 @@ class Trainer:
         ]
         self.loss_names = [self._loss_label(i) for i in range(len(self.losses))]
         self.needs = set().union(*(loss.needs for loss in self.losses))
+        # Under DDP the wrapper is made at the first step (``_wrap_ddp``), which checks for unused parameters.
         self.net: nn.Module = self.model
-        if self.distributed:
-            self.net = nn.parallel.DistributedDataParallel(
-                self.model,
-                device_ids=[self.device.index] if self.device.type == "cuda" else None,
-                find_unused_parameters=True,
-            )
+        self.find_unused_parameters: bool | None = None
 
         self.train_set = SeededAugmentation(build_dataset(cfg.data, "train", is_train=True), cfg.train.seed)
         self.sampler = ResumableSampler(
@@ -366,11 +391,19 @@ class Trainer:
     def train_step(self, batch: dict) -> tuple[bool, torch.Tensor, dict, dict, dict, str]:
         """One optimiser step; a non-finite step is skipped (no parameter or optimiser state changes).
 
+        Host syncs: on an accelerator the step reads one value on the host, the skip decision (loss and gradient
+        norm finite, agreed between processes on the device); everything else stays queued on the device. The
+        diagnosis of a skipped step reads more (it is rare), and the logging steps read the logged values
+        (``train``). On the CPU a non-finite sampling grid raises before backward (``check_grid``) and, under
+        DDP, the processes agree on it before backward.
+
         Returns:
             (applied, total, terms, outputs, aux, problem): ``problem`` says what was not finite in a skipped
             step (the loss terms, the warp input behind a sampling grid, or the parameters whose gradients
             went bad), else "".
         """
+        if self.distributed and self.net is self.model:
+            self._wrap_ddp(batch)
         self.net.train()
         autocast = (
             torch.autocast(device_type=self.device.type, dtype=self.amp_dtype)
@@ -389,31 +422,67 @@ class Trainer:
             outputs, terms, aux = {}, {}, {}
             total = torch.tensor(float("nan"), device=self.device)
             problem = str(error)
-        finite = torch.isfinite(total.detach()).float()
-        if self.distributed:
-            # Before backward: every process skips or steps together (DDP reduces gradients in backward).
-            dist.all_reduce(finite, op=dist.ReduceOp.MIN)
         self.optimizer.zero_grad(set_to_none=True)
-        applied = bool(finite)
-        if applied:
+        has_graph = not problem
+        if self.distributed and self.device.type == "cpu":
+            # A process whose warp raised has no graph: every process skips backward (DDP reduces gradients in
+            # backward, so all must run it or none). Only the CPU raises; a host read there costs nothing.
+            flag = torch.tensor(float(has_graph))
+            dist.all_reduce(flag, op=dist.ReduceOp.MIN)
+            has_graph = bool(flag)
+        if has_graph:
+            # Backward also for a non-finite loss (its gradients are discarded): deciding first would cost a
+            # second host sync per step. Under DDP a process's non-finite gradients reach every process.
             self.scaler.scale(total).backward()
             self.scaler.unscale_(self.optimizer)
-            clip = self.cfg.train.grad_clip if self.cfg.train.grad_clip > 0 else float("inf")
-            norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), clip)
-            if torch.isfinite(norm):
-                self.scaler.step(self.optimizer)
-                self.scaler.update()
+            params = [p for p in self.model.parameters() if p.grad is not None]
+            if self.cfg.train.grad_clip > 0:
+                norm = torch.nn.utils.clip_grad_norm_(params, self.cfg.train.grad_clip)
             else:
-                applied = False
-                problem = self._describe_bad_gradients()
-                if self.scaler.is_enabled():
-                    self.scaler.update()  # fp16: lower the loss scale after the overflow, as a skipped scaler.step would
-        elif not problem:
-            bad = [key for key, value in terms.items() if not torch.isfinite(value.detach()).all()]
-            problem = f"non-finite loss ({', '.join(bad)})" if bad else "non-finite loss on another process"
+                norm = torch.nn.utils.get_total_norm([p.grad for p in params]) if params else total.new_zeros(())
+            finite = (torch.isfinite(total.detach()) & torch.isfinite(norm)).float()
+        else:
+            finite = torch.zeros((), device=self.device)
+        if self.distributed:
+            dist.all_reduce(finite, op=dist.ReduceOp.MIN)  # on the device: every process steps or skips together
+        applied = bool(finite)  # the step's one host sync
+        if applied:
+            # The gradients are known to be finite, so the optimiser steps directly; GradScaler.step would read
+            # its own inf check on the host a second time.
+            self.optimizer.step()
+        if has_graph and self.scaler.is_enabled():
+            self.scaler.update()  # fp16: the loss scale falls after an overflow, grows after enough clean steps
         if not applied:
+            if not problem:
+                problem = self._describe_nonfinite(total, terms)
             self.optimizer.zero_grad(set_to_none=True)
         return applied, total.detach(), terms, outputs, aux, problem
+
+    def _describe_nonfinite(self, total: torch.Tensor, terms: dict) -> str:
+        """Why a step without a grid error was skipped: its loss terms, or its gradients."""
+        if not bool(torch.isfinite(total.detach())):
+            bad = [key for key, value in terms.items() if not torch.isfinite(value.detach()).all()]
+            return f"non-finite loss ({', '.join(bad)})" if bad else "non-finite loss"
+        if any(p.grad is not None and not bool(torch.isfinite(p.grad).all()) for p in self.model.parameters()):
+            return self._describe_bad_gradients()
+        return "non-finite loss or gradients on another process"
+
+    def _wrap_ddp(self, batch: dict) -> None:
+        """Wrap the model in DistributedDataParallel, with ``find_unused_parameters`` only where needed.
+
+        That option costs a traversal of the autograd graph per step; it is needed when some parameters get no
+        gradient (e.g. decoder heads of scales no loss reads). ``unused_parameters`` finds out on this first
+        batch; the processes agree on the answer (any process with unused parameters turns it on for all).
+        """
+        flag = torch.tensor(float(bool(unused_parameters(self.model, self.compute_losses, batch, self.needs))),
+                            device=self.device)
+        dist.all_reduce(flag, op=dist.ReduceOp.MAX)
+        self.find_unused_parameters = bool(flag)
+        self.net = nn.parallel.DistributedDataParallel(
+            self.model,
+            device_ids=[self.device.index] if self.device.type == "cuda" else None,
+            find_unused_parameters=self.find_unused_parameters,
+        )
 
     def _describe_bad_gradients(self) -> str:
         """Which parameters have non-finite gradients (after a finite loss), for the skipped-step message."""
@@ -482,10 +551,11 @@ class Trainer:
                 images += cfg.train.batch_size * self.world_size
                 elapsed = time.perf_counter() - tick
                 rate = images / max(elapsed, 1e-9)
-                bar.set_postfix(loss=f"{total.item():.4f}", img_s=f"{rate:.1f}")
-                bar.update(1)
+                # Values are read on the host (a sync) at logging steps only.
                 if self.is_main and (self.step % cfg.output.log_every == 0 or self.step == 1):
+                    bar.set_postfix(loss=f"{float(total):.4f}", img_s=f"{rate:.1f}")
                     self._log_scalars(total, terms, rate, self._depth_at_bounds(outputs))
+                bar.update(1)
                 if self.is_main and cfg.output.image_every > 0 and self.step % cfg.output.image_every == 0:
                     self._log_images(batch, outputs, aux)
                 if cfg.val.every > 0 and self.step % cfg.val.every == 0:

@@ -49,7 +49,7 @@ class KeOpsReductions:
         lazy = self.lazy
         a_i, b_j = lazy(a[:, :, None, :]), lazy(b[:, None, :, :])
         # A parameter rather than a constant: one compiled formula serves every eps of a schedule.
-        inv = lazy(torch.tensor([inv_eps], dtype=a.dtype, device=a.device))
+        inv = lazy(torch.full((1,), inv_eps, dtype=a.dtype, device=a.device))
         return a_i, b_j, inv
 
     def _lse(self, a: Tensor, b: Tensor, h: Tensor, inv_eps: float) -> Tensor:

@@ -108,7 +108,14 @@ def sums_in_range(total: Tensor) -> Tensor:
 
 
 def streamed_logsumexp(
-    xt: Tensor, yt: Tensor, h: Tensor, inv_eps: float, tile: int, fused: bool, guess: Tensor | None = None
+    xt: Tensor,
+    yt: Tensor,
+    h: Tensor,
+    inv_eps: float,
+    tile: int,
+    fused: bool,
+    guess: Tensor | None = None,
+    checks: list[Tensor] | None = None,
 ) -> Tensor:
     """``logsumexp_j(h_j - |x_i - y_j|^2 inv_eps)`` without materialising the (B, m, n) argument.
 
@@ -117,7 +124,9 @@ def streamed_logsumexp(
     (B, tile, tile) temporaries. With a ``guess`` of the result (Sinkhorn's previous log-sum-exp of the same
     side, which an iteration changes little) the sums are shifted by it instead, one pass; a row block where it
     is too far off (a sum outside ``[WARM_LOW, WARM_HIGH]``: it could have overflowed, or every term fell to
-    the ``exp`` floor) is redone with the exact maximum.
+    the ``exp`` floor) is redone with the exact maximum. That test is a host read (a wait for the device) per row
+    block; with a ``checks`` list it is deferred instead: the warm result is returned as is and a 0-d bool tensor
+    (True: every sum was in range) is appended, for the caller to read later and to redo the work if it is False.
 
     Args:
         xt: (B, D, m) coordinates of the points reduced for (transposed, contiguous).
@@ -127,12 +136,13 @@ def streamed_logsumexp(
         tile: points per block.
         fused: use the ``torch.compile`` kernels (see ``fusion_available``).
         guess: (B, m) finite shifts, or None.
+        checks: where to append the deferred range checks of the warm-started sums; None: test them at once.
 
     Returns:
         (B, m) the log-sum-exps.
     """
     block_max, block_sumexp = block_kernels(fused)
-    inv = torch.tensor(inv_eps, dtype=xt.dtype, device=xt.device)
+    inv = torch.full((), inv_eps, dtype=xt.dtype, device=xt.device)  # a fill, not a host-to-device copy
     floor = exp_floor(xt.dtype)
     columns = block_slices(yt.shape[2], tile)
     # Fused: every row at once and contiguous column blocks (copies of O(B n) values), so that the compiled
@@ -153,6 +163,10 @@ def streamed_logsumexp(
         if guess is not None:
             shift = guess[:, rows].contiguous()
             total = sums(x_block, shift)
+            if checks is not None:
+                checks.append(sums_in_range(total).all())
+                results.append(total.log_().add_(shift))
+                continue
             if bool(sums_in_range(total).all()):
                 results.append(total.log_().add_(shift))
                 continue
@@ -318,6 +332,25 @@ class OnlineReductions:
         self.last: dict[str, tuple[Tensor, float]] = {}
         self.fused = fusion_available(x.device, x.dtype) if fuse is None else fuse
         self.tile = tile or (FUSED_TILE if self.fused else EAGER_TILE)
+        #: Deferred warm-start checks of the current window (``begin_window``), None outside one.
+        self.checks: list[Tensor] | None = None
+
+    def begin_window(self) -> dict:
+        """Start deferring the warm-start checks (``streamed_logsumexp``'s ``checks``); returns the state that
+        ``redo_window`` restores."""
+        self.checks = []
+        return dict(self.last)
+
+    def end_window(self) -> Tensor | None:
+        """0-d bool: every warm-started sum since ``begin_window`` was in range (None: none was warm-started)."""
+        checks, self.checks = self.checks, None
+        return torch.stack(checks).all() if checks else None
+
+    def redo_window(self, saved: dict) -> None:
+        """Back to the shifts of ``begin_window`` before the window's iterations are recomputed, with every
+        warm-started sum tested at once (the rare path: a sum out of range)."""
+        self.last = dict(saved)
+        self.checks = None
 
     @property
     def xt(self) -> Tensor:
@@ -338,7 +371,7 @@ class OnlineReductions:
         # The previous log-sum-exp of this side as the shift, at the same eps only (annealing changes it).
         previous = self.last.get(side)
         guess = previous[0] if previous is not None and previous[1] == inv_eps else None
-        lse = streamed_logsumexp(rows, cols, h, inv_eps, self.tile, self.fused, guess)
+        lse = streamed_logsumexp(rows, cols, h, inv_eps, self.tile, self.fused, guess, self.checks)
         self.last[side] = (lse, inv_eps)
         return lse
 

@@ -73,8 +73,9 @@ Options, all off by default so that the paper's setting is reproduced exactly:
   updates at ``eps``, warm-started, which are safe there and converge twice as fast as averaged ones.
 * ``tol``: stop early once the marginal error ``|P 1 - a|_1`` of the current plan is below ``tol`` for every
   batch item (of a group, for the online backend's ``sinkhorn_cost``; the column marginals are exact after a
-  ``g`` update). It is measured for free from two successive log-sum-exps and checked at every alternating
-  iteration (with annealing: after the schedule); the iteration that detects it is finished. For ``tau`` it
+  ``g`` update). It is measured for free from two successive log-sum-exps at every alternating iteration (with
+  annealing: after the schedule) and read on the host once per ``CHECK_EVERY`` iterations (a host read waits for
+  the device); the result is that of the first iteration whose error is below ``tol``, as if checked every time. For ``tau`` it
   measures the change of ``u`` instead.
 * ``tau``: unbalanced transport: the marginal constraints are relaxed to ``tau KL(P 1 | a) + tau KL(P^T 1 | b)``
   (GeomLoss / Sejourne et al.: entropy ``eps KL(P | a b^T)``), so a point without a counterpart keeps most of
@@ -106,6 +107,10 @@ GRAD_MODES = ("unrolled", "envelope")
 BACKENDS = ("unrolled", "envelope", "online", "keops")
 #: Points (both clouds together) per group of items that the online backend's ``sinkhorn_cost`` solves at once.
 GROUP_POINTS = 2**18
+#: Iterations per window of the alternating loop whose device-side checks (``tol``'s marginal error, the online
+#: backend's warm-start check) are read on the host together: one wait for the device per window instead of one
+#: per half-iteration. Without such checks (the paper's fixed iteration count) the loop never waits.
+CHECK_EVERY = 10
 
 
 
@@ -293,21 +298,52 @@ def _iterate(
         lse = reductions.col_lse(log_a + phi, 1.0 / e)
         return -lse if tau is None else -kappa(e) * lse
 
-    def alternate(phi: Tensor | None, psi: Tensor, count: int) -> SinkhornPotentials:
-        # Algorithm 1's loop at the target eps: u, then v, every iteration.
-        error = None
-        for iteration in range(1, count + 1):
+    def window(phi: Tensor | None, psi: Tensor, count: int) -> list[tuple[Tensor, Tensor, Tensor | None]]:
+        # ``count`` of Algorithm 1's iterations at the target eps (u, then v); per iteration the potentials and,
+        # with ``tol``, the marginal error of the plan before its u update (None where there is no predecessor).
+        states = []
+        for _ in range(count):
             new_phi = row(psi, eps)
-            converged = False
+            error = None
             if tol is not None and phi is not None:
                 with torch.no_grad():
                     error = _residual(log_a, phi, new_phi)
-                converged = bool(error.max() < tol)
             phi = new_phi
             psi = col(phi, eps)
-            if converged:
-                break
-        return SinkhornPotentials(log_a + phi, log_b + psi, iteration, error)
+            states.append((phi, psi, error))
+        return states
+
+    def alternate(phi: Tensor | None, psi: Tensor, count: int) -> SinkhornPotentials:
+        # Windows of CHECK_EVERY iterations; the device-side checks of a window (the early stop, the online
+        # backend's warm-start check) are read together at its end, the window's one wait for the device.
+        begin = getattr(reductions, "begin_window", None)
+        done, error = 0, None
+        while done < count:
+            size = min(CHECK_EVERY, count - done)
+            saved = begin() if begin is not None else None
+            states = window(phi, psi, size)
+            warm_ok = reductions.end_window() if begin is not None else None
+            flags = [e.max() < tol for _, _, e in states if e is not None] if tol is not None else []
+            if warm_ok is None and not flags:
+                phi, psi, _ = states[-1]
+                done += size
+                continue
+            host = torch.stack(flags + ([warm_ok] if warm_ok is not None else [])).tolist()
+            if warm_ok is not None and not host.pop():
+                # A warm-started log-sum-exp of the window was out of range: redo the window with exact maxima.
+                reductions.redo_window(saved)
+                states = window(phi, psi, size)
+                flags = [e.max() < tol for _, _, e in states if e is not None] if tol is not None else []
+                host = torch.stack(flags).tolist() if flags else []
+            measured = [i for i, (_, _, e) in enumerate(states) if e is not None]
+            stop = next((i for i, converged in zip(measured, host) if converged), None)
+            if stop is not None:
+                phi, psi, error = states[stop]
+                return SinkhornPotentials(log_a + phi, log_b + psi, done + stop + 1, error)
+            phi, psi, last_error = states[-1]
+            error = last_error if last_error is not None else error
+            done += size
+        return SinkhornPotentials(log_a + phi, log_b + psi, done, error)
 
     if not anneal:
         # v = 1 initially: g = 0 on the valid points.

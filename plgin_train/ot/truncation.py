@@ -235,7 +235,7 @@ class TruncatedReductions:
             self.pairs += distances.numel()
             self.total += distances.numel()
             return None
-        inv = torch.tensor(inv_eps, dtype=h.dtype, device=h.device)
+        inv = torch.full((), inv_eps, dtype=h.dtype, device=h.device)  # a fill, not a host-to-device copy
         h_tiles = cols.gather(h)  # (B Tc, t)
         # (B, Tr, Tc), contiguous even for the transposed distances of the column reductions, in a buffer that
         # every reduction reuses (a new one per half-iteration fragments the heap: ~10 MB of resident set at
