@@ -47,6 +47,7 @@ from plgin_train.checkpoint import (
     write_checkpoint,
 )
 from plgin_train.config import Config, config_to_dict, save_config
+from plgin_train.data import augment
 from plgin_train.data.build import build_dataset, ensure_synthetic
 from plgin_train.data.check import check_config
 from plgin_train.errors import ReportedError
@@ -221,6 +222,24 @@ def batch_device(batch: dict) -> torch.device:
     return next((v.device for v in batch.values() if torch.is_tensor(v)), torch.device("cpu"))
 
 
+def add_color_aug(batch: dict, frame_ids) -> dict:
+    """Make ``("color_aug", f, 0)`` of a batch whose items carry a deferred jitter draw (in place; returns it).
+
+    The frames of a sample share its draw (``augment.jitter_color_aug``); a batch without the draw's keys, or
+    that already has ``color_aug``, is left as it is.
+    """
+    frame_ids = list(frame_ids)
+    if augment.JITTER_FACTORS not in batch or ("color_aug", frame_ids[0], 0) in batch:
+        return batch
+    frames = torch.stack([batch[("color", f, 0)] for f in frame_ids], dim=1)  # (B, N, 3, H, W)
+    jittered = augment.jitter_color_aug(
+        frames, batch[augment.JITTER_FACTORS], batch[augment.JITTER_ORDER], batch[augment.JITTER_APPLIED]
+    )
+    for i, f in enumerate(frame_ids):
+        batch[("color_aug", f, 0)] = jittered[:, i]
+    return batch
+
+
 def to_device(batch: dict, device: torch.device) -> dict:
     return {k: (v.to(device, non_blocking=True) if torch.is_tensor(v) else v) for k, v in batch.items()}
 
@@ -294,6 +313,9 @@ class Trainer:
         self.find_unused_parameters: bool | None = None
 
         self.train_set = SeededAugmentation(build_dataset(cfg.data, "train", is_train=True), cfg.train.seed)
+        # monodepth2's colour jitter runs batched on the training device (add_color_aug); the workers only draw it.
+        if getattr(self.train_set.dataset, "can_defer_color_jitter", False):
+            self.train_set.dataset.defer_color_jitter = True
         self.sampler = ResumableSampler(
             len(self.train_set), cfg.train.batch_size, cfg.train.seed, self.rank, self.world_size
         )
@@ -402,6 +424,7 @@ class Trainer:
             step (the loss terms, the warp input behind a sampling grid, or the parameters whose gradients
             went bad), else "".
         """
+        add_color_aug(batch, self.cfg.data.frame_ids)
         if self.distributed and self.net is self.model:
             self._wrap_ddp(batch)
         self.net.train()

@@ -228,6 +228,101 @@ def _apply_monodepth2_jitter(image: torch.Tensor, params: ColorJitterParams) -> 
     return image
 
 
+# ------------------------------------------------------------------- monodepth2's jitter, batched on the device
+#
+# The trainer jitters the network inputs after the transfer to the training device (``jitter_color_aug``):
+# the dataset's workers draw each sample's parameters as today and ship them as tensors
+# (``color_jitter_tensors``), and one batched pass per step applies them. Only scale 0 is jittered there, the
+# one scale whose ``color_aug`` the networks read; the losses read ``color``.
+
+#: Item keys of the deferred jitter parameters: (4,) float32 factors (brightness, contrast, saturation, hue),
+#: (4,) int64 order of the operations, () bool whether the sample is jittered at all.
+JITTER_FACTORS, JITTER_ORDER, JITTER_APPLIED = "color_jitter_factors", "color_jitter_order", "color_jitter_applied"
+
+
+def color_jitter_tensors(params: ColorJitterParams | None) -> dict[str, torch.Tensor]:
+    """A sample's monodepth2 jitter draw as the item tensors above (``None``: not jittered, identity factors)."""
+    if params is None:
+        factors, order, applied = (1.0, 1.0, 1.0, 0.0), (0, 1, 2, 3), False
+    else:
+        factors, order = (params.brightness, params.contrast, params.saturation, params.hue), params.order
+        applied = True
+    return {
+        JITTER_FACTORS: torch.tensor(factors, dtype=torch.float32),
+        JITTER_ORDER: torch.tensor(order, dtype=torch.int64),
+        JITTER_APPLIED: torch.tensor(applied),
+    }
+
+
+def _grey(image: torch.Tensor) -> torch.Tensor:
+    """ITU-R 601 luma ``0.2989 R + 0.587 G + 0.114 B`` of (..., 3, H, W) RGB, as (..., 1, H, W)."""
+    return (0.2989 * image[..., 0:1, :, :] + 0.587 * image[..., 1:2, :, :] + 0.114 * image[..., 2:3, :, :])
+
+
+def _rotate_hue(image: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
+    """Shift the HSV hue of (..., 3, H, W) RGB pixels in [0, 1] by ``shift`` turns (broadcast to (..., 1, 1, 1)).
+
+    From the HSV definitions: ``V = max``, chroma ``C = max - min``, ``S = C / V``; the hue in sixths of a turn
+    is ``(G - B) / C`` (mod 6) where R is the maximum, ``2 + (B - R) / C`` where G is, ``4 + (R - G) / C``
+    otherwise (grey pixels, C = 0, keep hue 0). Back: with ``h6 = 6 H``, each channel is
+    ``V - V S clamp(min(k, 4 - k), 0, 1)`` for ``k = (n + h6) mod 6`` and n = 5, 3, 1 for R, G, B.
+    """
+    r, g, b = image[..., 0:1, :, :], image[..., 1:2, :, :], image[..., 2:3, :, :]
+    value = image.amax(dim=-3, keepdim=True)
+    chroma = value - image.amin(dim=-3, keepdim=True)
+    grey = chroma == 0
+    safe = torch.where(grey, torch.ones_like(chroma), chroma)
+    sixths = torch.where(
+        value == r, torch.remainder((g - b) / safe, 6.0), torch.where(value == g, 2.0 + (b - r) / safe, 4.0 + (r - g) / safe)
+    )
+    sixths = torch.where(grey, torch.zeros_like(sixths), sixths)
+    saturation = chroma / torch.where(value == 0, torch.ones_like(value), value)
+    h6 = torch.remainder(sixths + 6.0 * shift, 6.0)
+    channels = []
+    for n in (5.0, 3.0, 1.0):
+        k = torch.remainder(n + h6, 6.0)
+        channels.append(value - value * saturation * torch.minimum(k, 4.0 - k).clamp(0.0, 1.0))
+    return torch.cat(channels, dim=-3)
+
+
+def jitter_color_aug(images: torch.Tensor, factors: torch.Tensor, order: torch.Tensor,
+                     applied: torch.Tensor) -> torch.Tensor:
+    """monodepth2's colour jitter of a batch, each sample with its own draw, on the images' device.
+
+    The same operations as ``apply_color_jitter`` with ``ColorJitterParams`` (torchvision's ``ColorJitter``):
+    brightness ``b x``; contrast ``c x + (1 - c) mean(grey)`` (one mean per image); saturation
+    ``s x + (1 - s) grey``; hue rotation; each clamped to [0, 1], in the sample's order. Without a host sync:
+    at each of the four positions every operation runs on the whole batch with the identity parameter for the
+    samples whose operation at that position is another one (``b = c = s = 1`` are exact identities; the hue
+    rotation is selected with ``torch.where``), and un-jittered samples are returned unchanged.
+
+    Args:
+        images: (B, N, 3, H, W) or (B, 3, H, W) RGB in [0, 1] (N frames of a sample share its draw).
+        factors: (B, 4) brightness, contrast, saturation, hue.
+        order: (B, 4) int64 permutation of 0..3 (0 brightness, 1 contrast, 2 saturation, 3 hue).
+        applied: (B,) bool.
+
+    Returns:
+        Same shape and dtype as ``images``.
+    """
+    view = (-1,) + (1,) * (images.dim() - 1)
+    factors = factors.to(images.dtype)
+    x = images
+    for position in range(4):
+        op = order[:, position]
+
+        def factor(index: int) -> torch.Tensor:
+            return torch.where(op == index, factors[:, index], torch.ones_like(factors[:, index])).view(view)
+
+        b, c, s = factor(0), factor(1), factor(2)
+        x = (x * b).clamp(0.0, 1.0)
+        mean = _grey(x).mean(dim=(-3, -2, -1), keepdim=True)
+        x = (c * x + (1.0 - c) * mean).clamp(0.0, 1.0)
+        x = (s * x + (1.0 - s) * _grey(x)).clamp(0.0, 1.0)
+        x = torch.where((op == 3).view(view), _rotate_hue(x, factors[:, 3].view(view)), x)
+    return torch.where(applied.view(view), x, images)
+
+
 @dataclass(frozen=True)
 class Vid2DepthColorParams:
     """One draw of vid2depth's colour augmentation: ``clip(x ** gamma * brightness * channel_c, 0, 1)``."""

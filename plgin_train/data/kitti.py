@@ -15,7 +15,9 @@ Processing of one item, in this order:
 4. ``color_aug`` is the colour jitter of each ``color`` image with one draw of factors per sample
    (``color_aug`` is ``color`` without jitter); with ``jitter_style`` vid2depth or gordon, whose readers
    augment the one stack that networks and losses share, the frames read in step 1 are augmented instead
-   (one draw for all frames), so ``color`` and ``color_aug`` are both the augmented images;
+   (one draw for all frames), so ``color`` and ``color_aug`` are both the augmented images; when the trainer
+   sets ``defer_color_jitter`` (monodepth2's style), the item has no ``color_aug`` but the sample's draw as
+   tensors, and the trainer jitters scale 0 batched on its device after the transfer;
 5. K: the calibration's 3x3 part (the baseline column of ``P_rect`` is ignored), taken at the calibration's
    image size and scaled to the training size, shifted by the crop, mirrored on flip, scaled by 1/2^s,
    following ``intrinsics_convention`` (``plgin_train.data.augment``).
@@ -299,6 +301,16 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
     def __len__(self) -> int:
         return len(self.samples)
 
+    #: Set by the trainer (``can_defer_color_jitter``): items carry monodepth2's jitter draw
+    #: (``augment.color_jitter_tensors``) instead of ``color_aug``, which the trainer makes on its device at
+    #: scale 0, the only scale the networks read.
+    defer_color_jitter = False
+
+    @property
+    def can_defer_color_jitter(self) -> bool:
+        """Whether the jitter can move to the training device: monodepth2's style (the network inputs only)."""
+        return self.is_train and self.color_jitter and self.jitter_style == "monodepth2"
+
     def sample_augmentation(self, generator: torch.Generator | None = None) -> Augmentation:
         """Draw one item's augmentation (none unless ``is_train``); see ``augment.sample_augmentation``."""
         if not self.is_train:
@@ -344,11 +356,15 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
                 scaled = augment.resize_image(full, self.height >> s, self.width >> s)
                 item[("color", f, s)] = torch.flip(scaled, dims=(-1,)) if augmentation.flip else scaled
 
-        for s in self.scales:
-            colors = torch.stack([item[("color", f, s)] for f in self.frame_ids])
-            jittered = augment.apply_color_jitter(colors, network_jitter) if network_jitter else colors
-            for f, image in zip(self.frame_ids, jittered):
-                item[("color_aug", f, s)] = image
+        if self.defer_color_jitter:
+            # The trainer jitters scale 0 on its device (augment.jitter_color_aug); the item carries the draw.
+            item.update(augment.color_jitter_tensors(network_jitter))
+        else:
+            for s in self.scales:
+                colors = torch.stack([item[("color", f, s)] for f in self.frame_ids])
+                jittered = augment.apply_color_jitter(colors, network_jitter) if network_jitter else colors
+                for f, image in zip(self.frame_ids, jittered):
+                    item[("color_aug", f, s)] = image
 
         k_calib, (calib_height, calib_width) = self.intrinsics(folder, side, tuple(originals[0].shape[-2:]))
         for s, K in self._pyramid_intrinsics(k_calib, calib_height, calib_width, augmentation).items():
