@@ -5,7 +5,7 @@
                                   [--steps 10] [--batch_size 4] [--device cpu] [--amp none] [--threads N]
                                   [--weights runs/<run>/checkpoints/step_<N>.pt]
                                   [--data data/bench_synthetic] [--synthetic 192x624x40]
-                                  [--against REV [--rounds 3]]
+                                  [--against REV [--rounds 3]] [--loader_only] [--no_loader]
 
 Each config runs on synthetic KITTI-format data (generated on first use at the config's resolution
 x 1.5), after ``--warmup`` untimed steps. A config with a WCL entry of the paper's (unrolled) backend gets one
@@ -23,6 +23,15 @@ shared machine drift by 2-4x between sessions: REV is checked out into a tempora
 is timed ``--rounds`` times in each tree, alternating which tree goes first (ABBA order), each time in a fresh
 process that imports that tree's ``plgin_train`` and reads that tree's ``configs/``, on the same batches of the
 same synthetic data. The table gives the median seconds per step of each tree and the speed-up (REV / this).
+
+The loader table (``--no_loader`` skips it, ``--loader_only`` prints only it) measures the input pipeline at
+``--loader_size`` (640x192) on full-size synthetic KITTI (1242x375, made into ``--loader_data`` on first use with
+its JPEG copies and the prepared cache of that size): per image source, a worker's milliseconds per training
+item (3 frames, 4 scales, flip and colour jitter as the trainer sets them up, timed in one process on one
+thread, as a DataLoader worker runs), the items/s of ``--loader_workers`` worker processes, and the cost per item
+of the colour jitter that this tree runs batched on ``--device`` after the transfer; next to it the images/s
+that the first config's step consumes. With ``--against`` both trees' loader rows are measured alternately
+(``--rounds``) in fresh processes, and the ratio of the worker costs is printed.
 """
 
 from __future__ import annotations
@@ -123,23 +132,123 @@ def bench_config(name: str, args: argparse.Namespace, extra: list[str]) -> dict:
     if trainer.device.type == "cuda":
         torch.cuda.synchronize()
     seconds = (time.perf_counter() - start) / len(batches[args.warmup :])
+    mode = "eager"
+    if cfg.train.compile:
+        # train.compile falls back to eager where compilation fails: say which one was timed.
+        from torch._dynamo.utils import counters
+
+        graphs = counters["stats"]["unique_graphs"]
+        mode = f"compiled ({graphs} graphs)" if graphs else "eager (torch.compile fell back)"
     return {"config": name, "res": f"{cfg.data.width}x{cfg.data.height}", "s_per_step": seconds,
-            "img_per_s": args.batch_size / seconds}
+            "img_per_s": args.batch_size / seconds, "mode": mode, "amp": cfg.train.amp}
 
 
-def bench_loader(args: argparse.Namespace, workers: int, height: int, width: int) -> float:
+#: Image sources of the loader table: label -> overrides (full-size JPEGs, or the prepared cache of the size).
+LOADER_SOURCES = {
+    "JPEG (full size)": ["data.png=false", "data.use_resized=false"],
+    "prepared cache": ["data.use_resized=true"],
+}
+
+
+def loader_dataset(args: argparse.Namespace, source: str):
+    """The training set of ``args.loader_data`` at ``--loader_size`` from ``source``, as the trainer sets it up
+    (seeded per-sample augmentation; the jitter deferred to the device where this tree does that)."""
+    from plgin_train.trainer import SeededAugmentation
+
+    width, height = (int(v) for v in args.loader_size.split("x"))
     cfg = load_config(None, [
-        f"data.path={args.data}", f"data.split={Path(args.data) / 'splits'}", "data.png=true",
-        f"data.height={height}", f"data.width={width}",
+        f"data.path={args.loader_data}", f"data.split={Path(args.loader_data) / 'splits'}",
+        f"data.height={height}", f"data.width={width}", *LOADER_SOURCES[source],
     ])
     dataset = build_dataset(cfg.data, "train", is_train=True)
-    loader = DataLoader(dataset, batch_size=args.batch_size, shuffle=True, num_workers=workers, drop_last=True)
-    iterator = iter(loader)
-    next(iterator)  # start-up of the workers is not throughput
-    start, images = time.perf_counter(), 0
-    for _, batch in zip(range(args.loader_batches), iterator):
-        images += batch[("color", 0, 0)].shape[0]
-    return images / (time.perf_counter() - start)
+    deferred = bool(getattr(dataset, "can_defer_color_jitter", False))
+    if deferred:
+        dataset.defer_color_jitter = True
+    return SeededAugmentation(dataset, 0), cfg, deferred
+
+
+def bench_loader_row(args: argparse.Namespace, source: str) -> dict:
+    """One tree's loader numbers for ``source``: a worker's ms per item (in this process, one thread, as a
+    DataLoader worker runs), items/s of each ``--loader_workers`` count, and (where the jitter is deferred) the
+    ms per item of the batched jitter on ``--device`` after the transfer."""
+    dataset, cfg, deferred = loader_dataset(args, source)
+    keys = [(0, i % len(dataset)) for i in range(args.loader_items + 2)]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    for key in keys[:2]:
+        dataset[key]
+    start = time.perf_counter()
+    items = [dataset[key] for key in keys[2:]]
+    ms_item = 1000 * (time.perf_counter() - start) / len(items)
+    torch.set_num_threads(threads)
+    rates = {}
+    for workers in args.loader_workers:
+        count = max(workers, 1) * args.loader_batches * args.batch_size
+        sampler = [(0, i % len(dataset)) for i in range(count + max(workers, 1) * args.batch_size)]
+        loader = DataLoader(dataset, batch_size=args.batch_size, sampler=sampler, num_workers=workers,
+                            drop_last=True, prefetch_factor=2 if workers else None)
+        iterator = iter(loader)
+        for _ in range(max(workers, 1)):
+            next(iterator)  # the workers' start-up and first batch are not throughput
+        start, seen = time.perf_counter(), 0
+        for batch in iterator:
+            seen += batch[("color", 0, 0)].shape[0]
+        rates[str(workers)] = seen / (time.perf_counter() - start)
+    jitter_ms = None
+    if deferred:
+        from plgin_train.trainer import add_color_aug
+
+        device = torch.device(args.device if args.device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu"))
+        batch = to_device(torch.utils.data.default_collate(items[: args.batch_size]), device)
+        add_color_aug(dict(batch), cfg.data.frame_ids)  # warm-up
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        start = time.perf_counter()
+        for _ in range(5):
+            add_color_aug(dict(batch), cfg.data.frame_ids)
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        jitter_ms = 1000 * (time.perf_counter() - start) / (5 * args.batch_size)
+    return {"source": source, "ms_item": ms_item, "rates": rates, "jitter_ms": jitter_ms}
+
+
+def prepare_loader_data(args: argparse.Namespace) -> None:
+    """Synthetic KITTI at ``--loader_synthetic`` (default KITTI's full size, 1242x375, PNG), its JPEG copies and
+    the cache at ``--loader_size``, made once into ``--loader_data`` (``plgin_train.data.prepare``)."""
+    root = Path(args.loader_data)
+    try:
+        height, width, frames = (int(v) for v in args.loader_synthetic.split("x"))
+    except ValueError:
+        raise SystemExit(f"bench_train: --loader_synthetic {args.loader_synthetic!r}: expected HEIGHTxWIDTHxFRAMES")
+    if not (root / "splits").is_dir():
+        from plgin_train.data.synthetic import generate_raw
+
+        print(f"generating synthetic KITTI-format raw data into {root} ...", flush=True)
+        # every core renders (the generator's default is 2 processes)
+        generate_raw(root, height=height, width=width, n_frames=frames, workers=os.cpu_count() or 2, progress=False)
+    for extra in (["--jpeg"], ["--resize", args.loader_size]):
+        done = subprocess.run([sys.executable, "-m", "plgin_train.data.prepare", "--data_path", str(root),
+                               "--no-progress", "--jobs", str(os.cpu_count() or 2), *extra], capture_output=True, text=True,
+                              env={**os.environ, "PYTHONPATH": str(REPO)})
+        if done.returncode != 0:
+            last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+            raise SystemExit(f"bench_train: preparing {root} ({' '.join(extra)}) failed: {last}")
+
+
+def loader_table(rows: dict[str, list[dict]], args: argparse.Namespace, step_rate: float | None) -> None:
+    """The loader table: per source and tree, a worker's ms per item, items/s of N workers, the device jitter."""
+    workers = args.loader_workers
+    consumed = f"{step_rate:.1f}" if step_rate is not None else "not measured"
+    print(f"\nData loader at {args.loader_size}, train augmentation (3 frames, 4 scales, flip, jitter); batch "
+          f"{args.batch_size}; the step consumes {consumed} images/s (first config row)\n")
+    header = " | ".join(f"{n} workers items / s" for n in workers)
+    print(f"| source | tree | worker ms / item | {header} | device jitter ms / item |")
+    print("|---|---|---|" + "---|" * len(workers) + "---|")
+    for tree, results in rows.items():
+        for r in results:
+            jitter = f"{r['jitter_ms']:.2f}" if r["jitter_ms"] is not None else "- (in the worker)"
+            rates = " | ".join(f"{r['rates'][str(n)]:.1f}" for n in workers)
+            print(f"| {r['source']} | {tree} | {r['ms_item']:.1f} | {rates} | {jitter} |", flush=True)
 
 
 def table_rows(args: argparse.Namespace) -> list[tuple[str, list[str]]]:
@@ -224,6 +333,51 @@ def compare_trees(args: argparse.Namespace) -> None:
             shutil.rmtree(other, ignore_errors=True)
 
 
+def compare_loaders(args: argparse.Namespace) -> None:
+    """The loader table of this tree and ``--against``'s, each source timed ``--rounds`` times per tree in
+    fresh processes, alternating which tree goes first; the median round (by ms / item) of each is shown,
+    then the ratio of the worker costs."""
+    prepare_loader_data(args)
+    with tempfile.TemporaryDirectory(prefix="bench_against_") as tmp:
+        other = checkout(args.against, Path(tmp))
+        try:
+            rows: dict[str, list[dict]] = {"this": [], args.against: []}
+            for source in LOADER_SOURCES:
+                runs: dict[Path, list[dict]] = {REPO: [], other: []}
+                for round_ in range(args.rounds):
+                    for tree in ((REPO, other) if round_ % 2 == 0 else (other, REPO)):
+                        command = [sys.executable, str(Path(__file__).resolve()), "--tree", str(tree),
+                                   "--loader_row", source, "--loader_data", args.loader_data,
+                                   "--loader_size", args.loader_size, "--loader_synthetic", args.loader_synthetic, "--loader_items", str(args.loader_items),
+                                   "--loader_batches", str(args.loader_batches), "--batch_size", str(args.batch_size),
+                                   "--device", args.device, "--loader_workers", *map(str, args.loader_workers)]
+                        runs[tree].append(run_worker_json(command, tree))
+                for tree, label in ((REPO, "this"), (other, args.against)):
+                    ordered = sorted(runs[tree], key=lambda r: r["ms_item"])
+                    rows[label].append(ordered[len(ordered) // 2])
+            loader_table(rows, args, None)
+            print("\n| source | worker ms / item, this | " + args.against + " | reduction |\n|---|---|---|---|")
+            for mine, theirs in zip(rows["this"], rows[args.against]):
+                print(f"| {mine['source']} | {mine['ms_item']:.1f} | {theirs['ms_item']:.1f} | "
+                      f"{theirs['ms_item'] / mine['ms_item']:.2f}x |")
+            print(f"\nload average {os.getloadavg()[0]:.2f}")
+        finally:
+            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(other)],
+                           capture_output=True)
+            shutil.rmtree(other, ignore_errors=True)
+
+
+def run_worker_json(command: list[str], tree: Path) -> dict:
+    """The JSON result of one worker process (this script's copy in REPO, importing ``tree``)."""
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    done = subprocess.run(command, capture_output=True, text=True, env=env, cwd=tree)
+    results = [line for line in done.stdout.splitlines() if line.startswith(RESULT_TAG)]
+    if done.returncode != 0 or not results:
+        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        raise SystemExit(f"bench_train: the loader run in {tree} failed (exit {done.returncode}): {last}")
+    return json.loads(results[-1][len(RESULT_TAG):])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--configs", nargs="+",
@@ -249,6 +403,17 @@ def main() -> None:
     parser.add_argument("--no_loader", action="store_true", help="skip the data loader table")
     parser.add_argument("--tree", default=None, help=argparse.SUPPRESS)  # worker of --against: measure this tree
     parser.add_argument("--row", default=None, help=argparse.SUPPRESS)  # worker: the row label to time
+    parser.add_argument("--loader_row", default=None, help=argparse.SUPPRESS)  # worker: a loader source to time
+    parser.add_argument("--loader_data", default=str(REPO / "data" / "bench_loader"),
+                        help="full-size synthetic KITTI for the loader table (made on first use: 1242x375 PNG, "
+                             "JPEG copies, the --loader_size cache)")
+    parser.add_argument("--loader_size", default="640x192", help="WxH of the loader table's items")
+    parser.add_argument("--loader_synthetic", default="375x1242x16",
+                        help="HEIGHTxWIDTHxFRAMES of the full-size synthetic data made into --loader_data")
+    parser.add_argument("--loader_items", type=int, default=20, help="items a worker's ms / item is timed on")
+    parser.add_argument("--loader_workers", type=int, nargs="+", default=[2, 8],
+                        help="worker counts of the loader table's items / s columns")
+    parser.add_argument("--loader_only", action="store_true", help="only the loader table (no training steps)")
     if WORKER:  # the other tree may predate plgin_train.errors: a failing worker's last line is reported
         run(parser.parse_args())
         return
@@ -267,6 +432,10 @@ def run(args: argparse.Namespace) -> None:
     if args.threads is not None:
         torch.set_num_threads(args.threads)
 
+    if args.loader_row is not None:  # a worker of --against: one tree's loader numbers, one JSON line
+        print(RESULT_TAG + json.dumps(bench_loader_row(args, args.loader_row)), flush=True)
+        return
+
     if args.row is not None:  # a worker: one row, one JSON line
         row = bench_config(args.row.split(" ")[0], args, [])
         print(RESULT_TAG + json.dumps(row), flush=True)
@@ -274,29 +443,36 @@ def run(args: argparse.Namespace) -> None:
 
     if args.against is not None:
         check_revision(args.against)
-    base = load_config(None, [f"data.path={args.data}", "data.synthetic.kind=raw", *synthetic_overrides(args)])
-    ensure_synthetic(base.data)
+    if not args.loader_only:
+        base = load_config(None, [f"data.path={args.data}", "data.synthetic.kind=raw", *synthetic_overrides(args)])
+        ensure_synthetic(base.data)
     if args.against is not None:
-        compare_trees(args)
+        if not args.loader_only:
+            compare_trees(args)
+        if not args.no_loader:
+            compare_loaders(args)
+        return
+    if args.loader_only:
+        prepare_loader_data(args)
+        loader_table({"this": [bench_loader_row(args, source) for source in LOADER_SOURCES]}, args, None)
         return
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, device {args.device}, "
           f"batch {args.batch_size}, load average {os.getloadavg()[0]:.2f}\n")
-    print("| config | resolution | s / step | images / s | WCL overhead |")
-    print("|---|---|---|---|---|")
-    baseline = 0.0
+    print("| config | resolution | mode | s / step | images / s | WCL overhead |")
+    print("|---|---|---|---|---|---|")
+    baseline, first_rate = 0.0, None
     for i, (label, extra) in enumerate(table_rows(args)):
         row = bench_config(label.split(" ")[0], args, extra)
         baseline = row["s_per_step"] if i == 0 else baseline
         overhead = "-" if i == 0 else f"{100 * (row['s_per_step'] / baseline - 1):+.0f} %"
-        print(f"| {label} | {row['res']} | {row['s_per_step']:.3f} | {row['img_per_s']:.2f} | {overhead} |",
-              flush=True)
+        print(f"| {label} | {row['res']} | {row['mode']}, amp {row['amp']} | {row['s_per_step']:.3f} | "
+              f"{row['img_per_s']:.2f} | {overhead} |", flush=True)
+        first_rate = row["img_per_s"] if i == 0 else first_rate
     print(f"\nload average {os.getloadavg()[0]:.2f}")
     if args.no_loader:
         return
-    print("\n| data loader (416x128, train augmentation) | images / s |")
-    print("|---|---|")
-    for workers in (0, 1, 2):
-        print(f"| {workers} workers | {bench_loader(args, workers, 128, 416):.1f} |", flush=True)
+    prepare_loader_data(args)
+    loader_table({"this": [bench_loader_row(args, source) for source in LOADER_SOURCES]}, args, first_rate)
 
 
 if __name__ == "__main__":

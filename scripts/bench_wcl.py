@@ -232,7 +232,9 @@ def cell_worker(method: str, inputs: str, output: str, iters: int, device: str, 
             return run_geomloss(a, b, count)
         return run_sinkhorn(a, b, method, count)
 
-    tiny = tuple(t[:2, :16].detach().contiguous().requires_grad_(True) for t in (x, y))
+    # The warm-up cloud is large enough for every code path of the timed one (the online backend truncates
+    # from 128 points on, and compiles its kernels for batches of 2 and 1 at first use), so no compilation is timed.
+    tiny = tuple(t[:2, :512].detach().contiguous().requires_grad_(True) for t in (x, y))
     run(*tiny, min(iters, 5))
     baseline = reset_peak_memory(device)
     start = time.perf_counter()
@@ -371,7 +373,8 @@ def floor_seconds(x: torch.Tensor, y: torch.Tensor, realistic: bool, device: tor
 def reference(x: torch.Tensor, y: torch.Tensor, iters: int, limit: float, device: torch.device):
     """float64 converged reference on the leading items that fit ``limit`` seconds: value, gradients, error."""
     items = x.shape[0]
-    rate = 3e-9  # seconds per element and half-iteration, float64 fused, this CPU
+    # seconds per element and half-iteration, float64 fused: the 2-core CPU's rate, and a conservative one for a GPU
+    rate = 3e-9 if device.type == "cpu" else 2e-11
     while items > 1 and rate * items * x.shape[1] * y.shape[1] * 2 * (100 + iters) > limit:
         items -= 1
     if rate * items * x.shape[1] * y.shape[1] * 2 * (100 + iters) > limit:
@@ -438,7 +441,7 @@ def run_cell(method: str, inputs: str, iters: int, args: argparse.Namespace, lim
 
 def accuracy(outcome: dict, ref: dict | None) -> tuple[str, str]:
     if ref is None or "value" not in outcome:
-        return "-", "-"
+        return "no ref.", "no ref."
     items = min(ref["items"], outcome["value"].shape[0])
     error = ((outcome["value"][:items] - ref["value"][:items]) / ref["value"][:items]).abs().max().item()
     mine = torch.cat([outcome["grad_x"][:items].flatten(), outcome["grad_y"][:items].flatten()])
@@ -487,7 +490,9 @@ def run(args: argparse.Namespace) -> None:
         loss_call_table(args)
         return
     device = torch.device(args.device)
-    memory_limit = min(args.memory_limit_gb * 2**30, 0.7 * available_memory_bytes())
+    # A cell's working set lives on the device: on a GPU the limit is its free memory, not the host's.
+    free = torch.cuda.mem_get_info(device)[0] if device.type == "cuda" else available_memory_bytes()
+    memory_limit = min(args.memory_limit_gb * 2**30, 0.7 * free)
     rates: dict[str, float] = {}
     print(f"torch {torch.__version__}, device {device}, {args.threads} thread(s), eps {EPS}, {args.iters} iterations, "
           f"load average {os.getloadavg()[0]:.2f}, memory limit {memory_limit / 2**30:.1f} GB\n")
@@ -499,16 +504,19 @@ def run(args: argparse.Namespace) -> None:
             # The engines see float32 coordinates: the reference and EMD solve that same problem.
             x_all, y_all = x_all.float().double(), y_all.float().double()
             cached = Path(args.cache) / f"reference_{n}_{max(args.batches)}_{args.reference_iters}.pt"
-            if cached.exists():
-                ref = torch.load(cached, weights_only=True)
-            else:
+            ref = torch.load(cached, weights_only=True) if cached.exists() else None
+            if ref is None:
                 ref = reference(x_all, y_all, args.reference_iters, args.reference_limit, device)
-                cached.parent.mkdir(parents=True, exist_ok=True)
-                torch.save(ref, cached)
+                if ref is not None:  # a reference that did not fit the time limit is not cached as missing
+                    cached.parent.mkdir(parents=True, exist_ok=True)
+                    torch.save(ref, cached)
             emd = exact_ot(x_all, y_all) if n <= 3328 else None
             if ref is not None:
                 print(f"| {n} | - | reference (float64) | {ref['iterations']} | - | - | - | - | - | first "
                       f"{ref['items']} items, marginal error {ref['error']:.1e} |", flush=True)
+            else:
+                print(f"| {n} | - | reference (float64) | - | - | - | - | - | - | none: beyond --reference_limit "
+                      f"{args.reference_limit:g} s (value err / grad cos read 'no ref.') |", flush=True)
             for batch in sorted(args.batches):
                 x, y = x_all[:batch], y_all[:batch]
                 inputs = os.path.join(folder, f"cloud_{n}_{batch}.pt")
