@@ -18,7 +18,14 @@ skipped and counted, with a message naming the loss term, the warp input or the 
 
 Distributed data parallel: launched by ``torchrun --nproc_per_node=N -m plgin_train --config ...``
 (NCCL on CUDA, gloo on CPU). Each process loads ``train.batch_size`` samples per step, so the effective
-batch is ``train.batch_size x N``; logging, validation and checkpoints happen on rank 0 only.
+batch is ``train.batch_size x N``; logging, validation and checkpoints happen on rank 0 only. The DDP wrapper
+is made at the first step, with ``find_unused_parameters`` only when a dry step finds parameters that get no
+gradient (``unused_parameters``).
+
+Mixed precision (``train.amp``): the networks run under autocast, the losses in float32 with autocast off
+(``compute_loss_terms``). Host syncs: on an accelerator a step reads one value on the host, the skip decision
+(``train_step``); logging steps read the logged values. monodepth2's colour jitter runs on the training device
+(``add_color_aug``), drawn per sample in the workers.
 """
 
 from __future__ import annotations
