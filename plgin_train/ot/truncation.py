@@ -30,6 +30,11 @@ The bound holds for any potentials, so no tolerance is involved (the warm-starte
 scale the sums are taken at, and is checked): the truncated backend returns the online backend's values and
 gradients to rounding (the sums are taken in another order). On the paper's 832-point street clouds about a
 third of the blocks are active; on dense clouds (53,248 points) a few percent.
+
+Host syncs: the active block pairs are a data-dependent set whose size sets the work's shape, so every
+truncated half-iteration reads their count (and whether a warm shift must be redone) on the host, two waits for
+the device per half-iteration. The dense online backend (``truncate=False``) defers its checks to one read per
+``CHECK_EVERY`` iterations, and the paper's unrolled backend never reads the host.
 """
 
 from __future__ import annotations
