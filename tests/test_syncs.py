@@ -21,11 +21,12 @@ import torch
 
 import plgin_train.geometry.camera as camera
 import plgin_train.ot.online as online
+from plgin_train.data import augment
 from plgin_train.config import load_config
 from plgin_train.geometry.pose import make_transform
 from plgin_train.losses import LOSSES, Loss
 from plgin_train.ot.sinkhorn import CHECK_EVERY, sinkhorn_cost
-from plgin_train.trainer import Trainer, unused_parameters
+from plgin_train.trainer import Trainer, add_color_aug, unused_parameters
 from tests.ot.test_sinkhorn_backends import road_like_clouds
 from tests.test_trainer import tiny_overrides
 
@@ -71,10 +72,13 @@ class FinestDisparity(Loss):
         return {"mean": outputs[("disp", 0, 0)].mean()}
 
 
-def _flag_nan_grids(monkeypatch) -> None:
-    """Make ``warp_image`` flag NaN grids on the device, as it does off the CPU."""
+def _accelerator_mode(monkeypatch) -> None:
+    """The code paths taken off the CPU: ``warp_image`` flags NaN grids on the device, and the colour jitter of
+    the network inputs runs batched."""
     check = camera.check_grid
     monkeypatch.setattr(camera, "check_grid", lambda grid, where, inputs, raise_error=None: check(grid, where, inputs, False))
+    jitter = augment.jitter_color_aug
+    monkeypatch.setattr(augment, "jitter_color_aug", lambda *args, batched=None: jitter(*args, batched=True))
 
 
 @pytest.mark.parametrize("losses", [
@@ -82,17 +86,18 @@ def _flag_nan_grids(monkeypatch) -> None:
     "[{name: monodepth2_photometric}, {name: wcl, weight: 0.5}]",
 ], ids=["monodepth2", "monodepth2_wcl"])
 def test_a_training_step_reads_the_host_once(synthetic_raw_root, tmp_path, monkeypatch, losses):
-    """With the NaN-grid guard in its accelerator mode, one monodepth2 step (with and without WCL, the paper's
-    fixed 100 Sinkhorn iterations) reads exactly one value on the host, the skip decision in ``train_step``,
-    and makes no host-to-device copy; the step did update the weights."""
-    _flag_nan_grids(monkeypatch)
+    """In the accelerator code paths, one monodepth2 step (colour jitter of the inputs included; with and without
+    WCL, the paper's fixed 100 Sinkhorn iterations) reads exactly one value on the host, the skip decision in
+    ``train_step``, and makes no host-to-device copy; the step did update the weights (and jittered inputs)."""
+    _accelerator_mode(monkeypatch)
     overrides = tiny_overrides(synthetic_raw_root, tmp_path / "run", "model.reverse_pose=network", f"losses={losses}")
     trainer = Trainer(load_config(None, overrides), progress=False)
     batch = next(iter(trainer.train_loader))
     before = [p.detach().clone() for p in trainer.model.parameters()]
+    assert augment.JITTER_FACTORS in batch and bool(batch[augment.JITTER_APPLIED].any())
     with host_reads() as calls:
         applied, *_ = trainer.train_step(batch)
-    assert applied
+    assert applied and ("color_aug", 0, 0) in batch
     assert len(calls) == 1 and calls[0].startswith("__bool__ plgin_train.trainer:"), calls
     assert any(not torch.equal(a, b) for a, b in zip(before, trainer.model.parameters()))
 
@@ -157,7 +162,7 @@ def test_unused_parameters_are_found_by_a_dry_step(synthetic_raw_root, tmp_path)
     multi-scale photometric loss; the coarse-scale disparity heads when only the finest disparity is used. The
     dry step changes no parameter, buffer or gradient."""
     trainer = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "a")), progress=False)
-    batch = next(iter(trainer.train_loader))
+    batch = add_color_aug(next(iter(trainer.train_loader)), trainer.cfg.data.frame_ids)
     state = {k: v.clone() for k, v in trainer.model.state_dict().items()}
     assert unused_parameters(trainer.model, trainer.compute_losses, batch, trainer.needs) == []
     assert all(torch.equal(v, trainer.model.state_dict()[k]) for k, v in state.items())

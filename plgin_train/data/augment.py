@@ -285,41 +285,63 @@ def _rotate_hue(image: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
     return torch.cat(channels, dim=-3)
 
 
-def jitter_color_aug(images: torch.Tensor, factors: torch.Tensor, order: torch.Tensor,
-                     applied: torch.Tensor) -> torch.Tensor:
+def jitter_color_aug(images: torch.Tensor, factors: torch.Tensor, order: torch.Tensor, applied: torch.Tensor,
+                     batched: bool | None = None) -> torch.Tensor:
     """monodepth2's colour jitter of a batch, each sample with its own draw, on the images' device.
 
-    The same operations as ``apply_color_jitter`` with ``ColorJitterParams`` (torchvision's ``ColorJitter``):
+    The operations of ``apply_color_jitter`` with ``ColorJitterParams`` (torchvision's ``ColorJitter``):
     brightness ``b x``; contrast ``c x + (1 - c) mean(grey)`` (one mean per image); saturation
-    ``s x + (1 - s) grey``; hue rotation; each clamped to [0, 1], in the sample's order. Without a host sync:
-    at each of the four positions every operation runs on the whole batch with the identity parameter for the
-    samples whose operation at that position is another one (``b = c = s = 1`` are exact identities; the hue
-    rotation is selected with ``torch.where``), and un-jittered samples are returned unchanged.
+    ``s x + (1 - s) grey``; hue rotation; each clamped to [0, 1], in the sample's order.
+
+    Batched (the default off the CPU), without a host sync: the cheap operations run on the whole batch with the
+    identity parameter (``b = c = s = 1``, exact) for the samples whose operation at that position is another
+    one, first for the positions before each sample's hue rotation, then the hue rotation once (by
+    ``_rotate_hue``, from the HSV formulas), then the positions after it; un-jittered samples are returned
+    unchanged. On the CPU, where reading the parameters costs nothing, the jittered samples are done one by one
+    with torchvision's operations (``apply_color_jitter``), which is less work.
 
     Args:
         images: (B, N, 3, H, W) or (B, 3, H, W) RGB in [0, 1] (N frames of a sample share its draw).
         factors: (B, 4) brightness, contrast, saturation, hue.
         order: (B, 4) int64 permutation of 0..3 (0 brightness, 1 contrast, 2 saturation, 3 hue).
         applied: (B,) bool.
+        batched: force the batched (True) or the per-sample (False) computation; None: batched off the CPU.
 
     Returns:
         Same shape and dtype as ``images``.
     """
+    if batched is None:
+        batched = images.device.type != "cpu"
+    if not batched:
+        out = images.clone()
+        for i in applied.nonzero().flatten().tolist():
+            b, c, s, h = factors[i].tolist()
+            params = ColorJitterParams(brightness=b, contrast=c, saturation=s, hue=h, order=tuple(order[i].tolist()))
+            out[i] = apply_color_jitter(images[i], params)
+        return out
     view = (-1,) + (1,) * (images.dim() - 1)
     factors = factors.to(images.dtype)
-    x = images
-    for position in range(4):
+    hue_at = (order == 3).to(torch.int64).argmax(dim=1)  # (B,) the position of each sample's hue rotation
+
+    def cheap(x: torch.Tensor, position: int, active: torch.Tensor) -> torch.Tensor:
         op = order[:, position]
 
         def factor(index: int) -> torch.Tensor:
-            return torch.where(op == index, factors[:, index], torch.ones_like(factors[:, index])).view(view)
+            chosen = active & (op == index)
+            return torch.where(chosen, factors[:, index], torch.ones_like(factors[:, index])).view(view)
 
         b, c, s = factor(0), factor(1), factor(2)
         x = (x * b).clamp(0.0, 1.0)
         mean = _grey(x).mean(dim=(-3, -2, -1), keepdim=True)
         x = (c * x + (1.0 - c) * mean).clamp(0.0, 1.0)
-        x = (s * x + (1.0 - s) * _grey(x)).clamp(0.0, 1.0)
-        x = torch.where((op == 3).view(view), _rotate_hue(x, factors[:, 3].view(view)), x)
+        return (s * x + (1.0 - s) * _grey(x)).clamp(0.0, 1.0)
+
+    x = images
+    for position in range(3):  # before the hue rotation (which is at position 1..3 for these)
+        x = cheap(x, position, position < hue_at)
+    x = _rotate_hue(x, factors[:, 3].view(view))
+    for position in range(1, 4):  # after it
+        x = cheap(x, position, position > hue_at)
     return torch.where(applied.view(view), x, images)
 
 

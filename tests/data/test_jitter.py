@@ -26,10 +26,11 @@ def _params(factors: torch.Tensor, order: torch.Tensor) -> ColorJitterParams:
     return ColorJitterParams(brightness=b, contrast=c, saturation=s, hue=h, order=tuple(order.tolist()))
 
 
-def test_batched_jitter_equals_the_per_sample_torchvision_jitter():
-    """Every order of the four operations (24 samples, 2 frames each) with random factors: the batched device
-    jitter equals ``apply_color_jitter`` (torchvision's functional ops) sample by sample; a sample not jittered
-    is returned bit for bit."""
+@pytest.mark.parametrize("batched", [True, False], ids=["batched", "per_sample"])
+def test_batched_jitter_equals_the_per_sample_torchvision_jitter(batched: bool):
+    """Every order of the four operations (24 samples, 2 frames each) with random factors: the device jitter,
+    batched (accelerators) or per sample (CPU), equals ``apply_color_jitter`` (torchvision's functional ops)
+    sample by sample; a sample not jittered is returned bit for bit."""
     generator = torch.Generator().manual_seed(0)
     orders = torch.tensor(list(itertools.permutations(range(4))))
     batch = len(orders)
@@ -39,7 +40,7 @@ def test_batched_jitter_equals_the_per_sample_torchvision_jitter():
     factors = low + (torch.tensor([0.4, 0.4, 0.4, 0.2]) * torch.rand(batch, 4, generator=generator))
     applied = torch.ones(batch, dtype=torch.bool)
     applied[5] = False
-    out = augment.jitter_color_aug(images, factors, orders, applied)
+    out = augment.jitter_color_aug(images, factors, orders, applied, batched=batched)
     for i in range(batch):
         if not applied[i]:
             assert torch.equal(out[i], images[i])
@@ -107,7 +108,7 @@ def test_jittered_image_statistics_match_the_hand_derived_mean():
     image = torch.tensor([0.3, 0.9]).view(1, 1, 2).expand(3, 1, 2)
     images = image.expand(count, 3, 1, 2).contiguous()
     out = augment.jitter_color_aug(images, stacked[augment.JITTER_FACTORS], stacked[augment.JITTER_ORDER],
-                                   stacked[augment.JITTER_APPLIED]).double()
+                                   stacked[augment.JITTER_APPLIED], batched=True).double()
     per_sample = out.mean(dim=(1, 2, 3))
     expected = _expected_two_level_mean(0.3, 0.9)
     error = per_sample.std().item() / count**0.5
