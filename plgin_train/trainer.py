@@ -229,6 +229,22 @@ def batch_device(batch: dict) -> torch.device:
     return next((v.device for v in batch.values() if torch.is_tensor(v)), torch.device("cpu"))
 
 
+def add_pyramid(batch: dict, frame_ids, scales) -> dict:
+    """Make the missing ``("color", f, s)`` of a batch from scale 0 (in place; returns it): the dataset's resize
+    (``augment.resize_image``, antialiased bilinear from scale 0), batched over samples and frames on the
+    batch's device. Scale 0 is already flipped and cropped, and the resize commutes with a flip."""
+    frame_ids = list(frame_ids)
+    missing = [s for s in scales if s != 0 and ("color", frame_ids[0], s) not in batch]
+    if not missing or ("color", frame_ids[0], 0) not in batch:
+        return batch
+    frames = torch.cat([batch[("color", f, 0)] for f in frame_ids])  # (N B, 3, H, W)
+    height, width = frames.shape[-2:]
+    for s in missing:
+        for f, image in zip(frame_ids, augment.resize_image(frames, height >> s, width >> s).chunk(len(frame_ids))):
+            batch[("color", f, s)] = image
+    return batch
+
+
 def add_color_aug(batch: dict, frame_ids) -> dict:
     """Make ``("color_aug", f, 0)`` of a batch whose items carry a deferred jitter draw (in place; returns it).
 
@@ -321,8 +337,13 @@ class Trainer:
 
         self.train_set = SeededAugmentation(build_dataset(cfg.data, "train", is_train=True), cfg.train.seed)
         # monodepth2's colour jitter runs batched on the training device (add_color_aug); the workers only draw it.
+        # So do the coarser pyramid scales (add_pyramid): the workers read, resize to scale 0, flip and crop.
         if getattr(self.train_set.dataset, "can_defer_color_jitter", False):
             self.train_set.dataset.defer_color_jitter = True
+        self.pyramid_scales: tuple[int, ...] = ()
+        if hasattr(self.train_set.dataset, "defer_pyramid") and 0 in self.train_set.dataset.scales:
+            self.train_set.dataset.defer_pyramid = True
+            self.pyramid_scales = tuple(self.train_set.dataset.scales)
         self.sampler = ResumableSampler(
             len(self.train_set), cfg.train.batch_size, cfg.train.seed, self.rank, self.world_size
         )
@@ -431,6 +452,7 @@ class Trainer:
             step (the loss terms, the warp input behind a sampling grid, or the parameters whose gradients
             went bad), else "".
         """
+        add_pyramid(batch, self.cfg.data.frame_ids, self.pyramid_scales)
         add_color_aug(batch, self.cfg.data.frame_ids)
         if self.distributed and self.net is self.model:
             self._wrap_ddp(batch)

@@ -29,7 +29,7 @@ The loader table (``--no_loader`` skips it, ``--loader_only`` prints only it) me
 its JPEG copies and the prepared cache of that size): per image source, a worker's milliseconds per training
 item (3 frames, 4 scales, flip and colour jitter as the trainer sets them up, timed in one process on one
 thread, as a DataLoader worker runs), the items/s of ``--loader_workers`` worker processes, and the cost per item
-of the colour jitter that this tree runs batched on ``--device`` after the transfer; next to it the images/s
+of what this tree runs on ``--device`` after the transfer (the coarser pyramid scales, the colour jitter); next to it the images/s
 that the first config's step consumes. With ``--against`` both trees' loader rows are measured alternately
 (``--rounds``) in fresh processes, and the ratio of the worker costs is printed.
 """
@@ -161,16 +161,18 @@ def loader_dataset(args: argparse.Namespace, source: str):
         f"data.height={height}", f"data.width={width}", *LOADER_SOURCES[source],
     ])
     dataset = build_dataset(cfg.data, "train", is_train=True)
-    deferred = bool(getattr(dataset, "can_defer_color_jitter", False))
+    # as the trainer does, where this tree can: the jitter and the coarser scales on the device
+    deferred = hasattr(dataset, "defer_pyramid")
     if deferred:
-        dataset.defer_color_jitter = True
+        dataset.defer_pyramid = True
+        dataset.defer_color_jitter = dataset.can_defer_color_jitter
     return SeededAugmentation(dataset, 0), cfg, deferred
 
 
 def bench_loader_row(args: argparse.Namespace, source: str) -> dict:
     """One tree's loader numbers for ``source``: a worker's ms per item (in this process, one thread, as a
-    DataLoader worker runs), items/s of each ``--loader_workers`` count, and (where the jitter is deferred) the
-    ms per item of the batched jitter on ``--device`` after the transfer."""
+    DataLoader worker runs), items/s of each ``--loader_workers`` count, and (where this tree defers them) the
+    ms per item of the pyramid and the jitter on ``--device`` after the transfer."""
     dataset, cfg, deferred = loader_dataset(args, source)
     keys = [(0, i % len(dataset)) for i in range(args.loader_items + 2)]
     threads = torch.get_num_threads()
@@ -196,16 +198,19 @@ def bench_loader_row(args: argparse.Namespace, source: str) -> dict:
         rates[str(workers)] = seen / (time.perf_counter() - start)
     jitter_ms = None
     if deferred:
-        from plgin_train.trainer import add_color_aug
+        from plgin_train.trainer import add_color_aug, add_pyramid
+
+        def device_work(batch: dict) -> None:
+            add_color_aug(add_pyramid(dict(batch), cfg.data.frame_ids, dataset.dataset.scales), cfg.data.frame_ids)
 
         device = torch.device(args.device if args.device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu"))
         batch = to_device(torch.utils.data.default_collate(items[: args.batch_size]), device)
-        add_color_aug(dict(batch), cfg.data.frame_ids)  # warm-up
+        device_work(batch)  # warm-up
         if device.type == "cuda":
             torch.cuda.synchronize()
         start = time.perf_counter()
         for _ in range(5):
-            add_color_aug(dict(batch), cfg.data.frame_ids)
+            device_work(batch)
         if device.type == "cuda":
             torch.cuda.synchronize()
         jitter_ms = 1000 * (time.perf_counter() - start) / (5 * args.batch_size)
@@ -242,11 +247,11 @@ def loader_table(rows: dict[str, list[dict]], args: argparse.Namespace, step_rat
     print(f"\nData loader at {args.loader_size}, train augmentation (3 frames, 4 scales, flip, jitter); batch "
           f"{args.batch_size}; the step consumes {consumed} images/s (first config row)\n")
     header = " | ".join(f"{n} workers items / s" for n in workers)
-    print(f"| source | tree | worker ms / item | {header} | device jitter ms / item |")
+    print(f"| source | tree | worker ms / item | {header} | device ms / item (pyramid, jitter) |")
     print("|---|---|---|" + "---|" * len(workers) + "---|")
     for tree, results in rows.items():
         for r in results:
-            jitter = f"{r['jitter_ms']:.2f}" if r["jitter_ms"] is not None else "- (in the worker)"
+            jitter = f"{r['jitter_ms']:.2f}" if r["jitter_ms"] is not None else "- (all in the worker)"
             rates = " | ".join(f"{r['rates'][str(n)]:.1f}" for n in workers)
             print(f"| {r['source']} | {tree} | {r['ms_item']:.1f} | {rates} | {jitter} |", flush=True)
 

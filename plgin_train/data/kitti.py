@@ -17,7 +17,8 @@ Processing of one item, in this order:
    augment the one stack that networks and losses share, the frames read in step 1 are augmented instead
    (one draw for all frames), so ``color`` and ``color_aug`` are both the augmented images; when the trainer
    sets ``defer_color_jitter`` (monodepth2's style), the item has no ``color_aug`` but the sample's draw as
-   tensors, and the trainer jitters scale 0 batched on its device after the transfer;
+   tensors, and the trainer jitters scale 0 batched on its device after the transfer; with ``defer_pyramid``
+   (set by the trainer) items hold scale 0 only, and the trainer resizes scales >= 1 from it on its device;
 5. K: the calibration's 3x3 part (the baseline column of ``P_rect`` is ignored), taken at the calibration's
    image size and scaled to the training size, shifted by the crop, mirrored on flip, scaled by 1/2^s,
    following ``intrinsics_convention`` (``plgin_train.data.augment``).
@@ -305,6 +306,9 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
     #: (``augment.color_jitter_tensors``) instead of ``color_aug``, which the trainer makes on its device at
     #: scale 0, the only scale the networks read.
     defer_color_jitter = False
+    #: Set by the trainer: items carry ``color`` (and ``color_aug``) at scale 0 only; the trainer resizes the
+    #: coarser scales from scale 0 on its device (``plgin_train.trainer.add_pyramid``), the same resize.
+    defer_pyramid = False
 
     @property
     def can_defer_color_jitter(self) -> bool:
@@ -347,12 +351,14 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
             originals = dict(zip(self.frame_ids, stacked))
             network_jitter = None
 
+        # With defer_pyramid the coarser scales are resized from scale 0 on the training device (Trainer).
+        image_scales = (0,) if self.defer_pyramid else self.scales
         for f, image in originals.items():
             if crop:
                 full = augment.apply_scale_crop(image, crop)
             else:
                 full = augment.resize_image(image, self.height, self.width)
-            for s in self.scales:
+            for s in image_scales:
                 scaled = augment.resize_image(full, self.height >> s, self.width >> s)
                 item[("color", f, s)] = torch.flip(scaled, dims=(-1,)) if augmentation.flip else scaled
 
@@ -360,7 +366,7 @@ class _KittiDataset(torch.utils.data.Dataset, abc.ABC):
             # The trainer jitters scale 0 on its device (augment.jitter_color_aug); the item carries the draw.
             item.update(augment.color_jitter_tensors(network_jitter))
         else:
-            for s in self.scales:
+            for s in image_scales:
                 colors = torch.stack([item[("color", f, s)] for f in self.frame_ids])
                 jittered = augment.apply_color_jitter(colors, network_jitter) if network_jitter else colors
                 for f, image in zip(self.frame_ids, jittered):

@@ -17,7 +17,7 @@ import torch
 from plgin_train.config import load_config
 from plgin_train.data import augment
 from plgin_train.data.augment import ColorJitterParams
-from plgin_train.trainer import SeededAugmentation, Trainer, add_color_aug
+from plgin_train.trainer import SeededAugmentation, Trainer, add_color_aug, add_pyramid
 from tests.test_trainer import tiny_overrides
 
 
@@ -118,26 +118,37 @@ def test_jittered_image_statistics_match_the_hand_derived_mean():
 
 
 def test_trainer_jitters_on_the_device_what_the_worker_jittered_before(synthetic_raw_root, tmp_path):
-    """The trainer's training items carry the draw instead of ``color_aug``, with ``color`` at every scale; after
-    ``add_color_aug`` the batch's scale-0 ``color_aug`` equals the worker-side jitter of the same seeded items
-    (the dataset without deferral), and other scales' ``color_aug`` are not made."""
+    """The trainer's training items carry the draw instead of ``color_aug`` and ``color`` at scale 0 only; after
+    ``add_pyramid`` and ``add_color_aug`` the batch's ``color`` at every scale and its scale-0 ``color_aug`` equal
+    the worker-side images of the same seeded items (the dataset without deferral, flipped ones included), and
+    other scales' ``color_aug`` are not made."""
     trainer = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "run")), progress=False)
     dataset = trainer.train_set.dataset
     assert dataset.defer_color_jitter
     keys = [(0, i) for i in range(6)]
     items = [trainer.train_set[k] for k in keys]
-    assert all(("color_aug", 0, 0) not in item and ("color", 0, 3) in item for item in items)
+    assert dataset.defer_pyramid
+    assert all(("color_aug", 0, 0) not in item and ("color", 0, 1) not in item for item in items)
     assert any(bool(item[augment.JITTER_APPLIED]) for item in items)
+    assert any(bool(item[augment.JITTER_APPLIED]) is False for item in items)
     batch = torch.utils.data.default_collate(items)
+    add_pyramid(batch, trainer.cfg.data.frame_ids, dataset.scales)
     add_color_aug(batch, trainer.cfg.data.frame_ids)
-    dataset.defer_color_jitter = False
+    dataset.defer_color_jitter = dataset.defer_pyramid = False
     worker = SeededAugmentation(dataset, trainer.cfg.train.seed)
+    flips = 0
     for i, key in enumerate(keys):
         old = worker[key]
+        plain = dataset.load_item(key[1], augment.Augmentation())[("color", 0, 0)]
+        flips += bool(torch.equal(old[("color", 0, 0)], torch.flip(plain, dims=(-1,))))
         for f in trainer.cfg.data.frame_ids:
             torch.testing.assert_close(batch[("color_aug", f, 0)][i], old[("color_aug", f, 0)], rtol=0, atol=1e-5)
-            torch.testing.assert_close(batch[("color", f, 0)][i], old[("color", f, 0)], rtol=0, atol=0)
+            for s in dataset.scales:
+                # scale 0 as the worker made it; the coarser scales resized on the device (a flip commutes)
+                tolerance = 0 if s == 0 else 1e-6
+                torch.testing.assert_close(batch[("color", f, s)][i], old[("color", f, s)], rtol=0, atol=tolerance)
     assert ("color_aug", 0, 1) not in batch
+    assert 0 < flips < len(keys)
 
 
 @pytest.mark.parametrize("style", ["vid2depth", "gordon"])
