@@ -452,8 +452,7 @@ class Trainer:
             step (the loss terms, the warp input behind a sampling grid, or the parameters whose gradients
             went bad), else "".
         """
-        add_pyramid(batch, self.cfg.data.frame_ids, self.pyramid_scales)
-        add_color_aug(batch, self.cfg.data.frame_ids)
+        self.prepare_batch(batch)
         if self.distributed and self.net is self.model:
             self._wrap_ddp(batch)
         self.net.train()
@@ -509,6 +508,12 @@ class Trainer:
                 problem = self._describe_nonfinite(total, terms)
             self.optimizer.zero_grad(set_to_none=True)
         return applied, total.detach(), terms, outputs, aux, problem
+
+    def prepare_batch(self, batch: dict) -> dict:
+        """The device side of the input pipeline, in place: the coarser pyramid scales (``add_pyramid``) and the
+        networks' colour-jittered inputs (``add_color_aug``) of a training batch from the workers."""
+        add_pyramid(batch, self.cfg.data.frame_ids, self.pyramid_scales)
+        return add_color_aug(batch, self.cfg.data.frame_ids)
 
     def _describe_nonfinite(self, total: torch.Tensor, terms: dict) -> str:
         """Why a step without a grid error was skipped: its loss terms, or its gradients."""

@@ -142,7 +142,7 @@ def test_cpu_bf16_steps_skip_and_resume_exactly(synthetic_raw_root, tmp_path):
     assert (straight.step, straight.nonfinite_total) == (2, 1)
     assert straight.amp_dtype == torch.bfloat16
     with torch.no_grad(), torch.autocast(**BF16):
-        batch = next(iter(straight.train_loader))
+        batch = straight.prepare_batch(next(iter(straight.train_loader)))
         assert straight.model(batch, straight.needs)[("disp", 0, 0)].dtype == torch.bfloat16
 
     first = _bf16_run(synthetic_raw_root, tmp_path / "b", steps=1, nan_at=0)

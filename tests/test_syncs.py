@@ -26,7 +26,7 @@ from plgin_train.config import load_config
 from plgin_train.geometry.pose import make_transform
 from plgin_train.losses import LOSSES, Loss
 from plgin_train.ot.sinkhorn import CHECK_EVERY, sinkhorn_cost
-from plgin_train.trainer import Trainer, add_color_aug, unused_parameters
+from plgin_train.trainer import Trainer, unused_parameters
 from tests.ot.test_sinkhorn_backends import road_like_clouds
 from tests.test_trainer import tiny_overrides
 
@@ -162,7 +162,7 @@ def test_unused_parameters_are_found_by_a_dry_step(synthetic_raw_root, tmp_path)
     multi-scale photometric loss; the coarse-scale disparity heads when only the finest disparity is used. The
     dry step changes no parameter, buffer or gradient."""
     trainer = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "a")), progress=False)
-    batch = add_color_aug(next(iter(trainer.train_loader)), trainer.cfg.data.frame_ids)
+    batch = trainer.prepare_batch(next(iter(trainer.train_loader)))
     state = {k: v.clone() for k, v in trainer.model.state_dict().items()}
     assert unused_parameters(trainer.model, trainer.compute_losses, batch, trainer.needs) == []
     assert all(torch.equal(v, trainer.model.state_dict()[k]) for k, v in state.items())
