@@ -18,7 +18,14 @@ skipped and counted, with a message naming the loss term, the warp input or the 
 
 Distributed data parallel: launched by ``torchrun --nproc_per_node=N -m plgin_train --config ...``
 (NCCL on CUDA, gloo on CPU). Each process loads ``train.batch_size`` samples per step, so the effective
-batch is ``train.batch_size x N``; logging, validation and checkpoints happen on rank 0 only.
+batch is ``train.batch_size x N``; logging, validation and checkpoints happen on rank 0 only. The DDP wrapper
+is made at the first step, with ``find_unused_parameters`` only when a dry step finds parameters that get no
+gradient (``unused_parameters``).
+
+Mixed precision (``train.amp``): the networks run under autocast, the losses in float32 with autocast off
+(``compute_loss_terms``). Host syncs: on an accelerator a step reads one value on the host, the skip decision
+(``train_step``); logging steps read the logged values. monodepth2's colour jitter runs on the training device
+(``add_color_aug``), drawn per sample in the workers.
 """
 
 from __future__ import annotations
@@ -47,6 +54,7 @@ from plgin_train.checkpoint import (
     write_checkpoint,
 )
 from plgin_train.config import Config, config_to_dict, save_config
+from plgin_train.data import augment
 from plgin_train.data.build import build_dataset, collate_batch, ensure_synthetic
 from plgin_train.data.check import check_config
 from plgin_train.errors import ReportedError
@@ -155,6 +163,106 @@ class ResumableSampler(Sampler[tuple[int, int]]):
         return (self.batches_per_epoch() - self.start_batch) * self.batch_size
 
 
+def float32_outputs(outputs: dict) -> dict:
+    """``outputs`` with every half-precision (bfloat16 / float16) tensor cast to float32 (a differentiable cast)."""
+    return {k: (v.float() if torch.is_tensor(v) and v.dtype in (torch.float16, torch.bfloat16) else v)
+            for k, v in outputs.items()}
+
+
+def compute_loss_terms(
+    losses: list[Loss], labels: list[str], batch: dict, outputs: dict
+) -> tuple[torch.Tensor, dict[str, torch.Tensor], dict]:
+    """Every term of every loss and their sum, computed in float32 whatever autocast state the caller is in.
+
+    Mixed precision (``train.amp``) covers the networks only: their outputs are cast to float32 here and the
+    losses run with autocast disabled, so the warp, SSIM, smoothness, the consistency losses and Sinkhorn give
+    the numbers of a float32 run on the same network outputs.
+
+    Returns:
+        (total, {"<label>/<term>": value}, {"_aux": tensors for images}).
+
+    Raises:
+        NonFiniteGridError: a loss met a non-finite sampling grid; the message starts with the loss label.
+    """
+    outputs = float32_outputs(outputs)
+    terms: dict[str, torch.Tensor] = {}
+    aux: dict[str, torch.Tensor] = {}
+    device = next((v.device.type for v in outputs.values() if torch.is_tensor(v)), "cpu")
+    with torch.autocast(device_type=device, enabled=False):
+        for label, loss in zip(labels, losses):
+            try:
+                values = loss(batch, outputs)
+            except NonFiniteGridError as error:
+                raise NonFiniteGridError(f"{label}: {error}") from None
+            for key, value in values.items():
+                if key.startswith("_"):
+                    aux[key] = value
+                else:
+                    terms[f"{label}/{key}"] = value
+        total = torch.stack([v.float() for v in terms.values()]).sum()
+    return total, terms, aux
+
+
+def unused_parameters(model: nn.Module, compute_losses, batch: dict, needs: set[str]) -> list[str]:
+    """Names of the trainable parameters that get no gradient from the losses on ``batch`` (a dry step).
+
+    The forward runs in eval mode (batch-norm statistics untouched) with the RNG states restored afterwards,
+    and every gradient is cleared again, so training is not changed by the check. A step that fails (a
+    non-finite grid) counts every parameter as possibly unused.
+    """
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.random.fork_rng(devices=[batch_device(batch)] if batch_device(batch).type == "cuda" else []):
+            try:
+                total, _, _ = compute_losses(batch, model(batch, needs))
+            except NonFiniteGridError:
+                return [name for name, p in model.named_parameters() if p.requires_grad]
+            total.backward()
+        return [name for name, p in model.named_parameters() if p.requires_grad and p.grad is None]
+    finally:
+        model.zero_grad(set_to_none=True)
+        model.train(was_training)
+
+
+def batch_device(batch: dict) -> torch.device:
+    return next((v.device for v in batch.values() if torch.is_tensor(v)), torch.device("cpu"))
+
+
+def add_pyramid(batch: dict, frame_ids, scales) -> dict:
+    """Make the missing ``("color", f, s)`` of a batch from scale 0 (in place; returns it): the dataset's resize
+    (``augment.resize_image``, antialiased bilinear from scale 0), batched over samples and frames on the
+    batch's device. Scale 0 is already flipped and cropped, and the resize commutes with a flip."""
+    frame_ids = list(frame_ids)
+    missing = [s for s in scales if s != 0 and ("color", frame_ids[0], s) not in batch]
+    if not missing or ("color", frame_ids[0], 0) not in batch:
+        return batch
+    frames = torch.cat([batch[("color", f, 0)] for f in frame_ids])  # (N B, 3, H, W)
+    height, width = frames.shape[-2:]
+    for s in missing:
+        for f, image in zip(frame_ids, augment.resize_image(frames, height >> s, width >> s).chunk(len(frame_ids))):
+            batch[("color", f, s)] = image
+    return batch
+
+
+def add_color_aug(batch: dict, frame_ids) -> dict:
+    """Make ``("color_aug", f, 0)`` of a batch whose items carry a deferred jitter draw (in place; returns it).
+
+    The frames of a sample share its draw (``augment.jitter_color_aug``); a batch without the draw's keys, or
+    that already has ``color_aug``, is left as it is.
+    """
+    frame_ids = list(frame_ids)
+    if augment.JITTER_FACTORS not in batch or ("color_aug", frame_ids[0], 0) in batch:
+        return batch
+    frames = torch.stack([batch[("color", f, 0)] for f in frame_ids], dim=1)  # (B, N, 3, H, W)
+    jittered = augment.jitter_color_aug(
+        frames, batch[augment.JITTER_FACTORS], batch[augment.JITTER_ORDER], batch[augment.JITTER_APPLIED]
+    )
+    for i, f in enumerate(frame_ids):
+        batch[("color_aug", f, 0)] = jittered[:, i]
+    return batch
+
+
 def to_device(batch: dict, device: torch.device) -> dict:
     """Move a batch's tensors, and the per-image tensor lists (``collate_batch``), to ``device``."""
 
@@ -202,7 +310,10 @@ class Trainer:
         self.device = resolve_device(cfg.train.device, self.local_rank)
         self.distributed = self.world_size > 1
         if self.distributed and not dist.is_initialized():
-            dist.init_process_group("nccl" if self.device.type == "cuda" else "gloo")
+            if self.device.type == "cuda":
+                dist.init_process_group("nccl", device_id=self.device)  # binds the process to its GPU up front
+            else:
+                dist.init_process_group("gloo")
         self.is_main = self.rank == 0
         if self.device.type == "cuda":
             torch.cuda.set_device(self.device)
@@ -229,15 +340,19 @@ class Trainer:
         ]
         self.loss_names = [self._loss_label(i) for i in range(len(self.losses))]
         self.needs = set().union(*(loss.needs for loss in self.losses))
+        # Under DDP the wrapper is made at the first step (``_wrap_ddp``), which checks for unused parameters.
         self.net: nn.Module = self.model
-        if self.distributed:
-            self.net = nn.parallel.DistributedDataParallel(
-                self.model,
-                device_ids=[self.device.index] if self.device.type == "cuda" else None,
-                find_unused_parameters=True,
-            )
+        self.find_unused_parameters: bool | None = None
 
         self.train_set = SeededAugmentation(build_dataset(cfg.data, "train", is_train=True), cfg.train.seed)
+        # monodepth2's colour jitter runs batched on the training device (add_color_aug); the workers only draw it.
+        # So do the coarser pyramid scales (add_pyramid): the workers read, resize to scale 0, flip and crop.
+        if getattr(self.train_set.dataset, "can_defer_color_jitter", False):
+            self.train_set.dataset.defer_color_jitter = True
+        self.pyramid_scales: tuple[int, ...] = ()
+        if hasattr(self.train_set.dataset, "defer_pyramid") and 0 in self.train_set.dataset.scales:
+            self.train_set.dataset.defer_pyramid = True
+            self.pyramid_scales = tuple(self.train_set.dataset.scales)
         self.sampler = ResumableSampler(
             len(self.train_set), cfg.train.batch_size, cfg.train.seed, self.rank, self.world_size
         )
@@ -255,9 +370,12 @@ class Trainer:
         )
         step_size = cfg.train.scheduler_step if cfg.train.scheduler_step > 0 else 10**9
         self.scheduler = torch.optim.lr_scheduler.StepLR(self.optimizer, step_size, cfg.train.scheduler_gamma)
+        # Mixed precision: the networks under autocast, the losses in float32 (compute_loss_terms). bf16 runs on
+        # CUDA and on the CPU (torch's CPU autocast); fp16 needs CUDA, for its GradScaler and half kernels.
         self.amp_dtype = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(cfg.train.amp)
-        if self.amp_dtype is not None and self.device.type != "cuda":
-            raise ValueError(f"train.amp={cfg.train.amp} needs a CUDA device (train.device is {self.device})")
+        if self.amp_dtype == torch.float16 and self.device.type != "cuda":
+            raise ConfigError(f"'train.amp': fp16 needs a CUDA device (train.device is {self.device}); "
+                              f"use train.amp=bf16 on the CPU")
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp_dtype == torch.float16)
 
         self.step = 0
@@ -322,74 +440,116 @@ class Trainer:
 
     # ------------------------------------------------------------------------------------------- losses
     def compute_losses(self, batch: dict, outputs: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor], dict]:
-        """Sum every loss term. Returns (total, {"loss/term": value}, {"_aux": tensors for images}).
+        """Sum every loss term, in float32 (``compute_loss_terms``). Returns (total, {"loss/term": value},
+        {"_aux": tensors for images}).
 
         Raises:
             NonFiniteGridError: a loss met a non-finite sampling grid; the message starts with the loss label.
         """
-        terms: dict[str, torch.Tensor] = {}
-        aux: dict[str, torch.Tensor] = {}
-        for label, loss in zip(self.loss_names, self.losses):
-            try:
-                values = loss(batch, outputs)
-            except NonFiniteGridError as error:
-                raise NonFiniteGridError(f"{label}: {error}") from None
-            for key, value in values.items():
-                if key.startswith("_"):
-                    aux[key] = value
-                else:
-                    terms[f"{label}/{key}"] = value
-        total = torch.stack([v.float() for v in terms.values()]).sum()
-        return total, terms, aux
+        return compute_loss_terms(self.losses, self.loss_names, batch, outputs)
 
     def train_step(self, batch: dict) -> tuple[bool, torch.Tensor, dict, dict, dict, str]:
         """One optimiser step; a non-finite step is skipped (no parameter or optimiser state changes).
+
+        Host syncs: on an accelerator the step reads one value on the host, the skip decision (loss and gradient
+        norm finite, agreed between processes on the device); everything else stays queued on the device. The
+        diagnosis of a skipped step reads more (it is rare), and the logging steps read the logged values
+        (``train``). On the CPU a non-finite sampling grid raises before backward (``check_grid``) and, under
+        DDP, the processes agree on it before backward.
 
         Returns:
             (applied, total, terms, outputs, aux, problem): ``problem`` says what was not finite in a skipped
             step (the loss terms, the warp input behind a sampling grid, or the parameters whose gradients
             went bad), else "".
         """
+        self.prepare_batch(batch)
+        if self.distributed and self.net is self.model:
+            self._wrap_ddp(batch)
         self.net.train()
         autocast = (
-            torch.autocast(device_type="cuda", dtype=self.amp_dtype) if self.amp_dtype is not None else nullcontext()
+            torch.autocast(device_type=self.device.type, dtype=self.amp_dtype)
+            if self.amp_dtype is not None
+            else nullcontext()
         )
         problem = ""
         try:
             with autocast:
                 outputs = self.net(batch, self.needs)
-                total, terms, aux = self.compute_losses(batch, outputs)
+            outputs = float32_outputs(outputs)
+            total, terms, aux = self.compute_losses(batch, outputs)
         except NonFiniteGridError as error:
             # Backward through grid_sample with a non-finite grid can crash the process (CPU), so the step
             # ends here, before any backward.
             outputs, terms, aux = {}, {}, {}
             total = torch.tensor(float("nan"), device=self.device)
             problem = str(error)
-        finite = torch.isfinite(total.detach()).float()
-        if self.distributed:
-            # Before backward: every process skips or steps together (DDP reduces gradients in backward).
-            dist.all_reduce(finite, op=dist.ReduceOp.MIN)
         self.optimizer.zero_grad(set_to_none=True)
-        applied = bool(finite)
-        if applied:
+        has_graph = not problem
+        if self.distributed and self.device.type == "cpu":
+            # A process whose warp raised has no graph: every process skips backward (DDP reduces gradients in
+            # backward, so all must run it or none). Only the CPU raises; a host read there costs nothing.
+            flag = torch.tensor(float(has_graph))
+            dist.all_reduce(flag, op=dist.ReduceOp.MIN)
+            has_graph = bool(flag)
+        if has_graph:
+            # Backward also for a non-finite loss (its gradients are discarded): deciding first would cost a
+            # second host sync per step. Under DDP a process's non-finite gradients reach every process.
             self.scaler.scale(total).backward()
             self.scaler.unscale_(self.optimizer)
-            clip = self.cfg.train.grad_clip if self.cfg.train.grad_clip > 0 else float("inf")
-            norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), clip)
-            if torch.isfinite(norm):
-                self.scaler.step(self.optimizer)
-                self.scaler.update()
+            params = [p for p in self.model.parameters() if p.grad is not None]
+            if self.cfg.train.grad_clip > 0:
+                norm = torch.nn.utils.clip_grad_norm_(params, self.cfg.train.grad_clip)
             else:
-                applied = False
-                problem = self._describe_bad_gradients()
-                if self.scaler.is_enabled():
-                    self.scaler.update()  # fp16: lower the loss scale after the overflow, as a skipped scaler.step would
-        elif not problem:
-            bad = [key for key, value in terms.items() if not torch.isfinite(value.detach()).all()]
-            problem = f"non-finite loss ({', '.join(bad)})" if bad else "non-finite loss on another process"
+                norm = torch.nn.utils.get_total_norm([p.grad for p in params]) if params else total.new_zeros(())
+            finite = (torch.isfinite(total.detach()) & torch.isfinite(norm)).float()
+        else:
+            finite = torch.zeros((), device=self.device)
+        if self.distributed:
+            dist.all_reduce(finite, op=dist.ReduceOp.MIN)  # on the device: every process steps or skips together
+        applied = bool(finite)  # the step's one host sync
+        if applied:
+            # The gradients are known to be finite, so the optimiser steps directly; GradScaler.step would read
+            # its own inf check on the host a second time.
+            self.optimizer.step()
+        if has_graph and self.scaler.is_enabled():
+            self.scaler.update()  # fp16: the loss scale falls after an overflow, grows after enough clean steps
         if not applied:
+            if not problem:
+                problem = self._describe_nonfinite(total, terms)
             self.optimizer.zero_grad(set_to_none=True)
         return applied, total.detach(), terms, outputs, aux, problem
+
+    def prepare_batch(self, batch: dict) -> dict:
+        """The device side of the input pipeline, in place: the coarser pyramid scales (``add_pyramid``) and the
+        networks' colour-jittered inputs (``add_color_aug``) of a training batch from the workers."""
+        add_pyramid(batch, self.cfg.data.frame_ids, self.pyramid_scales)
+        return add_color_aug(batch, self.cfg.data.frame_ids)
+
+    def _describe_nonfinite(self, total: torch.Tensor, terms: dict) -> str:
+        """Why a step without a grid error was skipped: its loss terms, or its gradients."""
+        if not bool(torch.isfinite(total.detach())):
+            bad = [key for key, value in terms.items() if not torch.isfinite(value.detach()).all()]
+            return f"non-finite loss ({', '.join(bad)})" if bad else "non-finite loss"
+        if any(p.grad is not None and not bool(torch.isfinite(p.grad).all()) for p in self.model.parameters()):
+            return self._describe_bad_gradients()
+        return "non-finite loss or gradients on another process"
+
+    def _wrap_ddp(self, batch: dict) -> None:
+        """Wrap the model in DistributedDataParallel, with ``find_unused_parameters`` only where needed.
+
+        That option costs a traversal of the autograd graph per step; it is needed when some parameters get no
+        gradient (e.g. decoder heads of scales no loss reads). ``unused_parameters`` finds out on this first
+        batch; the processes agree on the answer (any process with unused parameters turns it on for all).
+        """
+        flag = torch.tensor(float(bool(unused_parameters(self.model, self.compute_losses, batch, self.needs))),
+                            device=self.device)
+        dist.all_reduce(flag, op=dist.ReduceOp.MAX)
+        self.find_unused_parameters = bool(flag)
+        self.net = nn.parallel.DistributedDataParallel(
+            self.model,
+            device_ids=[self.device.index] if self.device.type == "cuda" else None,
+            find_unused_parameters=self.find_unused_parameters,
+        )
 
     def _describe_bad_gradients(self) -> str:
         """Which parameters have non-finite gradients (after a finite loss), for the skipped-step message."""
@@ -458,10 +618,11 @@ class Trainer:
                 images += cfg.train.batch_size * self.world_size
                 elapsed = time.perf_counter() - tick
                 rate = images / max(elapsed, 1e-9)
-                bar.set_postfix(loss=f"{total.item():.4f}", img_s=f"{rate:.1f}")
-                bar.update(1)
+                # Values are read on the host (a sync) at logging steps only.
                 if self.is_main and (self.step % cfg.output.log_every == 0 or self.step == 1):
+                    bar.set_postfix(loss=f"{float(total):.4f}", img_s=f"{rate:.1f}")
                     self._log_scalars(total, terms, rate, self._depth_at_bounds(outputs))
+                bar.update(1)
                 if self.is_main and cfg.output.image_every > 0 and self.step % cfg.output.image_every == 0:
                     self._log_images(batch, outputs, aux)
                 if cfg.val.every > 0 and self.step % cfg.val.every == 0:
