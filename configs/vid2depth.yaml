@@ -1,5 +1,5 @@
-# vid2depth (Mahjourian et al. 2018), PLG-IN Table 1 row "vid2depth", 416x128 (REFERENCE.md section 3;
-# every difference from research/vid2depth is listed in FIDELITY.md, section vid2depth):
+# vid2depth (Mahjourian et al. 2018), PLG-IN Table 1 row "vid2depth", 416x128 (every difference from
+# research/vid2depth is listed in FIDELITY.md, section vid2depth):
 # DispNet with batch norm, PoseExpNet without a mask branch (vid2depth has no explainability mask),
 # reconstruction loss L1 0.85 + valid-window SSIM 0.15 masked by the warp's validity, on both directions of
 # every neighbour pair (all_pairs) at 4 scales, edge-aware first-order smoothness on the raw (not
@@ -9,7 +9,8 @@
 # weight / 2^s * smooth_s over the scales, so weight 0.2 = 4 x 0.05 gives the same sum.
 # Augmentation as vid2depth's reader.py: colour (gamma 0.8-1.2, brightness 0.5-2.0, per-channel 0.8-1.2,
 # always, on the images the losses read too: jitter_style vid2depth) and the random scale 1-1.15 (x and y
-# drawn independently) and crop back; no flip. Length as zhou.yaml (~200k steps).
+# drawn independently) and crop back, one draw per sample (the reader's, before batching); no flip. Length as
+# zhou.yaml (~200k steps).
 data:
   dataset: kitti_raw
   path: data/kitti_raw
@@ -22,6 +23,7 @@ data:
   jitter_style: vid2depth
   flip: false
   scale_crop: 0.15
+  scale_crop_draw: sample
   gt_depth_source: lidar_x
   gt_rounding: monodepth2
 model:

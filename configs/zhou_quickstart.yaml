@@ -20,7 +20,7 @@ data:
   gt_rounding: round
   synthetic: {kind: raw, height: 192, width: 640, drives: 3, frames: 60, seed: 0}
 losses:
-  - {name: view_synthesis_l1, weight: 1.0, use_explainability: true}
+  - {name: view_synthesis_l1, weight: 1.0, use_explainability: true, out_of_view: mid_grey}
   - {name: explainability, weight: 0.2}
   - {name: second_order_smoothness, weight: 0.01}
 train:

@@ -56,6 +56,7 @@ class DataConfig:
     jitter_style: str = "monodepth2"  # monodepth2 (b/c/s 0.8-1.2, hue 0.1, p 0.5, network inputs only) | vid2depth | gordon (their readers' operations, on the loss images too)
     flip: bool = True  # horizontal flip with p = 0.5, principal point mirrored (training only)
     scale_crop: float = 0.0  # Zhou et al.'s random scale in [1, 1 + scale_crop] then crop back; 0 = off
+    scale_crop_draw: str = "batch"  # one scale-crop draw per batch (Zhou et al.'s data_loader) | sample (vid2depth's reader)
     intrinsics_convention: str = "monodepth2"  # K scaling on resize/flip: monodepth2 (plain multiply) | pixel_centre (exact)
     gt_depth_source: str = "camera_z"  # Velodyne GT for validation/test: camera_z (geometric) | lidar_x (legacy Eigen)
     gt_rounding: str = "round"  # pixel rounding of projected Velodyne points: round | monodepth2 (round - 1)
@@ -379,6 +380,7 @@ def validate_registries(cfg: Config) -> None:
     _check_choice(cfg.train.amp, ("none", "bf16", "fp16"), "train.amp")
     _check_choice(cfg.model.reverse_pose, ("invert", "network"), "model.reverse_pose")
     _check_choice(cfg.data.intrinsics_convention, ("monodepth2", "pixel_centre"), "data.intrinsics_convention")
+    _check_choice(cfg.data.scale_crop_draw, ("batch", "sample"), "data.scale_crop_draw")
     _check_choice(cfg.data.gt_depth_source, ("camera_z", "lidar_x"), "data.gt_depth_source")
     _check_choice(cfg.data.gt_rounding, ("round", "monodepth2"), "data.gt_rounding")
     _check_choice(cfg.data.synthetic.kind, ("", "raw", "odom"), "data.synthetic.kind")

@@ -29,6 +29,7 @@ Outputs (what a model returns; losses read these)
                          frame (the paper's ``T_{a->b}``; ``b_T_a`` in kornia naming). The model always returns
                          ``("T", 0, f)`` for every source ``f``; with ``POSE_BOTH_DIRECTIONS`` also ``("T", f, 0)``.
 ``("exp_mask", f, s)``   (B, 1, H/2^s, W/2^s) explainability mask of source ``f`` (Zhou et al.), in (0, 1).
+``("exp_logit", f, s)``  same shape: the logit whose sigmoid is that mask (present with ``("exp_mask", f, s)``).
 ``("K", s)``             (B, 4, 4) **learned** intrinsics at scale ``s`` (same layout and pixel units as the
                          batch key), present only when the pose network predicts them (``resnet_pose`` with
                          ``learn_intrinsics``, Gordon et al.): the mean over its passes of the intrinsics head's

@@ -47,6 +47,7 @@ from plgin_train.checkpoint import (
     write_checkpoint,
 )
 from plgin_train.config import Config, config_to_dict, save_config
+from plgin_train.data import augment
 from plgin_train.data.build import build_dataset, ensure_synthetic
 from plgin_train.data.check import check_config
 from plgin_train.errors import ReportedError
@@ -90,23 +91,43 @@ def mix_seed(*values: int) -> int:
 SATURATED_FRACTION = 0.99
 
 
+#: Tag of the per-batch scale-crop stream, so that its seed differs from every item seed of the same epoch.
+_BATCH_CROP_STREAM = 0x5CA1EC0
+
+
 class SeededAugmentation(Dataset):
     """Wraps a dataset so that item ``i`` of epoch ``e`` is drawn with RNGs seeded by ``(seed, e, i)``.
 
-    Keys are ``(epoch, index)`` pairs (what ``ResumableSampler`` yields), so the epoch reaches persistent
-    worker processes too; a plain index means epoch 0. The global torch / numpy / ``random`` states are restored afterwards, so with
-    ``num_workers=0`` the main process's RNG stream is not disturbed by data loading.
+    Keys are ``(epoch, index, batch)`` triples (what ``ResumableSampler`` yields), so the epoch reaches
+    persistent worker processes too; ``(epoch, index)`` or a plain index (epoch 0) have no batch. The global
+    torch / numpy / ``random`` states are restored afterwards, so with ``num_workers=0`` the main process's RNG
+    stream is not disturbed by data loading.
+
+    With ``crop_per_batch`` (``data.scale_crop_draw: batch``, Zhou et al.'s one draw per batch) and a key that
+    names its batch, the scale-crop of the item is redrawn from a generator seeded by ``(seed, e, batch)``, so
+    every item of a batch shares it, whichever worker loads it; its other draws (flip, colour) stay per item.
+    This needs a dataset with ``sample_augmentation()``, ``load_item(index, augmentation)`` and ``scale_crop``
+    (the KITTI datasets); others are read as ``dataset[index]``.
     """
 
-    def __init__(self, dataset: Dataset, seed: int):
+    def __init__(self, dataset: Dataset, seed: int, crop_per_batch: bool = False):
         self.dataset = dataset
         self.seed = seed
+        self.crop_per_batch = crop_per_batch
 
     def __len__(self) -> int:
         return len(self.dataset)  # type: ignore[arg-type]
 
-    def __getitem__(self, key: tuple[int, int] | int) -> dict:
-        epoch, index = key if isinstance(key, tuple) else (0, key)
+    def _load(self, epoch: int, index: int, batch: int | None) -> dict:
+        dataset: Any = self.dataset
+        if not (self.crop_per_batch and batch is not None and getattr(dataset, "scale_crop", 0) > 0):
+            return dataset[index]
+        augmentation = dataset.sample_augmentation()
+        generator = torch.Generator().manual_seed(mix_seed(self.seed, epoch, batch, _BATCH_CROP_STREAM))
+        return dataset.load_item(index, augment.redraw_scale_crop(augmentation, dataset.scale_crop, generator))
+
+    def __getitem__(self, key: tuple[int, ...] | int) -> dict:
+        epoch, index, batch = (*key, None)[:3] if isinstance(key, tuple) else (0, key, None)
         item_seed = mix_seed(self.seed, epoch, index)
         np_state, py_state = np.random.get_state(), random.getstate()
         with torch.random.fork_rng(devices=[]):
@@ -114,14 +135,16 @@ class SeededAugmentation(Dataset):
             np.random.seed(item_seed % (2**32))
             random.seed(item_seed)
             try:
-                return self.dataset[index]
+                return self._load(epoch, index, batch)
             finally:
                 np.random.set_state(np_state)
                 random.setstate(py_state)
 
 
-class ResumableSampler(Sampler[tuple[int, int]]):
-    """Shuffled (or ordered) ``(epoch, index)`` keys for one epoch, split across ranks, starting at any batch.
+class ResumableSampler(Sampler[tuple[int, int, int]]):
+    """Shuffled (or ordered) ``(epoch, index, batch)`` keys for one epoch, split across ranks, starting at any
+    batch. ``batch`` numbers the process's batches within the epoch across ranks (``b * world_size + rank`` for
+    its b-th batch, counted from the epoch's start, so a resumed epoch numbers its batches as the original run).
 
     Args:
         size: dataset length.
@@ -142,14 +165,20 @@ class ResumableSampler(Sampler[tuple[int, int]]):
     def set_epoch(self, epoch: int, start_batch: int = 0) -> None:
         self.epoch, self.start_batch = epoch, start_batch
 
-    def __iter__(self) -> Iterator[tuple[int, int]]:
+    def __iter__(self) -> Iterator[tuple[int, int, int]]:
         if self.shuffle:
             generator = torch.Generator().manual_seed(mix_seed(self.seed, self.epoch))
             order = torch.randperm(self.size, generator=generator).tolist()
         else:
             order = list(range(self.size))
         mine = order[self.rank : self.batches_per_epoch() * self.batch_size * self.world_size : self.world_size]
-        return iter([(self.epoch, index) for index in mine[self.start_batch * self.batch_size :]])
+        start = self.start_batch * self.batch_size
+        return iter(
+            [
+                (self.epoch, index, (position // self.batch_size) * self.world_size + self.rank)
+                for position, index in enumerate(mine[start:], start)
+            ]
+        )
 
     def __len__(self) -> int:
         return (self.batches_per_epoch() - self.start_batch) * self.batch_size
@@ -228,7 +257,9 @@ class Trainer:
                 find_unused_parameters=True,
             )
 
-        self.train_set = SeededAugmentation(build_dataset(cfg.data, "train", is_train=True), cfg.train.seed)
+        self.train_set = SeededAugmentation(
+            build_dataset(cfg.data, "train", is_train=True), cfg.train.seed, cfg.data.scale_crop_draw == "batch"
+        )
         self.sampler = ResumableSampler(
             len(self.train_set), cfg.train.batch_size, cfg.train.seed, self.rank, self.world_size
         )

@@ -269,16 +269,62 @@ def test_train_compile_compiles_both_networks_in_place(synthetic_raw_root, tmp_p
 
 
 def test_sampler_shards_and_resumes():
-    """Two ranks see disjoint halves of one permutation; starting at batch k drops exactly k batches."""
+    """Two ranks see disjoint halves of one permutation; starting at batch k drops exactly k batches and keeps
+    the batch numbers; rank r's b-th batch is number 2 b + r."""
     a = ResumableSampler(20, batch_size=3, seed=1, rank=0, world_size=2)
     b = ResumableSampler(20, batch_size=3, seed=1, rank=1, world_size=2)
     ia, ib = list(a), list(b)
-    assert len(ia) == len(ib) == 9 and not set(ia) & set(ib)
-    assert all(epoch == 0 for epoch, _ in ia)
+    assert len(ia) == len(ib) == 9 and not {i for _, i, _ in ia} & {i for _, i, _ in ib}
+    assert all(epoch == 0 for epoch, _, _ in ia)
+    assert [n for _, _, n in ia] == [0] * 3 + [2] * 3 + [4] * 3 and [n for _, _, n in ib] == [1] * 3 + [3] * 3 + [5] * 3
     a.set_epoch(0, start_batch=2)
     assert list(a) == ia[6:]
     a.set_epoch(1)
-    assert [i for _, i in a] != [i for _, i in ia] and all(epoch == 1 for epoch, _ in a)
+    assert [i for _, i, _ in a] != [i for _, i, _ in ia] and all(epoch == 1 for epoch, _, _ in a)
+
+
+class _CropRecorder(torch.utils.data.Dataset):
+    """The interface SeededAugmentation uses (``scale_crop``, ``sample_augmentation``, ``load_item``); an item
+    is the augmentation it was loaded with, plus a flip drawn per item from the global RNG."""
+
+    scale_crop = 0.15
+
+    def __len__(self) -> int:
+        return 12
+
+    def sample_augmentation(self):
+        from plgin_train.data import augment
+
+        return augment.sample_augmentation(64, 192, flip=True, color_jitter=False, scale_crop=self.scale_crop)
+
+    def load_item(self, index, augmentation):
+        return {"index": index, "augmentation": augmentation}
+
+    def __getitem__(self, index):
+        return self.load_item(index, self.sample_augmentation())
+
+
+@pytest.mark.parametrize("per_batch", [True, False])
+def test_scale_crop_is_drawn_once_per_batch(per_batch: bool):
+    """data.scale_crop_draw batch: every item of a batch (keys of one batch number) has the same scale-crop, the
+    4 batches of an epoch draw 4 different ones, and reading the same keys again (a resumed run, another worker)
+    gives the same crops; the flips stay per item. sample: the 4 items of a batch get 4 different crops."""
+    from plgin_train.trainer import SeededAugmentation
+
+    data = SeededAugmentation(_CropRecorder(), seed=3, crop_per_batch=per_batch)
+    sampler = ResumableSampler(12, batch_size=3, seed=3)
+    keys = list(sampler)
+    items = [data[key] for key in keys]
+    crops = [[items[3 * b + j]["augmentation"].scale_crop for j in range(3)] for b in range(4)]
+    if per_batch:
+        assert all(len(set(batch)) == 1 for batch in crops)
+        assert len({batch[0] for batch in crops}) == 4
+    else:
+        assert all(len(set(batch)) == 3 for batch in crops)
+    assert len({item["augmentation"].flip for item in items}) == 2
+    assert [data[key]["augmentation"] for key in keys] == [item["augmentation"] for item in items]
+    sampler.set_epoch(0, start_batch=2)
+    assert [data[key]["augmentation"] for key in sampler] == [item["augmentation"] for item in items[6:]]
 
 
 def _ddp_worker(rank: int, world: int, port: int, overrides: list[str], out: str) -> None:
@@ -321,3 +367,18 @@ def test_cli_overrides_may_follow_flags(capsys):
 def test_help_explains_overrides():
     out = subprocess.run([sys.executable, "-m", "plgin_train", "--help"], capture_output=True, text=True, check=True).stdout
     assert "dotted.key=value" in out and "losses.0.weight=0.5" in out
+
+
+@pytest.mark.parametrize("draw", ["batch", "sample"])
+def test_trainer_loader_shares_the_scale_crop_within_a_batch(synthetic_raw_root, tmp_path, draw: str):
+    """Through the trainer's loader (the real KITTI dataset): the synthetic drives share one calibration, so the
+    scale-crop alone sets each sample's K. data.scale_crop_draw batch: one K in the batch; sample: one per
+    sample."""
+    overrides = tiny_overrides(
+        synthetic_raw_root, tmp_path / draw, "train.batch_size=3", "data.scale_crop=0.15", "data.flip=false",
+        "data.color_jitter=false", f"data.scale_crop_draw={draw}",
+    )
+    trainer = Trainer(load_config(None, overrides), progress=False)
+    K = next(iter(trainer.train_loader))[("K", 0)]
+    distinct = {tuple(k.flatten().tolist()) for k in K}
+    assert len(distinct) == (1 if draw == "batch" else 3)

@@ -43,7 +43,7 @@ Cropping shifts the principal point by the crop offset in both conventions.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal, Union
 
 import torch
@@ -376,6 +376,24 @@ def sample_scale_crop(
     top = int(torch.randint(0, up_height - height + 1, (), generator=generator))
     left = int(torch.randint(0, up_width - width + 1, (), generator=generator))
     return ScaleCrop(up_height, up_width, top, left, height, width)
+
+
+#: When the scale-crop is drawn: ``batch`` (Zhou et al.'s ``data_loader.py``: one draw after batching, shared
+#: by every sample of the batch) or ``sample`` (vid2depth's ``reader.py``: one draw per sample, before batching).
+SCALE_CROP_DRAWS = ("batch", "sample")
+
+
+def redraw_scale_crop(augmentation: Augmentation, max_extra: float, generator: torch.Generator) -> Augmentation:
+    """``augmentation`` with its scale-crop replaced by one drawn from ``generator`` (same output size).
+
+    The trainer seeds ``generator`` per batch, so every sample of a batch gets the same scale-crop (the
+    ``batch`` draw) while its other draws stay per sample. An augmentation without a scale-crop is returned
+    unchanged.
+    """
+    crop = augmentation.scale_crop
+    if crop is None:
+        return augmentation
+    return replace(augmentation, scale_crop=sample_scale_crop(crop.height, crop.width, max_extra, generator))
 
 
 def apply_scale_crop(image: torch.Tensor, crop: ScaleCrop) -> torch.Tensor:

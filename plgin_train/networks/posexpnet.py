@@ -12,9 +12,13 @@ Architecture (every convolution but the prediction heads is followed by ReLU; no
   convolutions with stride 2 and channels 256, 128, 64, 32, 16; kernels 3, 3, 3, 5, 7 mirror the trunk's,
   padding ``(k - 1) / 2`` and output padding 1 so each exactly doubles; each output is cropped (top-left) to
   the size of the trunk feature one level up (the input for ``upconv1``). Mask heads after ``upconv4..upconv1``
-  (1/8, 1/4, 1/2, 1 of the input): 3x3 convolution to ``N - 1`` channels and a sigmoid, one channel per
-  source. This is the PyTorch port's head; the TF original predicts 2 classes per source with a softmax,
-  which is the same family of functions (a 2-class softmax is a sigmoid of the logit difference).
+  (1/8, 1/4, 1/2, 1 of the input) as the TF original's ``mask4..mask1``: convolutions with kernels 3, 3, 5, 7
+  ("same" padding, no activation) to ``2 (N - 1)`` channels, two class logits ``(l_0, l_1)`` per source
+  (channels ``2 i``, ``2 i + 1`` for source ``i``). The mask is the 2-class softmax's "explainable" class,
+  ``softmax(l)_1 = sigmoid(l_1 - l_0)``, and the logit difference ``l_1 - l_0`` is returned too, so that the
+  regulariser takes its log from logits (``losses.zhou.ExplainabilityRegularizer``). (The PyTorch port uses
+  3x3 heads with one sigmoid channel per source instead.) The transposed convolutions' padding places their
+  taps one output pixel from TF's ``SAME`` rule (which pads after the input only); not reproduced.
 
 Weights are Xavier-uniform, biases zero (as in the PyTorch port).
 
@@ -40,6 +44,10 @@ POSE_CHANNELS = (256, 256)
 #: Output channels and kernels of upconv5 .. upconv1.
 UPCONV_CHANNELS = (256, 128, 64, 32, 16)
 UPCONV_KERNELS = (3, 3, 3, 5, 7)
+#: Kernels of the mask heads after upconv4 .. upconv1 (the TF original's mask4 .. mask1).
+MASK_KERNELS = (3, 3, 5, 7)
+#: Class logits per source in the mask heads (the TF original's 2-class softmax).
+MASK_CLASSES = 2
 #: Zhou et al. scale the raw pose outputs down so that training starts near the identity motion.
 POSE_SCALE = 0.01
 MASK_SCALES = (0, 1, 2, 3)
@@ -114,7 +122,10 @@ class PoseExpNet(PoseNet):
             for j, (channels, kernel) in enumerate(zip(UPCONV_CHANNELS, UPCONV_KERNELS)):
                 self.upconvs.append(_upconv_relu(in_channels, channels, kernel))
                 if j >= 1:
-                    self.mask_heads.append(nn.Conv2d(channels, num_sources, 3, padding=1))
+                    head_kernel = MASK_KERNELS[j - 1]
+                    self.mask_heads.append(
+                        nn.Conv2d(channels, MASK_CLASSES * num_sources, head_kernel, padding=(head_kernel - 1) // 2)
+                    )
                 in_channels = channels
 
         xavier_init_(self)
@@ -186,7 +197,8 @@ class PoseExpNet(PoseNet):
 
         Returns:
             ``("T", 0, f)``: (B, 4, 4) mapping target-camera points into source camera ``f``, for every source;
-            with explainability also ``("exp_mask", f, s)``: (B, 1, H / 2^s, W / 2^s) in (0, 1), s = 0..3.
+            with explainability also ``("exp_mask", f, s)``: (B, 1, H / 2^s, W / 2^s) in (0, 1), s = 0..3, and
+            ``("exp_logit", f, s)``, the same shape: the logit difference ``l_1 - l_0`` whose sigmoid is the mask.
         """
         self._check_frame_ids(frame_ids)
         features, (height, width) = self._trunk(frames)
@@ -204,9 +216,11 @@ class PoseExpNet(PoseNet):
         for j, (upconv, size) in enumerate(zip(self.upconvs, sizes)):
             x = upconv(x)[..., : size[0], : size[1]]
             if j >= 1:
-                masks = torch.sigmoid(self.mask_heads[j - 1](x))
+                logits = self.mask_heads[j - 1](x)
                 for i, f in enumerate(self.source_ids):
-                    outputs[("exp_mask", f, 4 - j)] = masks[:, i : i + 1]
+                    difference = logits[:, 2 * i + 1 : 2 * i + 2] - logits[:, 2 * i : 2 * i + 1]
+                    outputs[("exp_logit", f, 4 - j)] = difference
+                    outputs[("exp_mask", f, 4 - j)] = torch.sigmoid(difference)
         return outputs
 
     def predict_snippet(self, frames: list[torch.Tensor]) -> torch.Tensor:

@@ -59,41 +59,94 @@ def hand_example(scale: int = 0) -> tuple[dict, dict]:
 
 @pytest.mark.parametrize("scale", [0, 1])
 def test_one_pixel_shift_by_hand(scale: int):
-    """On [0, 1] images (pixel_scale 1): source +1 gives |[1, 3, 6] - [3, 1, 4]| = [2, 2, 2] and its last
-    column is out of view (0), mean 6 / 4 = 1.5; source -1 gives |2 - [1, 4, 0.5]| = [1, 2, 1.5] with its first
-    column out of view, mean 4.5 / 4 = 1.125. Sum over sources 2.625. The references' [-1, 1] images double
-    every difference: 5.25 (default pixel_scale 2), times weight 2 = 10.5. The same at scale 1 with ("K", 1)."""
+    """On [0, 1] images (pixel_scale 1), out_of_view "exclude": source +1 gives |[1, 3, 6] - [3, 1, 4]| =
+    [2, 2, 2] and its last column is out of view (0), mean 6 / 4 = 1.5; source -1 gives |2 - [1, 4, 0.5]| =
+    [1, 2, 1.5] with its first column out of view, mean 4.5 / 4 = 1.125. Sum over sources 2.625. The
+    references' [-1, 1] images double every difference: 5.25 (pixel_scale 2), times weight 2 = 10.5.
+    "mid_grey" (default) adds |0.5 - target| at the out-of-view columns: |0.5 - 0.5| = 0 (source +1, column 3)
+    and |0.5 - 3| = 2.5 (source -1, column 0), so source -1 has mean 7 / 4 = 1.75 and the sum is 3.25 (6.5
+    doubled). The same at scale 1 with ("K", 1)."""
     batch, outputs = hand_example(scale)
-    unit = ViewSynthesisL1(use_explainability=False, pixel_scale=1.0, scales=(scale,))(batch, outputs)
-    assert torch.allclose(unit["view_synthesis"], torch.tensor(2.625, dtype=torch.float64), atol=1e-9)
-    plain = ViewSynthesisL1(use_explainability=False, scales=(scale,))(batch, outputs)
-    assert torch.allclose(plain["view_synthesis"], torch.tensor(5.25, dtype=torch.float64), atol=1e-9)
+
+    def loss(**kwargs):
+        return ViewSynthesisL1(use_explainability=False, scales=(scale,), **kwargs)(batch, outputs)
+
+    def close(value, expected):
+        return torch.allclose(value, torch.tensor(expected, dtype=torch.float64), atol=1e-9)
+
+    assert close(loss(pixel_scale=1.0, out_of_view="exclude")["view_synthesis"], 2.625)
+    plain = loss(out_of_view="exclude")
+    assert close(plain["view_synthesis"], 5.25)
     assert torch.allclose(plain["_warped"][..., 1:], rows([2, 2, 2]), atol=1e-9)  # source -1 comes first
-    weighted = ViewSynthesisL1(weight=2.0, use_explainability=False, scales=(scale,))(batch, outputs)
-    assert torch.allclose(weighted["view_synthesis"], torch.tensor(10.5, dtype=torch.float64), atol=1e-9)
+    assert close(loss(weight=2.0, out_of_view="exclude")["view_synthesis"], 10.5)
+    assert close(loss(pixel_scale=1.0)["view_synthesis"], 3.25)
+    assert close(loss()["view_synthesis"], 6.5)
 
 
-def test_out_of_view_pixels_get_no_error_and_no_gradient():
-    """A translation of 8 pixels moves every target pixel out of a 4-pixel-wide source: the loss is 0 (not the
-    border-padded error) and the depth gets no gradient."""
+@pytest.mark.parametrize("out_of_view,expected", [("exclude", 0.0), ("mid_grey", 6.5)])
+def test_out_of_view_pixels_give_no_gradient_to_depth(out_of_view: str, expected: float):
+    """A translation of 8 pixels moves every target pixel out of a 4-pixel-wide source. "exclude": the loss is 0
+    (not the border-padded error); "mid_grey": each source costs 2 mean|0.5 - [3, 1, 4, 0.5]| =
+    2 (2.5 + 0.5 + 3.5 + 0) / 4 = 3.25, 6.5 for both. The depth gets no gradient under either."""
     batch, outputs = hand_example()
     outputs[("T", 0, 1)] = outputs[("T", 0, -1)] = translation_x(8.0)
     depth = outputs[("depth", 0, 0)].clone().requires_grad_()
     outputs[("depth", 0, 0)] = depth
-    loss = ViewSynthesisL1(use_explainability=False, scales=(0,))(batch, outputs)["view_synthesis"]
-    assert loss.item() == 0.0
-    loss.backward()
+    loss = ViewSynthesisL1(use_explainability=False, out_of_view=out_of_view, scales=(0,))(batch, outputs)
+    assert loss["view_synthesis"].item() == pytest.approx(expected, abs=1e-12)
+    loss["view_synthesis"].backward()
     assert depth.grad.abs().sum().item() == 0.0
 
 
+def test_mask_gradient_at_out_of_view_pixels_by_hand():
+    """d loss / d mask at a pixel = pixel_scale * error / n, n = 2 x 4 pixels of the mean. Target column 3 is
+    set to 0.9. Source -1, column 0 (out of view): "mid_grey" 2 |0.5 - 3| / 8 = 0.625, "exclude" 0; source +1,
+    column 3 (out of view): 2 |0.5 - 0.9| / 8 = 0.1, or 0. In view both give the same, e.g. source -1 column 1:
+    2 |2 - 1| / 8 = 0.25, column 3: 2 |2 - 0.9| / 8 = 0.275, source +1 column 0: 2 |1 - 3| / 8 = 0.5."""
+    batch, outputs = hand_example()
+    batch[("color", 0, 0)] = rows([3, 1, 4, 0.9])
+    grads = {}
+    for mode in ("mid_grey", "exclude"):
+        masks = {f: torch.full((1, 1, 2, 4), 0.5, dtype=torch.float64, requires_grad=True) for f in (-1, 1)}
+        for f, mask in masks.items():
+            outputs[("exp_mask", f, 0)] = mask
+        ViewSynthesisL1(out_of_view=mode, scales=(0,))(batch, outputs)["view_synthesis"].backward()
+        grads[mode] = {f: mask.grad[0, 0] for f, mask in masks.items()}
+    expected = {-1: [0.625, 0.25, 0.5, 0.275], 1: [0.5, 0.5, 0.5, 0.1]}
+    for f, values in expected.items():
+        torch.testing.assert_close(grads["mid_grey"][f], torch.tensor(values, dtype=torch.float64).expand(2, 4))
+    torch.testing.assert_close(grads["exclude"][-1][:, 0], torch.zeros(2, dtype=torch.float64))
+    torch.testing.assert_close(grads["exclude"][1][:, 3], torch.zeros(2, dtype=torch.float64))
+    torch.testing.assert_close(grads["exclude"][-1][:, 1:], grads["mid_grey"][-1][:, 1:])
+    torch.testing.assert_close(grads["exclude"][1][:, :3], grads["mid_grey"][1][:, :3])
+
+
+def test_out_of_view_mode_keeps_depth_and_pose_gradients():
+    """With a motion that moves part of the view out of the image, "mid_grey" and "exclude" give identical
+    depth and pose gradients (the mid-grey error depends on the target image only)."""
+    batch, outputs = random_pyramid()
+    outputs[("T", 0, 1)] = translation_x(2.0, batch=2)
+    grads = []
+    for mode in ("mid_grey", "exclude"):
+        depth = outputs[("depth", 0, 0)].detach().clone().requires_grad_()
+        pose = outputs[("T", 0, 1)].detach().clone().requires_grad_()
+        local = dict(outputs)
+        local[("depth", 0, 0)], local[("T", 0, 1)] = depth, pose
+        ViewSynthesisL1(out_of_view=mode, scales=(0,))(batch, local)["view_synthesis"].backward()
+        grads.append((depth.grad, pose.grad))
+    assert grads[0][0].abs().sum() > 0 and grads[0][1].abs().sum() > 0
+    assert torch.equal(grads[0][0], grads[1][0]) and torch.equal(grads[0][1], grads[1][1])
+
+
 def test_explainability_mask_weights_pixels_by_hand():
-    """Mask 0.5 on source +1 halves its 1.5 -> 0.75; mask [1, 0, 0, 1] on source -1 keeps only the last of its
-    errors [0 (out of view), 1, 2, 1.5]: 1.5 / 4 = 0.375. Sum 1.125, doubled for [-1, 1] images: 2.25."""
+    """Mask 0.5 on source +1 halves its 1.5 -> 0.75 (its out-of-view pixel costs |0.5 - 0.5| = 0); mask
+    [1, 0, 0, 1] on source -1 keeps only the first and last of its errors [2.5 (out of view: |0.5 - 3|), 1, 2,
+    1.5]: 4 / 4 = 1. Sum 1.75, doubled for [-1, 1] images: 3.5."""
     batch, outputs = hand_example()
     outputs[("exp_mask", 1, 0)] = torch.full((1, 1, 2, 4), 0.5, dtype=torch.float64)
     outputs[("exp_mask", -1, 0)] = torch.tensor([1.0, 0, 0, 1], dtype=torch.float64).expand(1, 1, 2, 4)
     masked = ViewSynthesisL1(scales=(0,))(batch, outputs)
-    assert torch.allclose(masked["view_synthesis"], torch.tensor(2.25, dtype=torch.float64), atol=1e-9)
+    assert torch.allclose(masked["view_synthesis"], torch.tensor(3.5, dtype=torch.float64), atol=1e-9)
 
 
 def random_pyramid(seed: int = 0) -> tuple[dict, dict]:
@@ -134,15 +187,29 @@ def test_view_synthesis_gradients_reach_depth_and_mask():
 
 
 def test_explainability_regularizer_values():
-    """Cross-entropy against ones is mean(-log mask): 0 for mask 1; for mask 0.5 it is log 2 per (source, scale),
-    so 2 sources x 2 scales x 0.2 x log 2. A mask of 0 is clamped to 1e-7: -log(1e-7) = 7 log 10."""
+    """Cross-entropy against ones from the logit z: -log sigmoid(z) = log(1 + e^-z). z = 0 (mask 0.5) gives log 2
+    per (source, scale), so 2 sources x 2 scales x 0.2 x log 2; z = 60 gives log(1 + e^-60) = e^-60 to float64
+    precision."""
     reg = ExplainabilityRegularizer(scales=(0, 1))
-    masks = {("exp_mask", f, s): torch.full((1, 1, 4 // 2**s, 6 // 2**s), 0.5) for f in (-1, 1) for s in (0, 1)}
-    assert torch.allclose(reg({}, masks)["explainability"], torch.tensor(4 * 0.2 * math.log(2)))
-    ones = {key: torch.ones_like(value) for key, value in masks.items()}
-    assert reg({}, ones)["explainability"].item() == 0.0
-    zeros = {key: torch.zeros_like(value) for key, value in masks.items()}
-    assert torch.allclose(reg({}, zeros)["explainability"], torch.tensor(4 * 0.2 * 7 * math.log(10)), rtol=1e-5)
+    logits = {("exp_logit", f, s): torch.zeros(1, 1, 4 // 2**s, 6 // 2**s, dtype=torch.float64)
+              for f in (-1, 1) for s in (0, 1)}
+    assert torch.allclose(reg({}, logits)["explainability"], torch.tensor(4 * 0.2 * math.log(2), dtype=torch.float64))
+    large = {key: torch.full_like(value, 60.0) for key, value in logits.items()}
+    assert reg({}, large)["explainability"].item() == pytest.approx(4 * 0.2 * math.exp(-60), rel=1e-12)
+
+
+@pytest.mark.parametrize("logit", [-20.0, -200.0])
+def test_explainability_regularizer_gradient_has_no_dead_zone(logit: float):
+    """d/dz of weight * mean(-log sigmoid(z)) over n pixels is -weight (1 - sigmoid(z)) / n = -weight sigmoid(-z)
+    / n. At z = -20 (mask 2e-9, below any clamp of the mask) with n = 4 x 6, weight 0.2: -0.2 sigmoid(20) / 24
+    = -0.2 / (24 (1 + e^-20)); at z = -200 it is -0.2 / 24 to float64 precision, with the value 200 (finite)."""
+    reg = ExplainabilityRegularizer(frame_ids=(0, 1), scales=(0,))
+    z = torch.full((1, 1, 4, 6), logit, dtype=torch.float64, requires_grad=True)
+    value = reg({}, {("exp_logit", 1, 0): z})["explainability"]
+    value.backward()
+    expected = -0.2 / (24 * (1 + math.exp(logit)))
+    torch.testing.assert_close(z.grad, torch.full_like(z, expected), rtol=1e-12, atol=0)
+    assert value.item() == pytest.approx(0.2 * (-logit + math.log1p(math.exp(logit))), rel=1e-12)
 
 
 def test_needs_and_registry():

@@ -140,7 +140,8 @@ def posexpnet_convs(num_frames: int, explainability: bool) -> list[tuple[int, in
     if explainability:
         convs += [
             (256, 256, 3), (256, 128, 3), (128, 64, 3), (64, 32, 5), (32, 16, 7),  # upconv5..upconv1
-            (128, sources, 3), (64, sources, 3), (32, sources, 3), (16, sources, 3),  # mask heads
+            # mask heads mask4..mask1: two class logits per source, kernels 3, 3, 5, 7 (the TF original's)
+            (128, 2 * sources, 3), (64, 2 * sources, 3), (32, 2 * sources, 5), (16, 2 * sources, 7),
         ]
     return convs
 
@@ -150,11 +151,12 @@ def test_posexpnet_parameter_count(num_frames: int, explainability: bool) -> Non
     """Sum of ``k^2 c_in c_out + c_out`` over the layer list; N = 3 with masks gives
     (9*16*49+16) + (16*32*25+32) + (32*64*9+64) + (64*128*9+128) + (128*256*9+256) + 2 (256*256*9+256)
     + (256*12+12) + (256*256*9+256) + (256*128*9+128) + (128*64*9+64) + (64*32*25+32) + (32*16*49+16)
-    + (128*2*9+2) + (64*2*9+2) + (32*2*9+2) + (16*2*9+2) = 2,630,244."""
+    + (128*4*9+4) + (64*4*9+4) + (32*4*25+4) + (16*4*49+4) = 2,639,180 (the TF original's count; the
+    PyTorch port's one-channel 3x3 heads would have 8,936 fewer)."""
     frame_ids = (0, -1, 1) if num_frames == 3 else (0, -2, -1, 1, 2)
     expected = sum(conv_params(*c) for c in posexpnet_convs(num_frames, explainability))
     if (num_frames, explainability) == (3, True):
-        assert expected == 2_630_244
+        assert expected == 2_639_180
     assert count(PoseExpNet(explainability=explainability, frame_ids=frame_ids)) == expected
 
 
@@ -188,7 +190,9 @@ def test_posexpnet_shapes_masks_and_rigidity(frame_ids: tuple[int, ...], height:
         net.pose_pred.bias.copy_(torch.linspace(-150.0, 150.0, net.pose_pred.bias.numel()))
         outputs = net(random_frames(frame_ids, 2, height, width), frame_ids)
     sources = [f for f in frame_ids if f != 0]
-    expected_keys = {("T", 0, f) for f in sources} | {("exp_mask", f, s) for f in sources for s in range(4)}
+    expected_keys = {("T", 0, f) for f in sources} | {
+        (name, f, s) for name in ("exp_mask", "exp_logit") for f in sources for s in range(4)
+    }
     assert set(outputs) == expected_keys
     eye = torch.eye(3).expand(2, 3, 3)
     for f in sources:
@@ -203,6 +207,25 @@ def test_posexpnet_shapes_masks_and_rigidity(frame_ids: tuple[int, ...], height:
             mask = outputs[("exp_mask", f, s)]
             assert mask.shape == (2, 1, height // 2**s, width // 2**s)
             assert mask.min() > 0 and mask.max() < 1
+
+
+def test_posexpnet_mask_is_the_two_class_softmax() -> None:
+    """Mask heads with zero weights and biases (l_0, l_1) = (1, 3) for source -1 and (2, -5) for source +1 give
+    the 2-class softmax's class 1 everywhere: e^3 / (e^1 + e^3) = sigmoid(2) and sigmoid(-7); the logit output
+    is l_1 - l_0 = 2 and -7 at every scale."""
+    net = PoseExpNet(frame_ids=(0, -1, 1))
+    with torch.no_grad():
+        for head in net.mask_heads:
+            head.weight.zero_()
+            head.bias.copy_(torch.tensor([1.0, 3.0, 2.0, -5.0]))
+        outputs = net(random_frames((0, -1, 1), 1, 32, 64), (0, -1, 1))
+    for f, difference in ((-1, 2.0), (1, -7.0)):
+        for s in range(4):
+            logit, mask = outputs[("exp_logit", f, s)], outputs[("exp_mask", f, s)]
+            assert logit.shape == mask.shape == (1, 1, 32 // 2**s, 64 // 2**s)
+            torch.testing.assert_close(logit, torch.full_like(logit, difference))
+            softmax_one = math.exp(difference) / (1 + math.exp(difference))
+            torch.testing.assert_close(mask, torch.full_like(mask, softmax_one))
 
 
 def test_posexpnet_zero_pose_head_gives_identity() -> None:
