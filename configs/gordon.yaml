@@ -7,7 +7,8 @@
 # depth-proximity-weighted SSIM dissimilarity (c1 = inf, c2 = 9e-6), in both directions of each pair;
 # edge-aware smoothness 1e-2 of the mean-normalised inverse depth of every frame; depth consistency 1e-2;
 # rotation / translation cycle consistency 1e-3 / 1e-2 (normalised by the motions' size, translation weighted
-# by the closer fraction); Adam 2e-4, batch 4, gradient norm clipped at 10; 1e6 steps (train.py's train_steps).
+# by the closer fraction); Adam 2e-4, batch 4, each parameter's gradient norm clipped at 10 (slim's per-variable
+# rule: grad_clip_mode per_parameter); 1e6 steps (train.py's train_steps).
 # Not reproduced: the object-motion field with its smoothing (rigid ego-motion only), Gordon et al.'s own
 # depth decoder (softplus depth) and motion network (monodepth2's ResNet networks instead).
 data:
@@ -42,6 +43,7 @@ train:
   betas: [0.9, 0.999]
   scheduler_step: 0
   grad_clip: 10.0
+  grad_clip_mode: per_parameter
 losses:
   - {name: gordon_photometric, weight: 1.0, l1_weight: 0.85, ssim_weight: 3.0, both_directions: true, scales: [0]}
   - {name: gordon_smoothness, weight: 1.0e-2}

@@ -1,6 +1,7 @@
 # vid2depth (Mahjourian et al. 2018), PLG-IN Table 1 row "vid2depth", 416x128 (every difference from
 # research/vid2depth is listed in FIDELITY.md, section vid2depth):
-# DispNet with batch norm, PoseExpNet without a mask branch (vid2depth has no explainability mask),
+# DispNet with batch norm, PoseExpNet with slim's batch norm (nets.py use_bn) and without a mask branch
+# (vid2depth has no explainability mask),
 # reconstruction loss L1 0.85 + valid-window SSIM 0.15 masked by the warp's validity, on both directions of
 # every neighbour pair (all_pairs) at 4 scales, edge-aware first-order smoothness on the raw (not
 # mean-normalised) disparity of every frame 0.05 / 2^s (all_frames), ICP loss 0.1 on every ordered neighbour
@@ -28,7 +29,7 @@ data:
   gt_rounding: monodepth2
 model:
   depth: {name: dispnet, batch_norm: true}
-  pose: {name: posexpnet, explainability: false}
+  pose: {name: posexpnet, explainability: false, batch_norm: true}
   scales: [0, 1, 2, 3]
 train:
   batch_size: 4

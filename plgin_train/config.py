@@ -81,7 +81,8 @@ class TrainConfig:
     weight_decay: float = 0.0  # Adam weight decay
     scheduler_step: int = 15  # StepLR step size in epochs (stepped after each epoch's optimizer steps); 0 = constant
     scheduler_gamma: float = 0.1  # StepLR factor
-    grad_clip: float = 0.0  # clip the global gradient norm to this value; 0 = off
+    grad_clip: float = 0.0  # clip the gradient norm to this value (see grad_clip_mode); 0 = off
+    grad_clip_mode: str = "global"  # global (one norm over all parameters) | per_parameter (each tensor's own norm, slim's clip_gradient_norm)
     device: str = "auto"  # auto | cpu | cuda | cuda:N
     amp: str = "none"  # none | bf16 | fp16 mixed precision (CUDA only)
     compile: bool = False  # torch.compile the depth and pose networks (eager fallback with a warning); slower on CPU
@@ -381,6 +382,7 @@ def validate_registries(cfg: Config) -> None:
     _check_choice(cfg.model.reverse_pose, ("invert", "network"), "model.reverse_pose")
     _check_choice(cfg.data.intrinsics_convention, ("monodepth2", "pixel_centre"), "data.intrinsics_convention")
     _check_choice(cfg.data.scale_crop_draw, ("batch", "sample"), "data.scale_crop_draw")
+    _check_choice(cfg.train.grad_clip_mode, ("global", "per_parameter"), "train.grad_clip_mode")
     _check_choice(cfg.data.gt_depth_source, ("camera_z", "lidar_x"), "data.gt_depth_source")
     _check_choice(cfg.data.gt_rounding, ("round", "monodepth2"), "data.gt_rounding")
     _check_choice(cfg.data.synthetic.kind, ("", "raw", "odom"), "data.synthetic.kind")

@@ -184,6 +184,27 @@ class ResumableSampler(Sampler[tuple[int, int, int]]):
         return (self.batches_per_epoch() - self.start_batch) * self.batch_size
 
 
+def clip_gradients(parameters: Iterator[nn.Parameter], max_norm: float, mode: str) -> torch.Tensor:
+    """Clip the gradients in place and return their global norm before clipping (non-finite if any is).
+
+    ``global``: ``torch.nn.utils.clip_grad_norm_`` (all gradients scaled by ``max_norm / (norm + 1e-6)`` when
+    the global norm exceeds ``max_norm``). ``per_parameter``: slim's ``clip_gradient_norm`` (TF's
+    ``clip_by_norm`` per variable): each tensor ``g`` becomes ``g max_norm / max(|g|, max_norm)``, Gordon et al.'s
+    ``create_train_op(clip_gradient_norm=10.0)``. No host synchronisation in either mode.
+    """
+    params = [p for p in parameters if p.grad is not None]
+    if mode == "global":
+        return torch.nn.utils.clip_grad_norm_(params, max_norm)
+    if not params:
+        return torch.zeros(())
+    norms = torch.stack([p.grad.detach().norm() for p in params])
+    if max_norm != float("inf"):
+        scales = max_norm / torch.clamp(norms, min=max_norm)
+        for p, scale in zip(params, scales):
+            p.grad.detach().mul_(scale.to(p.grad.dtype))
+    return norms.norm()
+
+
 def to_device(batch: dict, device: torch.device) -> dict:
     return {k: (v.to(device, non_blocking=True) if torch.is_tensor(v) else v) for k, v in batch.items()}
 
@@ -396,7 +417,7 @@ class Trainer:
             self.scaler.scale(total).backward()
             self.scaler.unscale_(self.optimizer)
             clip = self.cfg.train.grad_clip if self.cfg.train.grad_clip > 0 else float("inf")
-            norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), clip)
+            norm = clip_gradients(self.model.parameters(), clip, self.cfg.train.grad_clip_mode)
             if torch.isfinite(norm):
                 self.scaler.step(self.optimizer)
                 self.scaler.update()

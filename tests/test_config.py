@@ -111,6 +111,8 @@ def test_registry_names_and_parameters_are_checked():
         load_config(None, ["train.device=tpu"])
     with pytest.raises(ConfigError, match=r"'data.scale_crop_draw': expected one of 'batch', 'sample', got 'epoch'"):
         load_config(None, ["data.scale_crop_draw=epoch"])
+    with pytest.raises(ConfigError, match=r"'train.grad_clip_mode': expected one of 'global', 'per_parameter', got 'layer'"):
+        load_config(None, ["train.grad_clip_mode=layer"])
     with pytest.raises(ConfigError, match=r"'data.frame_ids': must start with 0"):
         load_config(None, ["data.frame_ids=[-1,0,1]"])
 

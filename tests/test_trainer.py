@@ -94,14 +94,16 @@ def parameters(trainer: Trainer) -> torch.Tensor:
 
 def test_resume_equals_straight_run(synthetic_raw_root, tmp_path):
     """2 x 5 steps with a resume in between equal 10 steps straight (same data order, augmentation and
-    tie-break noise), because every random stream is either seeded per sample or saved in the checkpoint."""
-    straight = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "a", "train.max_steps=10")), progress=False)
+    tie-break noise), because every random stream is either seeded per sample (the scale-crop per batch) or
+    saved in the checkpoint. With the per-batch scale-crop and per-parameter clipping on, so both are covered."""
+    extra = ("data.scale_crop=0.15", "train.grad_clip=1.0", "train.grad_clip_mode=per_parameter")
+    straight = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "a", "train.max_steps=10", *extra)), progress=False)
     straight.train()
-    first = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "b", "train.max_steps=5")), progress=False)
+    first = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "b", "train.max_steps=5", *extra)), progress=False)
     first.train()
     assert first.step == 5 and (tmp_path / "b" / "checkpoints" / "step_00000005.pt").is_file()
     resumed = Trainer(
-        load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "b", "train.max_steps=10", "train.resume=auto")),
+        load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "b", "train.max_steps=10", "train.resume=auto", *extra)),
         progress=False,
     )
     resumed.train()
@@ -382,3 +384,29 @@ def test_trainer_loader_shares_the_scale_crop_within_a_batch(synthetic_raw_root,
     K = next(iter(trainer.train_loader))[("K", 0)]
     distinct = {tuple(k.flatten().tolist()) for k in K}
     assert len(distinct) == (1 if draw == "batch" else 3)
+
+
+@pytest.mark.parametrize("mode", ["global", "per_parameter"])
+def test_clip_gradients_by_hand(mode: str):
+    """Gradients (12, 16) (norm 20) and (3, 4) (norm 5); global norm sqrt(425) either way. per_parameter (slim's
+    clip_by_norm per variable) at 10: the first becomes (6, 8), the second stays; global at 10: both times
+    10 / (sqrt(425) + 1e-6) (torch's rule)."""
+    from plgin_train.trainer import clip_gradients
+
+    a = torch.nn.Parameter(torch.zeros(2, dtype=torch.float64))
+    b = torch.nn.Parameter(torch.zeros(2, dtype=torch.float64))
+    unused = torch.nn.Parameter(torch.zeros(1))
+    a.grad = torch.tensor([12.0, 16.0], dtype=torch.float64)
+    b.grad = torch.tensor([3.0, 4.0], dtype=torch.float64)
+    norm = clip_gradients(iter([a, b, unused]), 10.0, mode)
+    assert norm.item() == pytest.approx(425**0.5, rel=1e-12)
+    if mode == "per_parameter":
+        torch.testing.assert_close(a.grad, torch.tensor([6.0, 8.0], dtype=torch.float64), rtol=1e-12, atol=0)
+        torch.testing.assert_close(b.grad, torch.tensor([3.0, 4.0], dtype=torch.float64), rtol=0, atol=0)
+    else:
+        factor = 10.0 / (425**0.5 + 1e-6)
+        torch.testing.assert_close(a.grad, torch.tensor([12.0, 16.0], dtype=torch.float64) * factor)
+        torch.testing.assert_close(b.grad, torch.tensor([3.0, 4.0], dtype=torch.float64) * factor)
+    a.grad = torch.tensor([12.0, 16.0], dtype=torch.float64)
+    clip_gradients(iter([a]), float("inf"), mode)
+    torch.testing.assert_close(a.grad, torch.tensor([12.0, 16.0], dtype=torch.float64), rtol=0, atol=0)

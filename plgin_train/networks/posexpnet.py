@@ -1,6 +1,6 @@
 """PoseExpNet of Zhou et al. 2017 (SfMLearner): ego-motion of N - 1 sources and explainability masks.
 
-Architecture (every convolution but the prediction heads is followed by ReLU; no batch norm):
+Architecture (every convolution but the prediction heads is followed by ReLU; batch norm only with ``batch_norm``, below):
 
 * Input: ``concat(target, sources...)``, 3N channels, sources in the order of ``frame_ids`` without 0,
   normalised as ``(x - 0.5) / 0.5``.
@@ -21,6 +21,13 @@ Architecture (every convolution but the prediction heads is followed by ReLU; no
   taps one output pixel from TF's ``SAME`` rule (which pads after the input only); not reproduced.
 
 Weights are Xavier-uniform, biases zero (as in the PyTorch port).
+
+With ``batch_norm=True`` (vid2depth's ``egomotion_net`` in ``nets.py``, whose ``use_bn`` defaults to True) every
+trunk and pose convolution ``conv1..conv7`` (not the 1x1 prediction, not the explainability branch) loses its
+bias and is followed, before its ReLU, by slim's ``batch_norm`` with its defaults: batch statistics in
+training (biased variance), ``eps = 1e-3``, a learned shift ``beta`` and no scale ``gamma``, moving averages
+with decay 0.999 (torch momentum 1e-3) used in ``eval()`` mode. The parameter count is that without batch
+norm (each bias becomes a ``beta``).
 
 The number of frames is derived from ``frame_ids`` (``N = len(frame_ids)``) rather than given separately, so
 the network and the data can never disagree; use ``frame_ids = (0, -2, -1, 1, 2)`` for the 5-frame pose
@@ -53,11 +60,32 @@ POSE_SCALE = 0.01
 MASK_SCALES = (0, 1, 2, 3)
 
 
-def _conv_relu(in_channels: int, out_channels: int, kernel: int, stride: int) -> nn.Sequential:
-    return nn.Sequential(
-        nn.Conv2d(in_channels, out_channels, kernel, stride=stride, padding=(kernel - 1) // 2),
-        nn.ReLU(inplace=True),
-    )
+#: slim.batch_norm's defaults: epsilon 1e-3, moving-average decay 0.999 (torch's momentum is 1 - decay).
+SLIM_BN_EPS = 1e-3
+SLIM_BN_MOMENTUM = 1e-3
+
+
+class SlimBatchNorm2d(nn.Module):
+    """slim's default ``batch_norm``: ``(x - mean) / sqrt(var + 1e-3) + beta`` per channel, with no ``gamma``.
+
+    Training uses the batch's mean and biased variance over (B, H, W); ``eval()`` the running averages, updated
+    by torch's rule with momentum 1e-3 (decay 0.999).
+    """
+
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        self.norm = nn.BatchNorm2d(channels, eps=SLIM_BN_EPS, momentum=SLIM_BN_MOMENTUM, affine=False)
+        self.beta = nn.Parameter(torch.zeros(channels))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.norm(x) + self.beta.view(1, -1, 1, 1)
+
+
+def _conv_relu(in_channels: int, out_channels: int, kernel: int, stride: int, batch_norm: bool = False) -> nn.Sequential:
+    conv = nn.Conv2d(in_channels, out_channels, kernel, stride=stride, padding=(kernel - 1) // 2, bias=not batch_norm)
+    if batch_norm:
+        return nn.Sequential(conv, SlimBatchNorm2d(out_channels), nn.ReLU(inplace=True))
+    return nn.Sequential(conv, nn.ReLU(inplace=True))
 
 
 def _upconv_relu(in_channels: int, out_channels: int, kernel: int) -> nn.Sequential:
@@ -89,6 +117,8 @@ class PoseExpNet(PoseNet):
 
     Args:
         explainability: build the explainability branch and return ``("exp_mask", f, s)`` masks.
+        batch_norm: slim's batch norm after ``conv1..conv7`` (vid2depth's ego-motion network); default False
+            (Zhou et al.).
         frame_ids: injected by the framework: 0 (target) and the source offsets; ``N = len(frame_ids)``.
 
     Attributes:
@@ -97,8 +127,11 @@ class PoseExpNet(PoseNet):
         has_explainability: whether masks are predicted.
     """
 
-    def __init__(self, *, explainability: bool = True, frame_ids: Sequence[int] = (0, -1, 1)) -> None:
+    def __init__(
+        self, *, explainability: bool = True, batch_norm: bool = False, frame_ids: Sequence[int] = (0, -1, 1)
+    ) -> None:
         super().__init__()
+        self.batch_norm = bool(batch_norm)
         self.frame_ids = _validate_frame_ids(frame_ids)
         self.source_ids = tuple(f for f in self.frame_ids if f != 0)
         self.num_input_frames = len(self.frame_ids)
@@ -108,11 +141,14 @@ class PoseExpNet(PoseNet):
         self.trunk = nn.ModuleList()
         in_channels = 3 * self.num_input_frames
         for channels, kernel in zip(TRUNK_CHANNELS, TRUNK_KERNELS):
-            self.trunk.append(_conv_relu(in_channels, channels, kernel, 2))
+            self.trunk.append(_conv_relu(in_channels, channels, kernel, 2, self.batch_norm))
             in_channels = channels
 
         self.pose_convs = nn.Sequential(
-            *(_conv_relu(c_in, c_out, 3, 2) for c_in, c_out in zip((in_channels,) + POSE_CHANNELS, POSE_CHANNELS))
+            *(
+                _conv_relu(c_in, c_out, 3, 2, self.batch_norm)
+                for c_in, c_out in zip((in_channels,) + POSE_CHANNELS, POSE_CHANNELS)
+            )
         )
         self.pose_pred = nn.Conv2d(POSE_CHANNELS[-1], 6 * num_sources, 1)
 

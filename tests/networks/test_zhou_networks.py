@@ -316,3 +316,34 @@ def test_posexpnet_registry_and_errors() -> None:
         net(random_frames((0, -1, 1), 1, 36, 64), (0, -1, 1))
     with pytest.raises(ValueError, match="predict_snippet expects 3 frames"):
         net.predict_snippet([frames[0], frames[1]])
+
+
+def test_posexpnet_slim_batch_norm() -> None:
+    """batch_norm (vid2depth): the same parameter count (each conv bias becomes a beta); in training every
+    trunk and pose layer's pre-ReLU output is (x - mean) / sqrt(var + 1e-3) + beta per channel over (B, H, W),
+    with the biased variance (checked by hand on conv1), and the running mean moves by 1e-3 of the batch mean
+    (decay 0.999); in eval the running statistics are used."""
+    from plgin_train.networks.posexpnet import SlimBatchNorm2d
+
+    plain = PoseExpNet(explainability=False, frame_ids=(0, -1, 1))
+    normed = PoseExpNet(explainability=False, batch_norm=True, frame_ids=(0, -1, 1))
+    assert count(plain) == count(normed)
+    norms = [m for m in normed.modules() if isinstance(m, SlimBatchNorm2d)]
+    assert len(norms) == 7 and all(not hasattr(m, "weight") for m in norms)
+    torch.manual_seed(0)
+    x = torch.randn(3, 4, 5, 6, dtype=torch.float64)
+    bn = SlimBatchNorm2d(4).double()
+    with torch.no_grad():
+        bn.beta.copy_(torch.tensor([0.5, -1.0, 0.0, 2.0], dtype=torch.float64))
+    mean = x.mean(dim=(0, 2, 3), keepdim=True)
+    var = ((x - mean) ** 2).mean(dim=(0, 2, 3), keepdim=True)
+    expected = (x - mean) / torch.sqrt(var + 1e-3) + bn.beta.view(1, -1, 1, 1)
+    torch.testing.assert_close(bn(x), expected, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(bn.norm.running_mean, 1e-3 * mean.flatten(), rtol=1e-12, atol=1e-15)
+    bn.eval()
+    running = bn.norm.running_mean.view(1, -1, 1, 1), bn.norm.running_var.view(1, -1, 1, 1)
+    torch.testing.assert_close(bn(x), (x - running[0]) / torch.sqrt(running[1] + 1e-3) + bn.beta.view(1, -1, 1, 1))
+    frames = random_frames((0, -1, 1), 2, 64, 128)
+    outputs = normed(frames, (0, -1, 1))
+    assert outputs[("T", 0, 1)].shape == (2, 4, 4)
+    assert all(conv[0].bias is None for conv in list(normed.trunk) + list(normed.pose_convs))
