@@ -1,7 +1,7 @@
-# monodepth2 (Godard et al., ICCV 2019), monocular, 640x192, ResNet18, as in REFERENCE.md section 1.
+# monodepth2 (Godard et al., ICCV 2019), monocular, 640x192, ResNet18, as nianticlabs/monodepth2 trains it.
 # Differences from monodepth2's code, each with its reason and size in FIDELITY.md ("## monodepth2"): each
-# drive's calibrated K instead of one fixed K; the warp with align_corners=True (monodepth2 is half a pixel off
-# at the borders); StepLR stepped after the epoch; seeded tie-break noise; the image pyramid resized from
+# drive's calibrated K instead of one fixed K; exact warp sampling, as monodepth2 on torch 0.4.1 where its
+# numbers come from (on torch >= 1.3 monodepth2 samples half a pixel off at the borders); StepLR stepped after the epoch; seeded tie-break noise; the image pyramid resized from
 # scale 0 with antialiased bilinear instead of PIL's Lanczos chain (only the smoothness edge weights read it).
 # ImageNet initialisation: set model.depth.pretrained / model.pose.pretrained to a local torchvision file
 # (e.g. ~/.cache/torch/hub/checkpoints/resnet18-f37072fd.pth); without it the encoders start from scratch.

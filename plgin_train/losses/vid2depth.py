@@ -1,6 +1,6 @@
 """vid2depth's reconstruction loss (Mahjourian et al. 2018): masked L1 and valid-window SSIM at 4 scales.
 
-What is implemented (REFERENCE.md section 3 gives the weights, the SSIM variant and the masking):
+What is implemented (as research/vid2depth `model.py`; FIDELITY.md lists the differences):
 
 * At every scale ``s`` the target depth ``("depth", j, s)`` at its own resolution and ``("K", s)`` warp the
   source ``("color", i, s)`` into the target ``j`` with ``("T", j, i)`` (bilinear, border padding), exactly
