@@ -60,6 +60,7 @@ class DataConfig:
     jitter_style: str = "monodepth2"  # monodepth2 (b/c/s 0.8-1.2, hue 0.1, p 0.5, network inputs only) | vid2depth | gordon (their readers' operations, on the loss images too)
     flip: bool = True  # horizontal flip with p = 0.5, principal point mirrored (training only)
     scale_crop: float = 0.0  # Zhou et al.'s random scale in [1, 1 + scale_crop] then crop back; 0 = off
+    scale_crop_draw: str = "batch"  # one scale-crop draw per batch (Zhou et al.'s data_loader) | sample (vid2depth's reader)
     intrinsics_convention: str = "monodepth2"  # K scaling on resize/flip: monodepth2 (plain multiply) | pixel_centre (exact)
     gt_depth_source: str = "camera_z"  # Velodyne GT for validation/test: camera_z (geometric) | lidar_x (legacy Eigen)
     gt_rounding: str = "round"  # pixel rounding of projected Velodyne points: round | monodepth2 (round - 1)
@@ -84,7 +85,8 @@ class TrainConfig:
     weight_decay: float = 0.0  # Adam weight decay
     scheduler_step: int = 15  # StepLR step size in epochs (stepped after each epoch's optimizer steps); 0 = constant
     scheduler_gamma: float = 0.1  # StepLR factor
-    grad_clip: float = 0.0  # clip the global gradient norm to this value; 0 = off
+    grad_clip: float = 0.0  # clip the gradient norm to this value (see grad_clip_mode); 0 = off
+    grad_clip_mode: str = "global"  # global (one norm over all parameters) | per_parameter (each tensor's own norm, slim's clip_gradient_norm)
     device: str = "auto"  # auto | cpu | cuda | cuda:N
     amp: str = "none"  # none | bf16 | fp16: the networks under autocast, the losses in float32; fp16 CUDA only
     compile: bool = False  # torch.compile the depth and pose networks (eager fallback with a warning); slower on CPU
@@ -383,6 +385,8 @@ def validate_registries(cfg: Config) -> None:
     _check_choice(cfg.train.amp, ("none", "bf16", "fp16"), "train.amp")
     _check_choice(cfg.model.reverse_pose, ("invert", "network"), "model.reverse_pose")
     _check_choice(cfg.data.intrinsics_convention, ("monodepth2", "pixel_centre"), "data.intrinsics_convention")
+    _check_choice(cfg.data.scale_crop_draw, ("batch", "sample"), "data.scale_crop_draw")
+    _check_choice(cfg.train.grad_clip_mode, ("global", "per_parameter"), "train.grad_clip_mode")
     _check_choice(cfg.data.gt_depth_source, ("camera_z", "lidar_x"), "data.gt_depth_source")
     _check_choice(cfg.data.gt_rounding, ("round", "monodepth2"), "data.gt_rounding")
     _check_choice(cfg.data.synthetic.kind, ("", "raw", "odom"), "data.synthetic.kind")

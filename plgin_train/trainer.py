@@ -98,23 +98,43 @@ def mix_seed(*values: int) -> int:
 SATURATED_FRACTION = 0.99
 
 
+#: Tag of the per-batch scale-crop stream, so that its seed differs from every item seed of the same epoch.
+_BATCH_CROP_STREAM = 0x5CA1EC0
+
+
 class SeededAugmentation(Dataset):
     """Wraps a dataset so that item ``i`` of epoch ``e`` is drawn with RNGs seeded by ``(seed, e, i)``.
 
-    Keys are ``(epoch, index)`` pairs (what ``ResumableSampler`` yields), so the epoch reaches persistent
-    worker processes too; a plain index means epoch 0. The global torch / numpy / ``random`` states are restored afterwards, so with
-    ``num_workers=0`` the main process's RNG stream is not disturbed by data loading.
+    Keys are ``(epoch, index, batch)`` triples (what ``ResumableSampler`` yields), so the epoch reaches
+    persistent worker processes too; ``(epoch, index)`` or a plain index (epoch 0) have no batch. The global
+    torch / numpy / ``random`` states are restored afterwards, so with ``num_workers=0`` the main process's RNG
+    stream is not disturbed by data loading.
+
+    With ``crop_per_batch`` (``data.scale_crop_draw: batch``, Zhou et al.'s one draw per batch) and a key that
+    names its batch, the scale-crop of the item is redrawn from a generator seeded by ``(seed, e, batch)``, so
+    every item of a batch shares it, whichever worker loads it; its other draws (flip, colour) stay per item.
+    This needs a dataset with ``sample_augmentation()``, ``load_item(index, augmentation)`` and ``scale_crop``
+    (the KITTI datasets); others are read as ``dataset[index]``.
     """
 
-    def __init__(self, dataset: Dataset, seed: int):
+    def __init__(self, dataset: Dataset, seed: int, crop_per_batch: bool = False):
         self.dataset = dataset
         self.seed = seed
+        self.crop_per_batch = crop_per_batch
 
     def __len__(self) -> int:
         return len(self.dataset)  # type: ignore[arg-type]
 
-    def __getitem__(self, key: tuple[int, int] | int) -> dict:
-        epoch, index = key if isinstance(key, tuple) else (0, key)
+    def _load(self, epoch: int, index: int, batch: int | None) -> dict:
+        dataset: Any = self.dataset
+        if not (self.crop_per_batch and batch is not None and getattr(dataset, "scale_crop", 0) > 0):
+            return dataset[index]
+        augmentation = dataset.sample_augmentation()
+        generator = torch.Generator().manual_seed(mix_seed(self.seed, epoch, batch, _BATCH_CROP_STREAM))
+        return dataset.load_item(index, augment.redraw_scale_crop(augmentation, dataset.scale_crop, generator))
+
+    def __getitem__(self, key: tuple[int, ...] | int) -> dict:
+        epoch, index, batch = (*key, None)[:3] if isinstance(key, tuple) else (0, key, None)
         item_seed = mix_seed(self.seed, epoch, index)
         np_state, py_state = np.random.get_state(), random.getstate()
         with torch.random.fork_rng(devices=[]):
@@ -122,14 +142,16 @@ class SeededAugmentation(Dataset):
             np.random.seed(item_seed % (2**32))
             random.seed(item_seed)
             try:
-                return self.dataset[index]
+                return self._load(epoch, index, batch)
             finally:
                 np.random.set_state(np_state)
                 random.setstate(py_state)
 
 
-class ResumableSampler(Sampler[tuple[int, int]]):
-    """Shuffled (or ordered) ``(epoch, index)`` keys for one epoch, split across ranks, starting at any batch.
+class ResumableSampler(Sampler[tuple[int, int, int]]):
+    """Shuffled (or ordered) ``(epoch, index, batch)`` keys for one epoch, split across ranks, starting at any
+    batch. ``batch`` numbers the process's batches within the epoch across ranks (``b * world_size + rank`` for
+    its b-th batch, counted from the epoch's start, so a resumed epoch numbers its batches as the original run).
 
     Args:
         size: dataset length.
@@ -150,14 +172,20 @@ class ResumableSampler(Sampler[tuple[int, int]]):
     def set_epoch(self, epoch: int, start_batch: int = 0) -> None:
         self.epoch, self.start_batch = epoch, start_batch
 
-    def __iter__(self) -> Iterator[tuple[int, int]]:
+    def __iter__(self) -> Iterator[tuple[int, int, int]]:
         if self.shuffle:
             generator = torch.Generator().manual_seed(mix_seed(self.seed, self.epoch))
             order = torch.randperm(self.size, generator=generator).tolist()
         else:
             order = list(range(self.size))
         mine = order[self.rank : self.batches_per_epoch() * self.batch_size * self.world_size : self.world_size]
-        return iter([(self.epoch, index) for index in mine[self.start_batch * self.batch_size :]])
+        start = self.start_batch * self.batch_size
+        return iter(
+            [
+                (self.epoch, index, (position // self.batch_size) * self.world_size + self.rank)
+                for position, index in enumerate(mine[start:], start)
+            ]
+        )
 
     def __len__(self) -> int:
         return (self.batches_per_epoch() - self.start_batch) * self.batch_size
@@ -263,6 +291,27 @@ def add_color_aug(batch: dict, frame_ids) -> dict:
     return batch
 
 
+def clip_gradients(parameters: Iterator[nn.Parameter], max_norm: float, mode: str) -> torch.Tensor:
+    """Clip the gradients in place and return their global norm before clipping (non-finite if any is).
+
+    ``global``: ``torch.nn.utils.clip_grad_norm_`` (all gradients scaled by ``max_norm / (norm + 1e-6)`` when
+    the global norm exceeds ``max_norm``). ``per_parameter``: slim's ``clip_gradient_norm`` (TF's
+    ``clip_by_norm`` per variable): each tensor ``g`` becomes ``g max_norm / max(|g|, max_norm)``, Gordon et al.'s
+    ``create_train_op(clip_gradient_norm=10.0)``. No host synchronisation in either mode.
+    """
+    params = [p for p in parameters if p.grad is not None]
+    if mode == "global":
+        return torch.nn.utils.clip_grad_norm_(params, max_norm)
+    if not params:
+        return torch.zeros(())
+    norms = torch.stack([p.grad.detach().norm() for p in params])
+    if max_norm != float("inf"):
+        scales = max_norm / torch.clamp(norms, min=max_norm)
+        for p, scale in zip(params, scales):
+            p.grad.detach().mul_(scale.to(p.grad.dtype))
+    return norms.norm()
+
+
 def to_device(batch: dict, device: torch.device) -> dict:
     """Move a batch's tensors, and the per-image tensor lists (``collate_batch``), to ``device``."""
 
@@ -344,7 +393,9 @@ class Trainer:
         self.net: nn.Module = self.model
         self.find_unused_parameters: bool | None = None
 
-        self.train_set = SeededAugmentation(build_dataset(cfg.data, "train", is_train=True), cfg.train.seed)
+        self.train_set = SeededAugmentation(
+            build_dataset(cfg.data, "train", is_train=True), cfg.train.seed, cfg.data.scale_crop_draw == "batch"
+        )
         # monodepth2's colour jitter runs batched on the training device (add_color_aug); the workers only draw it.
         # So do the coarser pyramid scales (add_pyramid): the workers read, resize to scale 0, flip and crop.
         if getattr(self.train_set.dataset, "can_defer_color_jitter", False):
@@ -498,7 +549,7 @@ class Trainer:
             self.scaler.unscale_(self.optimizer)
             params = [p for p in self.model.parameters() if p.grad is not None]
             if self.cfg.train.grad_clip > 0:
-                norm = torch.nn.utils.clip_grad_norm_(params, self.cfg.train.grad_clip)
+                norm = clip_gradients(params, self.cfg.train.grad_clip, self.cfg.train.grad_clip_mode)
             else:
                 norm = torch.nn.utils.get_total_norm([p.grad for p in params]) if params else total.new_zeros(())
             finite = (torch.isfinite(total.detach()) & torch.isfinite(norm)).float()

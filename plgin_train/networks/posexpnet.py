@@ -1,6 +1,6 @@
 """PoseExpNet of Zhou et al. 2017 (SfMLearner): ego-motion of N - 1 sources and explainability masks.
 
-Architecture (every convolution but the prediction heads is followed by ReLU; no batch norm):
+Architecture (every convolution but the prediction heads is followed by ReLU; batch norm only with ``batch_norm``, below):
 
 * Input: ``concat(target, sources...)``, 3N channels, sources in the order of ``frame_ids`` without 0,
   normalised as ``(x - 0.5) / 0.5``.
@@ -12,11 +12,22 @@ Architecture (every convolution but the prediction heads is followed by ReLU; no
   convolutions with stride 2 and channels 256, 128, 64, 32, 16; kernels 3, 3, 3, 5, 7 mirror the trunk's,
   padding ``(k - 1) / 2`` and output padding 1 so each exactly doubles; each output is cropped (top-left) to
   the size of the trunk feature one level up (the input for ``upconv1``). Mask heads after ``upconv4..upconv1``
-  (1/8, 1/4, 1/2, 1 of the input): 3x3 convolution to ``N - 1`` channels and a sigmoid, one channel per
-  source. This is the PyTorch port's head; the TF original predicts 2 classes per source with a softmax,
-  which is the same family of functions (a 2-class softmax is a sigmoid of the logit difference).
+  (1/8, 1/4, 1/2, 1 of the input) as the TF original's ``mask4..mask1``: convolutions with kernels 3, 3, 5, 7
+  ("same" padding, no activation) to ``2 (N - 1)`` channels, two class logits ``(l_0, l_1)`` per source
+  (channels ``2 i``, ``2 i + 1`` for source ``i``). The mask is the 2-class softmax's "explainable" class,
+  ``softmax(l)_1 = sigmoid(l_1 - l_0)``, and the logit difference ``l_1 - l_0`` is returned too, so that the
+  regulariser takes its log from logits (``losses.zhou.ExplainabilityRegularizer``). (The PyTorch port uses
+  3x3 heads with one sigmoid channel per source instead.) The transposed convolutions' padding places their
+  taps one output pixel from TF's ``SAME`` rule (which pads after the input only); not reproduced.
 
 Weights are Xavier-uniform, biases zero (as in the PyTorch port).
+
+With ``batch_norm=True`` (vid2depth's ``egomotion_net`` in ``nets.py``, whose ``use_bn`` defaults to True) every
+trunk and pose convolution ``conv1..conv7`` (not the 1x1 prediction, not the explainability branch) loses its
+bias and is followed, before its ReLU, by slim's ``batch_norm`` with its defaults: batch statistics in
+training (biased variance), ``eps = 1e-3``, a learned shift ``beta`` and no scale ``gamma``, moving averages
+with decay 0.999 (torch momentum 1e-3) used in ``eval()`` mode. The parameter count is that without batch
+norm (each bias becomes a ``beta``).
 
 The number of frames is derived from ``frame_ids`` (``N = len(frame_ids)``) rather than given separately, so
 the network and the data can never disagree; use ``frame_ids = (0, -2, -1, 1, 2)`` for the 5-frame pose
@@ -40,16 +51,41 @@ POSE_CHANNELS = (256, 256)
 #: Output channels and kernels of upconv5 .. upconv1.
 UPCONV_CHANNELS = (256, 128, 64, 32, 16)
 UPCONV_KERNELS = (3, 3, 3, 5, 7)
+#: Kernels of the mask heads after upconv4 .. upconv1 (the TF original's mask4 .. mask1).
+MASK_KERNELS = (3, 3, 5, 7)
+#: Class logits per source in the mask heads (the TF original's 2-class softmax).
+MASK_CLASSES = 2
 #: Zhou et al. scale the raw pose outputs down so that training starts near the identity motion.
 POSE_SCALE = 0.01
 MASK_SCALES = (0, 1, 2, 3)
 
 
-def _conv_relu(in_channels: int, out_channels: int, kernel: int, stride: int) -> nn.Sequential:
-    return nn.Sequential(
-        nn.Conv2d(in_channels, out_channels, kernel, stride=stride, padding=(kernel - 1) // 2),
-        nn.ReLU(inplace=True),
-    )
+#: slim.batch_norm's defaults: epsilon 1e-3, moving-average decay 0.999 (torch's momentum is 1 - decay).
+SLIM_BN_EPS = 1e-3
+SLIM_BN_MOMENTUM = 1e-3
+
+
+class SlimBatchNorm2d(nn.Module):
+    """slim's default ``batch_norm``: ``(x - mean) / sqrt(var + 1e-3) + beta`` per channel, with no ``gamma``.
+
+    Training uses the batch's mean and biased variance over (B, H, W); ``eval()`` the running averages, updated
+    by torch's rule with momentum 1e-3 (decay 0.999).
+    """
+
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        self.norm = nn.BatchNorm2d(channels, eps=SLIM_BN_EPS, momentum=SLIM_BN_MOMENTUM, affine=False)
+        self.beta = nn.Parameter(torch.zeros(channels))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.norm(x) + self.beta.view(1, -1, 1, 1)
+
+
+def _conv_relu(in_channels: int, out_channels: int, kernel: int, stride: int, batch_norm: bool = False) -> nn.Sequential:
+    conv = nn.Conv2d(in_channels, out_channels, kernel, stride=stride, padding=(kernel - 1) // 2, bias=not batch_norm)
+    if batch_norm:
+        return nn.Sequential(conv, SlimBatchNorm2d(out_channels), nn.ReLU(inplace=True))
+    return nn.Sequential(conv, nn.ReLU(inplace=True))
 
 
 def _upconv_relu(in_channels: int, out_channels: int, kernel: int) -> nn.Sequential:
@@ -81,6 +117,8 @@ class PoseExpNet(PoseNet):
 
     Args:
         explainability: build the explainability branch and return ``("exp_mask", f, s)`` masks.
+        batch_norm: slim's batch norm after ``conv1..conv7`` (vid2depth's ego-motion network); default False
+            (Zhou et al.).
         frame_ids: injected by the framework: 0 (target) and the source offsets; ``N = len(frame_ids)``.
 
     Attributes:
@@ -89,8 +127,11 @@ class PoseExpNet(PoseNet):
         has_explainability: whether masks are predicted.
     """
 
-    def __init__(self, *, explainability: bool = True, frame_ids: Sequence[int] = (0, -1, 1)) -> None:
+    def __init__(
+        self, *, explainability: bool = True, batch_norm: bool = False, frame_ids: Sequence[int] = (0, -1, 1)
+    ) -> None:
         super().__init__()
+        self.batch_norm = bool(batch_norm)
         self.frame_ids = _validate_frame_ids(frame_ids)
         self.source_ids = tuple(f for f in self.frame_ids if f != 0)
         self.num_input_frames = len(self.frame_ids)
@@ -100,11 +141,14 @@ class PoseExpNet(PoseNet):
         self.trunk = nn.ModuleList()
         in_channels = 3 * self.num_input_frames
         for channels, kernel in zip(TRUNK_CHANNELS, TRUNK_KERNELS):
-            self.trunk.append(_conv_relu(in_channels, channels, kernel, 2))
+            self.trunk.append(_conv_relu(in_channels, channels, kernel, 2, self.batch_norm))
             in_channels = channels
 
         self.pose_convs = nn.Sequential(
-            *(_conv_relu(c_in, c_out, 3, 2) for c_in, c_out in zip((in_channels,) + POSE_CHANNELS, POSE_CHANNELS))
+            *(
+                _conv_relu(c_in, c_out, 3, 2, self.batch_norm)
+                for c_in, c_out in zip((in_channels,) + POSE_CHANNELS, POSE_CHANNELS)
+            )
         )
         self.pose_pred = nn.Conv2d(POSE_CHANNELS[-1], 6 * num_sources, 1)
 
@@ -114,7 +158,10 @@ class PoseExpNet(PoseNet):
             for j, (channels, kernel) in enumerate(zip(UPCONV_CHANNELS, UPCONV_KERNELS)):
                 self.upconvs.append(_upconv_relu(in_channels, channels, kernel))
                 if j >= 1:
-                    self.mask_heads.append(nn.Conv2d(channels, num_sources, 3, padding=1))
+                    head_kernel = MASK_KERNELS[j - 1]
+                    self.mask_heads.append(
+                        nn.Conv2d(channels, MASK_CLASSES * num_sources, head_kernel, padding=(head_kernel - 1) // 2)
+                    )
                 in_channels = channels
 
         xavier_init_(self)
@@ -186,7 +233,8 @@ class PoseExpNet(PoseNet):
 
         Returns:
             ``("T", 0, f)``: (B, 4, 4) mapping target-camera points into source camera ``f``, for every source;
-            with explainability also ``("exp_mask", f, s)``: (B, 1, H / 2^s, W / 2^s) in (0, 1), s = 0..3.
+            with explainability also ``("exp_mask", f, s)``: (B, 1, H / 2^s, W / 2^s) in (0, 1), s = 0..3, and
+            ``("exp_logit", f, s)``, the same shape: the logit difference ``l_1 - l_0`` whose sigmoid is the mask.
         """
         self._check_frame_ids(frame_ids)
         features, (height, width) = self._trunk(frames)
@@ -204,9 +252,11 @@ class PoseExpNet(PoseNet):
         for j, (upconv, size) in enumerate(zip(self.upconvs, sizes)):
             x = upconv(x)[..., : size[0], : size[1]]
             if j >= 1:
-                masks = torch.sigmoid(self.mask_heads[j - 1](x))
+                logits = self.mask_heads[j - 1](x)
                 for i, f in enumerate(self.source_ids):
-                    outputs[("exp_mask", f, 4 - j)] = masks[:, i : i + 1]
+                    difference = logits[:, 2 * i + 1 : 2 * i + 2] - logits[:, 2 * i : 2 * i + 1]
+                    outputs[("exp_logit", f, 4 - j)] = difference
+                    outputs[("exp_mask", f, 4 - j)] = torch.sigmoid(difference)
         return outputs
 
     def predict_snippet(self, frames: list[torch.Tensor]) -> torch.Tensor:

@@ -140,7 +140,8 @@ def posexpnet_convs(num_frames: int, explainability: bool) -> list[tuple[int, in
     if explainability:
         convs += [
             (256, 256, 3), (256, 128, 3), (128, 64, 3), (64, 32, 5), (32, 16, 7),  # upconv5..upconv1
-            (128, sources, 3), (64, sources, 3), (32, sources, 3), (16, sources, 3),  # mask heads
+            # mask heads mask4..mask1: two class logits per source, kernels 3, 3, 5, 7 (the TF original's)
+            (128, 2 * sources, 3), (64, 2 * sources, 3), (32, 2 * sources, 5), (16, 2 * sources, 7),
         ]
     return convs
 
@@ -150,11 +151,12 @@ def test_posexpnet_parameter_count(num_frames: int, explainability: bool) -> Non
     """Sum of ``k^2 c_in c_out + c_out`` over the layer list; N = 3 with masks gives
     (9*16*49+16) + (16*32*25+32) + (32*64*9+64) + (64*128*9+128) + (128*256*9+256) + 2 (256*256*9+256)
     + (256*12+12) + (256*256*9+256) + (256*128*9+128) + (128*64*9+64) + (64*32*25+32) + (32*16*49+16)
-    + (128*2*9+2) + (64*2*9+2) + (32*2*9+2) + (16*2*9+2) = 2,630,244."""
+    + (128*4*9+4) + (64*4*9+4) + (32*4*25+4) + (16*4*49+4) = 2,639,180 (the TF original's count; the
+    PyTorch port's one-channel 3x3 heads would have 8,936 fewer)."""
     frame_ids = (0, -1, 1) if num_frames == 3 else (0, -2, -1, 1, 2)
     expected = sum(conv_params(*c) for c in posexpnet_convs(num_frames, explainability))
     if (num_frames, explainability) == (3, True):
-        assert expected == 2_630_244
+        assert expected == 2_639_180
     assert count(PoseExpNet(explainability=explainability, frame_ids=frame_ids)) == expected
 
 
@@ -188,7 +190,9 @@ def test_posexpnet_shapes_masks_and_rigidity(frame_ids: tuple[int, ...], height:
         net.pose_pred.bias.copy_(torch.linspace(-150.0, 150.0, net.pose_pred.bias.numel()))
         outputs = net(random_frames(frame_ids, 2, height, width), frame_ids)
     sources = [f for f in frame_ids if f != 0]
-    expected_keys = {("T", 0, f) for f in sources} | {("exp_mask", f, s) for f in sources for s in range(4)}
+    expected_keys = {("T", 0, f) for f in sources} | {
+        (name, f, s) for name in ("exp_mask", "exp_logit") for f in sources for s in range(4)
+    }
     assert set(outputs) == expected_keys
     eye = torch.eye(3).expand(2, 3, 3)
     for f in sources:
@@ -203,6 +207,25 @@ def test_posexpnet_shapes_masks_and_rigidity(frame_ids: tuple[int, ...], height:
             mask = outputs[("exp_mask", f, s)]
             assert mask.shape == (2, 1, height // 2**s, width // 2**s)
             assert mask.min() > 0 and mask.max() < 1
+
+
+def test_posexpnet_mask_is_the_two_class_softmax() -> None:
+    """Mask heads with zero weights and biases (l_0, l_1) = (1, 3) for source -1 and (2, -5) for source +1 give
+    the 2-class softmax's class 1 everywhere: e^3 / (e^1 + e^3) = sigmoid(2) and sigmoid(-7); the logit output
+    is l_1 - l_0 = 2 and -7 at every scale."""
+    net = PoseExpNet(frame_ids=(0, -1, 1))
+    with torch.no_grad():
+        for head in net.mask_heads:
+            head.weight.zero_()
+            head.bias.copy_(torch.tensor([1.0, 3.0, 2.0, -5.0]))
+        outputs = net(random_frames((0, -1, 1), 1, 32, 64), (0, -1, 1))
+    for f, difference in ((-1, 2.0), (1, -7.0)):
+        for s in range(4):
+            logit, mask = outputs[("exp_logit", f, s)], outputs[("exp_mask", f, s)]
+            assert logit.shape == mask.shape == (1, 1, 32 // 2**s, 64 // 2**s)
+            torch.testing.assert_close(logit, torch.full_like(logit, difference))
+            softmax_one = math.exp(difference) / (1 + math.exp(difference))
+            torch.testing.assert_close(mask, torch.full_like(mask, softmax_one))
 
 
 def test_posexpnet_zero_pose_head_gives_identity() -> None:
@@ -293,3 +316,34 @@ def test_posexpnet_registry_and_errors() -> None:
         net(random_frames((0, -1, 1), 1, 36, 64), (0, -1, 1))
     with pytest.raises(ValueError, match="predict_snippet expects 3 frames"):
         net.predict_snippet([frames[0], frames[1]])
+
+
+def test_posexpnet_slim_batch_norm() -> None:
+    """batch_norm (vid2depth): the same parameter count (each conv bias becomes a beta); in training every
+    trunk and pose layer's pre-ReLU output is (x - mean) / sqrt(var + 1e-3) + beta per channel over (B, H, W),
+    with the biased variance (checked by hand on conv1), and the running mean moves by 1e-3 of the batch mean
+    (decay 0.999); in eval the running statistics are used."""
+    from plgin_train.networks.posexpnet import SlimBatchNorm2d
+
+    plain = PoseExpNet(explainability=False, frame_ids=(0, -1, 1))
+    normed = PoseExpNet(explainability=False, batch_norm=True, frame_ids=(0, -1, 1))
+    assert count(plain) == count(normed)
+    norms = [m for m in normed.modules() if isinstance(m, SlimBatchNorm2d)]
+    assert len(norms) == 7 and all(not hasattr(m, "weight") for m in norms)
+    torch.manual_seed(0)
+    x = torch.randn(3, 4, 5, 6, dtype=torch.float64)
+    bn = SlimBatchNorm2d(4).double()
+    with torch.no_grad():
+        bn.beta.copy_(torch.tensor([0.5, -1.0, 0.0, 2.0], dtype=torch.float64))
+    mean = x.mean(dim=(0, 2, 3), keepdim=True)
+    var = ((x - mean) ** 2).mean(dim=(0, 2, 3), keepdim=True)
+    expected = (x - mean) / torch.sqrt(var + 1e-3) + bn.beta.view(1, -1, 1, 1)
+    torch.testing.assert_close(bn(x), expected, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(bn.norm.running_mean, 1e-3 * mean.flatten(), rtol=1e-12, atol=1e-15)
+    bn.eval()
+    running = bn.norm.running_mean.view(1, -1, 1, 1), bn.norm.running_var.view(1, -1, 1, 1)
+    torch.testing.assert_close(bn(x), (x - running[0]) / torch.sqrt(running[1] + 1e-3) + bn.beta.view(1, -1, 1, 1))
+    frames = random_frames((0, -1, 1), 2, 64, 128)
+    outputs = normed(frames, (0, -1, 1))
+    assert outputs[("T", 0, 1)].shape == (2, 4, 4)
+    assert all(conv[0].bias is None for conv in list(normed.trunk) + list(normed.pose_convs))
