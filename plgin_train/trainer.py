@@ -645,7 +645,9 @@ class Trainer:
                 self.writer = SummaryWriter(str(self.out_dir))
         total_steps = self.total_steps()
         last_val: dict = {}
+        validated_at = None  # the step of the last validation in this call
         done = self.step >= total_steps
+        start_step = self.step
         while not done and self.epoch < cfg.train.epochs:
             self.sampler.set_epoch(self.epoch, self.batch_in_epoch)
             bar = tqdm(
@@ -677,7 +679,7 @@ class Trainer:
                 if self.is_main and cfg.output.image_every > 0 and self.step % cfg.output.image_every == 0:
                     self._log_images(batch, outputs, aux)
                 if cfg.val.every > 0 and self.step % cfg.val.every == 0:
-                    last_val = self.validate()
+                    last_val, validated_at = self.validate(), self.step
                 if cfg.output.checkpoint_every > 0 and self.step % cfg.output.checkpoint_every == 0:
                     self.save_checkpoint()
                 if self.step >= total_steps:
@@ -690,8 +692,11 @@ class Trainer:
                 self.epoch += 1
                 self.batch_in_epoch = 0
                 if cfg.val.every == 0:
-                    last_val = self.validate()
+                    last_val, validated_at = self.validate(), self.step
             self.save_checkpoint()
+        if self.step > start_step and validated_at != self.step:
+            # a run that stops at train.max_steps between validations is validated at its last step too
+            last_val = self.validate()
         results = {"step": self.step, "epoch": self.epoch, "nonfinite_steps": self.nonfinite_total, "val": last_val}
         if cfg.eval.after_training and self.is_main:
             results["test"] = self.evaluate_test()

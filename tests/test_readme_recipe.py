@@ -130,7 +130,8 @@ def test_the_readme_recipe_runs_as_written(tmp_path: Path, monkeypatch: pytest.M
     assert (raw / "2011_09_28" / "calib_cam_to_cam.txt").is_file() and (odom / "poses" / "09.txt").is_file()
     assert sorted(p.name for p in (raw / "resized").iterdir()) == ["192x64"]
     metrics = json.loads((work / "runs" / "monodepth2_wcl" / "metrics.json").read_text())
-    assert metrics["step"] == 2 and np.isfinite(metrics["test"]["abs_rel"]) and np.isfinite(metrics["val"]["depth/abs_rel"])
+    assert metrics["step"] == 2 and np.isfinite(metrics["test"]["abs_rel"]), metrics
+    assert np.isfinite(metrics["val"]["depth/abs_rel"]), metrics
     assert metrics["test"]["n_images"] == n_test
     assert (work / "eigen" / "gt_depths.npz").is_file()
     assert (work / "reproduction" / "results.md").is_file()
