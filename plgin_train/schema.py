@@ -7,7 +7,9 @@ Batch (what a dataset item holds; the DataLoader adds the leading batch dimensio
                          and do apply), except with ``data.jitter_style`` vid2depth or gordon, whose readers
                          augment the one stack that networks and losses share. Targets of the photometric
                          losses and sources that get warped.
-``("color_aug", f, s)``  same shape: colour-jittered copy; the only thing fed to networks.
+``("color_aug", f, s)``  same shape: colour-jittered copy; the only thing fed to networks. In training
+                         batches of the monodepth2 jitter style it exists at scale 0 only (the one scale
+                         the networks read), made on the training device by ``Trainer.prepare_batch``.
 ``("K", s)``             (B, 4, 4) intrinsics of the image at scale ``s`` (pixel units, KITTI P_rect
                          scaled to the training size and divided by 2^s; principal point mirrored on flip).
 ``("inv_K", s)``         (B, 4, 4) its inverse.
