@@ -46,7 +46,9 @@ NORMALISED_K = ((0.58, 0.0, 0.5), (0.0, 1.92, 0.5))
 
 def project_model() -> tuple[torch.nn.Module, list, set]:
     """The ``monodepth2.yaml`` model at 64 x 192 in float64 (seeded) and its loss entries."""
-    cfg = load_config("monodepth2", [f"data.height={HEIGHT}", f"data.width={WIDTH}"])
+    # from the seeded initialisation the fixture was recorded with (not the config's ImageNet weights)
+    cfg = load_config("monodepth2", [f"data.height={HEIGHT}", f"data.width={WIDTH}", "model.depth.pretrained=null",
+                                     "model.pose.pretrained=null"])
     torch.manual_seed(SEED)
     model = build_model(cfg).double()
     losses = [build_loss(entry, f"losses.{i}", frame_ids=cfg.data.frame_ids).double() for i, entry in enumerate(cfg.losses)]

@@ -138,7 +138,8 @@ def test_cpu_bf16_steps_skip_and_resume_exactly(synthetic_raw_root, tmp_path):
     steps straight, with the weights moved."""
     straight = _bf16_run(synthetic_raw_root, tmp_path / "a", steps=2, nan_at=2)
     probe = straight.losses[0]
-    assert probe.calls == 3 and probe.seen == [(False, torch.float32)] * 3
+    # 3 training calls (one skipped) and the validation at the last step
+    assert probe.calls == 4 and probe.seen == [(False, torch.float32)] * 4
     assert (straight.step, straight.nonfinite_total) == (2, 1)
     assert straight.amp_dtype == torch.bfloat16
     with torch.no_grad(), torch.autocast(**BF16):

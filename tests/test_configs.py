@@ -188,7 +188,8 @@ def test_two_training_steps_on_synthetic_data(name: str, request: pytest.Fixture
 
     def recording(batch: dict, outputs: dict):
         total, terms, aux = compute(batch, outputs)
-        recorded.append({"total": total.detach(), **{k: v.detach() for k, v in terms.items()}})
+        if trainer.model.training:  # the training steps, not the validation at the last step
+            recorded.append({"total": total.detach(), **{k: v.detach() for k, v in terms.items()}})
         return total, terms, aux
 
     trainer.compute_losses = recording
