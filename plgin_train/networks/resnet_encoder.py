@@ -107,7 +107,8 @@ def imagenet_weights_file(num_layers: int, progress: bool = True) -> Path:
         print(f"downloading ImageNet weights for ResNet{num_layers} into {path}", file=sys.stderr, flush=True)
         torch.hub.download_url_to_file(url, str(path), progress=progress)
     except (OSError, ValueError) as error:  # URLError and socket timeouts are OSErrors
-        reason = str(getattr(error, "reason", error)).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        lines = str(getattr(error, "reason", error)).strip().splitlines()
+        reason = lines[0] if lines else type(error).__name__
         raise FileNotFoundError(f"ImageNet weights for ResNet{num_layers} could not be downloaded ({reason}): "
                                 f"{remedy}") from None
     finally:
