@@ -282,13 +282,7 @@ def worker_command(args: argparse.Namespace, tree: Path, label: str, extra: list
 
 def run_worker(command: list[str], tree: Path) -> float:
     """Seconds per step reported by one worker process; a failed worker stops the comparison."""
-    env = {**os.environ, "PYTHONPATH": str(tree)}
-    done = subprocess.run(command, capture_output=True, text=True, env=env, cwd=tree)
-    results = [line for line in done.stdout.splitlines() if line.startswith(RESULT_TAG)]
-    if done.returncode != 0 or not results:
-        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
-        raise SystemExit(f"bench_train: the run in {tree} failed (exit {done.returncode}): {last}")
-    return json.loads(results[-1][len(RESULT_TAG):])["s_per_step"]
+    return run_worker_json(command, tree, "run")["s_per_step"]
 
 
 def check_revision(rev: str) -> None:
@@ -372,14 +366,15 @@ def compare_loaders(args: argparse.Namespace) -> None:
             shutil.rmtree(other, ignore_errors=True)
 
 
-def run_worker_json(command: list[str], tree: Path) -> dict:
-    """The JSON result of one worker process (this script's copy in REPO, importing ``tree``)."""
+def run_worker_json(command: list[str], tree: Path, what: str = "loader run") -> dict:
+    """The JSON result of one worker process (this script's copy in REPO, importing ``tree``); a failed worker
+    stops the comparison, naming ``what`` it was."""
     env = {**os.environ, "PYTHONPATH": str(tree)}
     done = subprocess.run(command, capture_output=True, text=True, env=env, cwd=tree)
     results = [line for line in done.stdout.splitlines() if line.startswith(RESULT_TAG)]
     if done.returncode != 0 or not results:
         last = (done.stderr.strip().splitlines() or ["no output"])[-1]
-        raise SystemExit(f"bench_train: the loader run in {tree} failed (exit {done.returncode}): {last}")
+        raise SystemExit(f"bench_train: the {what} in {tree} failed (exit {done.returncode}): {last}")
     return json.loads(results[-1][len(RESULT_TAG):])
 
 
