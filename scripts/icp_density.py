@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from plgin_train.data import synthetic
+from plgin_train.data.synthetic.scene import drive_world
 from plgin_train.geometry.camera import backproject
 from plgin_train.geometry.pose import axis_angle_to_matrix, make_transform
 from plgin_train.losses.common import sample_grid
@@ -45,7 +46,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     calib = synthetic.make_calibration(HEIGHT, WIDTH)
     poses = synthetic.camera_world_poses(0, 1, args.frame + 2, calib, 2)
-    _, scene = synthetic._drive(0, 1, args.frame + 2)
+    _, scene = drive_world(0, 1, args.frame + 2)
     world_T_0, world_T_1 = poses[args.frame], poses[args.frame + 1]
     true = torch.from_numpy(np.linalg.inv(world_T_1) @ world_T_0)[None]  # ("T", 0, 1): camera 0 -> camera 1
     error = make_transform(
