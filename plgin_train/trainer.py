@@ -35,6 +35,7 @@ import os
 import random
 import time
 from contextlib import nullcontext
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -330,6 +331,28 @@ class NonFiniteLossError(ReportedError, RuntimeError):
 
 
 # ------------------------------------------------------------------------------------------------ trainer
+@dataclass(frozen=True)
+class TrainStep:
+    """What :meth:`Trainer.train_step` did.
+
+    Attributes:
+        applied: the optimiser stepped (False: a non-finite step, skipped without changing any state).
+        loss: the total loss, detached (NaN when a non-finite sampling grid ended the step before the losses).
+        terms: ``{"<loss>/<term>": value}`` of every loss term (empty after a grid error).
+        outputs: the model's outputs, float32 (empty after a grid error).
+        aux: the losses' ``_``-prefixed tensors for images (empty after a grid error).
+        problem: what was not finite in a skipped step (the loss terms, the warp input behind a sampling grid,
+            or the parameters whose gradients went bad); "" for an applied step.
+    """
+
+    applied: bool
+    loss: torch.Tensor
+    terms: dict[str, torch.Tensor]
+    outputs: dict
+    aux: dict
+    problem: str = ""
+
+
 def compile_networks(model: DepthPoseModel) -> None:
     """``train.compile``: ``torch.compile`` the depth and pose networks in place (``nn.Module.compile``, so the
     state_dict keys and checkpoints are those of the eager model). Compilation happens at the first call; where it
@@ -346,8 +369,8 @@ def compile_networks(model: DepthPoseModel) -> None:
 class Trainer:
     """Builds data, model, losses and optimiser from a validated ``Config`` and runs training.
 
-    Hook points: ``train_step`` (one optimiser step), ``validate``, ``save_checkpoint`` /
-    ``load_checkpoint``, ``evaluate_test``.
+    Hook points: ``build_optimizer`` / ``build_scheduler``, ``train_step`` (one optimiser step, a
+    :class:`TrainStep`), ``validate``, ``save_checkpoint`` / ``load_checkpoint``, ``evaluate_test``.
     """
 
     def __init__(self, cfg: Config, progress: bool = True):
@@ -415,12 +438,8 @@ class Trainer:
         self.val_set = self._build_val_set()
         self.train_loader = self._loader(self.train_set, self.sampler, cfg.train.batch_size, persistent=True)
 
-        params = [p for p in self.model.parameters() if p.requires_grad]
-        self.optimizer = torch.optim.Adam(
-            params, lr=cfg.train.lr, betas=tuple(cfg.train.betas), weight_decay=cfg.train.weight_decay
-        )
-        step_size = cfg.train.scheduler_step if cfg.train.scheduler_step > 0 else 10**9
-        self.scheduler = torch.optim.lr_scheduler.StepLR(self.optimizer, step_size, cfg.train.scheduler_gamma)
+        self.optimizer = self.build_optimizer([p for p in self.model.parameters() if p.requires_grad])
+        self.scheduler = self.build_scheduler(self.optimizer)
         # Mixed precision: the networks under autocast, the losses in float32 (compute_loss_terms). bf16 runs on
         # CUDA and on the CPU (torch's CPU autocast); fp16 needs CUDA, for its GradScaler and half kernels.
         self.amp_dtype = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(cfg.train.amp)
@@ -439,6 +458,19 @@ class Trainer:
         self.history: list[dict] = []
 
     # -------------------------------------------------------------------------------------------- setup
+    def build_optimizer(self, parameters: list[nn.Parameter]) -> torch.optim.Optimizer:
+        """The optimiser of the trainable ``parameters``: Adam with ``train.lr``, ``train.betas`` and
+        ``train.weight_decay``. A subclass may return another optimiser; its ``state_dict`` is checkpointed."""
+        train = self.cfg.train
+        return torch.optim.Adam(parameters, lr=train.lr, betas=tuple(train.betas), weight_decay=train.weight_decay)
+
+    def build_scheduler(self, optimizer: torch.optim.Optimizer) -> torch.optim.lr_scheduler.LRScheduler:
+        """The learning-rate schedule, stepped once after each epoch: StepLR by ``train.scheduler_gamma`` every
+        ``train.scheduler_step`` epochs (0: constant). A subclass may return another scheduler."""
+        train = self.cfg.train
+        step_size = train.scheduler_step if train.scheduler_step > 0 else 10**9
+        return torch.optim.lr_scheduler.StepLR(optimizer, step_size, train.scheduler_gamma)
+
     def _loss_label(self, index: int) -> str:
         name = self.cfg.losses[index]["name"]
         same = [i for i, e in enumerate(self.cfg.losses) if e["name"] == name]
@@ -499,7 +531,7 @@ class Trainer:
         """
         return compute_loss_terms(self.losses, self.loss_names, batch, outputs)
 
-    def train_step(self, batch: dict) -> tuple[bool, torch.Tensor, dict, dict, dict, str]:
+    def train_step(self, batch: dict) -> TrainStep:
         """One optimiser step; a non-finite step is skipped (no parameter or optimiser state changes).
 
         Host syncs: on an accelerator the step reads one value on the host, the skip decision (loss and gradient
@@ -509,9 +541,7 @@ class Trainer:
         DDP, the processes agree on it before backward.
 
         Returns:
-            (applied, total, terms, outputs, aux, problem): ``problem`` says what was not finite in a skipped
-            step (the loss terms, the warp input behind a sampling grid, or the parameters whose gradients
-            went bad), else "".
+            A :class:`TrainStep`.
         """
         self.prepare_batch(batch)
         if self.distributed and self.net is self.model:
@@ -568,7 +598,7 @@ class Trainer:
             if not problem:
                 problem = self._describe_nonfinite(total, terms)
             self.optimizer.zero_grad(set_to_none=True)
-        return applied, total.detach(), terms, outputs, aux, problem
+        return TrainStep(applied, total.detach(), terms, outputs, aux, problem)
 
     def prepare_batch(self, batch: dict) -> dict:
         """The device side of the input pipeline, in place: the coarser pyramid scales (``add_pyramid``) and the
@@ -627,6 +657,26 @@ class Trainer:
         total = per_epoch * self.cfg.train.epochs
         return min(total, self.cfg.train.max_steps) if self.cfg.train.max_steps > 0 else total
 
+    def bounded_by_max_steps(self) -> bool:
+        """Whether ``train.max_steps`` ends the run before ``train.epochs`` does."""
+        return 0 < self.cfg.train.max_steps < self.sampler.batches_per_epoch() * self.cfg.train.epochs
+
+    def _progress_description(self) -> str:
+        if self.bounded_by_max_steps():
+            return f"steps (epoch {self.epoch + 1})"
+        return f"epoch {self.epoch + 1}/{self.cfg.train.epochs}"
+
+    def progress_bar(self, total_steps: int) -> tqdm:
+        """The training progress bar from the current position: over the run's ``total_steps`` optimiser steps
+        when ``train.max_steps`` bounds the run (:meth:`bounded_by_max_steps`), else over the current epoch's
+        batches. Shown on rank 0 with ``progress`` only."""
+        if self.bounded_by_max_steps():
+            total, initial, unit = total_steps, self.step, "step"
+        else:
+            total, initial, unit = self.sampler.batches_per_epoch(), self.batch_in_epoch, "batch"
+        return tqdm(total=total, initial=initial, desc=self._progress_description(), unit=unit,
+                    disable=not (self.progress and self.is_main), dynamic_ncols=True)
+
     def train(self) -> dict:
         """Run (or resume) training; returns the last validation metrics (and test metrics if asked)."""
         cfg = self.cfg
@@ -648,23 +698,24 @@ class Trainer:
         validated_at = None  # the step of the last validation in this call
         done = self.step >= total_steps
         start_step = self.step
+        # One bar over the run's steps when train.max_steps ends it, else one bar per epoch over its batches.
+        by_steps = self.bounded_by_max_steps()
+        bar = self.progress_bar(total_steps) if by_steps and not done else None
         while not done and self.epoch < cfg.train.epochs:
             self.sampler.set_epoch(self.epoch, self.batch_in_epoch)
-            bar = tqdm(
-                total=self.sampler.batches_per_epoch(),
-                initial=self.batch_in_epoch,
-                desc=f"epoch {self.epoch + 1}/{cfg.train.epochs}",
-                disable=not (self.progress and self.is_main),
-                dynamic_ncols=True,
-            )
+            if by_steps:
+                bar.set_description(self._progress_description())
+            else:
+                bar = self.progress_bar(total_steps)
             tick, images = time.perf_counter(), 0
             for batch in self.train_loader:
                 batch = to_device(batch, self.device)
-                applied, total, terms, outputs, aux, problem = self.train_step(batch)
+                result = self.train_step(batch)
                 self.batch_in_epoch += 1
-                if not applied:
-                    self._handle_nonfinite(problem)
-                    bar.update(1)
+                if not result.applied:
+                    self._handle_nonfinite(result.problem)
+                    if not by_steps:
+                        bar.update(1)  # the epoch bar counts batches, the step bar optimiser steps
                     continue
                 self.nonfinite_run = 0
                 self.step += 1
@@ -673,11 +724,11 @@ class Trainer:
                 rate = images / max(elapsed, 1e-9)
                 # Values are read on the host (a sync) at logging steps only.
                 if self.is_main and (self.step % cfg.output.log_every == 0 or self.step == 1):
-                    bar.set_postfix(loss=f"{float(total):.4f}", img_s=f"{rate:.1f}")
-                    self._log_scalars(total, terms, rate, self._depth_at_bounds(outputs))
+                    bar.set_postfix(loss=f"{float(result.loss):.4f}", img_s=f"{rate:.1f}")
+                    self._log_scalars(result.loss, result.terms, rate, self._depth_at_bounds(result.outputs))
                 bar.update(1)
                 if self.is_main and cfg.output.image_every > 0 and self.step % cfg.output.image_every == 0:
-                    self._log_images(batch, outputs, aux)
+                    self._log_images(batch, result.outputs, result.aux)
                 if cfg.val.every > 0 and self.step % cfg.val.every == 0:
                     last_val, validated_at = self.validate(), self.step
                 if cfg.output.checkpoint_every > 0 and self.step % cfg.output.checkpoint_every == 0:
@@ -685,7 +736,8 @@ class Trainer:
                 if self.step >= total_steps:
                     done = True
                     break
-            bar.close()
+            if not by_steps:
+                bar.close()
             if self.batch_in_epoch >= self.sampler.batches_per_epoch():
                 # StepLR after the epoch's optimiser steps (monodepth2 stepped it first: a drop one epoch early)
                 self.scheduler.step()
@@ -694,6 +746,8 @@ class Trainer:
                 if cfg.val.every == 0:
                     last_val, validated_at = self.validate(), self.step
             self.save_checkpoint()
+        if by_steps and bar is not None:
+            bar.close()
         if self.step > start_step and validated_at != self.step:
             # a run that stops at train.max_steps between validations is validated at its last step too
             last_val = self.validate()

@@ -217,5 +217,5 @@ def test_a_few_steps_on_one_synthetic_batch_reduce_the_loss(name: str, synthetic
     ]
     trainer = Trainer(load_config(CONFIGS / f"{name}.yaml", overrides), progress=False)
     batch = to_device(next(iter(trainer.train_loader)), trainer.device)
-    losses = [float(trainer.train_step(batch)[1]) for _ in range(8)]
+    losses = [float(trainer.train_step(batch).loss) for _ in range(8)]
     assert losses[-1] < 0.9 * losses[0], losses

@@ -96,8 +96,8 @@ def test_a_training_step_reads_the_host_once(synthetic_raw_root, tmp_path, monke
     before = [p.detach().clone() for p in trainer.model.parameters()]
     assert augment.JITTER_FACTORS in batch and bool(batch[augment.JITTER_APPLIED].any())
     with host_reads() as calls:
-        applied, *_ = trainer.train_step(batch)
-    assert applied and ("color_aug", 0, 0) in batch
+        step = trainer.train_step(batch)
+    assert step.applied and ("color_aug", 0, 0) in batch
     assert len(calls) == 1 and calls[0].startswith("__bool__ plgin_train.trainer:"), calls
     assert any(not torch.equal(a, b) for a, b in zip(before, trainer.model.parameters()))
 

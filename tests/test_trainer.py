@@ -410,3 +410,51 @@ def test_clip_gradients_by_hand(mode: str):
     a.grad = torch.tensor([12.0, 16.0], dtype=torch.float64)
     clip_gradients(iter([a]), float("inf"), mode)
     torch.testing.assert_close(a.grad, torch.tensor([12.0, 16.0], dtype=torch.float64), rtol=0, atol=0)
+
+
+def test_progress_bar_counts_steps_against_max_steps(synthetic_raw_root, tmp_path, monkeypatch):
+    """A run that train.max_steps ends before its epochs shows one bar over the steps (total max_steps); a run
+    that its epochs end shows one bar per epoch over its batches ("epoch 1/1", 8 batches of 2 of 16 samples)."""
+    import plgin_train.trainer as trainer_module
+
+    bars: list[dict] = []
+
+    class RecordingBar(trainer_module.tqdm):
+        def __init__(self, *args, **kwargs):
+            bars.append(kwargs)
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(trainer_module, "tqdm", RecordingBar)
+    trainer = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "a", "train.max_steps=2")),
+                      progress=False)
+    assert trainer.bounded_by_max_steps()
+    trainer.train()
+    assert [(b["total"], b["initial"], b["desc"], b["unit"]) for b in bars] == [(2, 0, "steps (epoch 1)", "step")]
+    by_epochs = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "b", "train.epochs=1",
+                                                         "train.max_steps=100")), progress=False)
+    assert not by_epochs.bounded_by_max_steps()
+    bar = by_epochs.progress_bar(by_epochs.total_steps())
+    assert (bar.total, bar.n) == (by_epochs.sampler.batches_per_epoch(), 0) and bars[-1]["desc"] == "epoch 1/1"
+    bar.close()
+
+
+def test_optimizer_and_scheduler_come_from_overridable_builders(synthetic_raw_root, tmp_path):
+    """The default builders make Adam and StepLR from the config; a subclass's builders replace them."""
+    overrides = tiny_overrides(synthetic_raw_root, tmp_path / "run", "train.lr=3e-4", "train.scheduler_step=7")
+    default = Trainer(load_config(None, overrides), progress=False)
+    assert isinstance(default.optimizer, torch.optim.Adam) and default.optimizer.param_groups[0]["lr"] == 3e-4
+    assert isinstance(default.scheduler, torch.optim.lr_scheduler.StepLR) and default.scheduler.step_size == 7
+
+    class SGDTrainer(Trainer):
+        def build_optimizer(self, parameters):
+            return torch.optim.SGD(parameters, lr=self.cfg.train.lr, momentum=0.9)
+
+        def build_scheduler(self, optimizer):
+            return torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=0.5)
+
+    custom = SGDTrainer(load_config(None, overrides), progress=False)
+    assert isinstance(custom.optimizer, torch.optim.SGD) and custom.optimizer.param_groups[0]["momentum"] == 0.9
+    assert isinstance(custom.scheduler, torch.optim.lr_scheduler.ExponentialLR)
+    step = custom.train_step(next(iter(custom.train_loader)))
+    assert step.applied and step.problem == "" and torch.isfinite(step.loss)
+    assert step.terms and all(key.count("/") == 1 for key in step.terms) and ("depth", 0, 0) in step.outputs
