@@ -6,27 +6,25 @@ data:
   path: data/synthetic_raw
   split: data/synthetic_raw/splits
   png: true
-  # 192x64 for 600 steps rather than 320x96 for 300: the same CPU time per step x steps, and from scratch the
-  # network gains more from steps than from pixels (README, Results: Seeds).
+  # 192x64 for 600 steps rather than 320x96 for 300: about the same CPU time, and from scratch the network
+  # gains more from steps than from pixels (docs/results.md).
   height: 64
   width: 192
   gt_depth_source: camera_z
   gt_rounding: round
   synthetic: {kind: raw, height: 192, width: 640, drives: 3, frames: 60, seed: 0, dates: 2}
-# The model is monodepth2.yaml's, depth range [0.1, 100] included. The earlier [0.01, 10] (chosen on a
-# measurement made with the evaluator before the test-time depth fix) starts the depth at ~0.02 against the
-# pose decoder's ~1e-3 translations; with it one seed in six saturated at max_depth within 46 steps and never
-# recovered, and the other five scored worse at 60 steps than with [0.1, 100] (README, Results: Seeds).
-# From scratch (monodepth2.yaml starts from ImageNet), so that the quickstart runs offline.
+# The model is monodepth2.yaml's, depth range [0.1, 100] included: with [0.01, 10] the initial depth (~0.02 at
+# sigmoid 0.5) is out of proportion with the pose decoder's ~1e-3 translations, and a run can saturate at
+# max_depth, where the sigmoid's gradient vanishes (docs/results.md). From scratch (monodepth2.yaml starts from
+# ImageNet), so that the quickstart runs offline.
 model:
   depth: {pretrained: null}
   pose: {pretrained: null}
 losses:
-  # monodepth2's losses without auto-masking. On this data auto-masking locked one seed in 5 into a wrong depth
-  # (README, Seeds): the synthetic asphalt's texture is low-contrast, so where the near road is predicted too
-  # close the unwarped source matches the target better than the warp, the identity term wins the per-pixel
-  # minimum and the pixel gets no photometric gradient to correct it (measured: seed 1, Abs Rel 0.633 with it,
-  # 0.211 without; seed 0 0.247 -> 0.215). The KITTI configs keep auto-masking, as monodepth2 does.
+  # monodepth2's losses without auto-masking: the synthetic asphalt's texture is low-contrast, so where the
+  # near road is predicted too close the unwarped source matches the target better than the warp, the identity
+  # term wins the per-pixel minimum and the pixel gets no photometric gradient to correct it; a run can lock
+  # into a wrong depth that way (docs/results.md). The KITTI configs keep auto-masking, as monodepth2 does.
   - {name: monodepth2_photometric, weight: 1.0, ssim_weight: 0.85, automask: false, avg_reprojection: false}
   - {name: edge_aware_smoothness, weight: 1.0e-3}
 train:

@@ -1,14 +1,9 @@
 # Zhou et al. (SfMLearner) on the quickstart's synthetic data: 320x96, batch 4, 300 steps on 2 CPU cores, then
 # evaluated on the synthetic test drive next to the constant-depth baseline (same data and length as
 # quickstart.yaml). One change from zhou.yaml: the second-order smoothness weight is 0.01 instead of the
-# paper's 0.5. From scratch, 0.5 on the raw disparity (values 5-10 here) dominates the early loss (step 1:
-# smoothness 4.0 against view synthesis 0.38, with the L1 on [-1, 1] images as the references) and DispNet
-# settles on one input-independent map: measured again with the references' L1 scale (pixel_scale 2) and the
-# corrected test-time depth, after 23 steps every test image gets the same disparity pattern (relative
-# spatial std 0.043-0.045 on every image, 1 % variation across images) and Abs Rel 0.442 equals the constant
-# map's; the same after 46 and 92 steps (README, Zhou table). 0.01 was chosen when the L1 was on [0, 1]
-# images (Abs Rel 0.285 after 300 steps then) and has not been re-run at 300 steps with the references'
-# scale. KITTI runs (~200k steps) keep zhou.yaml's 0.5.
+# paper's 0.5. From scratch, 0.5 on the raw disparity (values 5-10 here) dominates the early loss (several
+# times the view-synthesis term at the first step) and DispNet settles on one input-independent map, which
+# scores as the constant map does (docs/results.md). KITTI runs (~200k steps) keep zhou.yaml's 0.5.
 base: zhou.yaml
 data:
   path: data/synthetic_raw

@@ -30,11 +30,33 @@ import torch
 FORMAT = 2
 #: Suffix of a checkpoint being written.
 TEMPORARY_SUFFIX = ".tmp"
+#: Folder of a run's checkpoints, and their file names: ``step_<N>.pt`` with N zero-padded to 8 digits, so that
+#: name order is step order.
+CHECKPOINT_FOLDER = "checkpoints"
+CHECKPOINT_GLOB = "step_*.pt"
 
 
 class CheckpointError(ValueError):
     """A checkpoint cannot be used: unreadable (truncated, corrupt), unsafe (pickled objects), foreign or
     from another format version. The message names the file."""
+
+
+# ------------------------------------------------------------------------------------------------ file names
+def checkpoint_name(step: int) -> str:
+    """``step_<step>.pt``, the step zero-padded to 8 digits."""
+    return f"step_{step:08d}.pt"
+
+
+def run_checkpoints(run_dir: str | Path) -> list[Path]:
+    """The ``checkpoints/step_*.pt`` of a run folder, oldest first (empty when there are none)."""
+    folder = Path(run_dir) / CHECKPOINT_FOLDER
+    return sorted(folder.glob(CHECKPOINT_GLOB)) if folder.is_dir() else []
+
+
+def newest_checkpoint(run_dir: str | Path) -> Path | None:
+    """The newest ``checkpoints/step_*.pt`` of a run folder, or None."""
+    found = run_checkpoints(run_dir)
+    return found[-1] if found else None
 
 
 # ------------------------------------------------------------------------------------------------ RNG states

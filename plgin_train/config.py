@@ -276,14 +276,13 @@ def coerce(value: Any, annotation: Any, where: str) -> Any:
     if origin in (Union, types.UnionType):
         if value is None and type(None) in args:
             return None
-        errors = []
         for option in args:
             if option is type(None):
                 continue
             try:
                 return coerce(value, option, where)
-            except ConfigError as error:
-                errors.append(error)
+            except ConfigError:
+                continue  # the next option may fit; none fitting is reported below
         raise ConfigError(f"'{where}': expected {_type_name(annotation)}, got {value!r}")
     if origin in (list, tuple, typing.Sequence, __import__("collections.abc").abc.Sequence):
         if not isinstance(value, (list, tuple)):

@@ -47,17 +47,21 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 from tqdm import tqdm
 
 from plgin_train.checkpoint import (
+    CHECKPOINT_FOLDER,
     CheckpointError,
     capture_rng_state,
+    checkpoint_name,
     read_checkpoint,
     remove_stale_temporaries,
     restore_rng_state,
+    run_checkpoints,
     write_checkpoint,
 )
 from plgin_train.config import Config, config_to_dict, save_config
 from plgin_train.data import augment
 from plgin_train.data.build import build_dataset, collate_batch, ensure_synthetic
 from plgin_train.data.check import check_config
+from plgin_train.device import resolve_device
 from plgin_train.errors import ReportedError
 from plgin_train.geometry.camera import NonFiniteGridError
 from plgin_train.losses import Loss, build_loss
@@ -68,25 +72,6 @@ from plgin_train.visualize import add_training_images
 
 
 # ------------------------------------------------------------------------------------------------ helpers
-def resolve_device(name: str, local_rank: int = 0) -> torch.device:
-    """``auto`` -> CUDA when available else CPU; ``cuda`` under DDP -> the process's local GPU.
-
-    Raises:
-        ConfigError: ``cuda`` without a CUDA device, or ``cuda:N`` beyond the devices present.
-    """
-    if name == "auto":
-        name = "cuda" if torch.cuda.is_available() else "cpu"
-    if name.startswith("cuda"):
-        if not torch.cuda.is_available():
-            raise ConfigError(f"'train.device': {name!r} but no CUDA device is available (use train.device=cpu)")
-        if name == "cuda":
-            name = f"cuda:{local_rank}"
-        index = torch.device(name).index or 0
-        if index >= torch.cuda.device_count():
-            raise ConfigError(f"'train.device': {name!r} but only {torch.cuda.device_count()} CUDA device(s) exist")
-    return torch.device(name)
-
-
 def mix_seed(*values: int) -> int:
     """A 63-bit seed from integers (stable across processes and runs)."""
     seed = 0x9E3779B97F4A7C15
@@ -357,8 +342,8 @@ def compile_networks(model: DepthPoseModel) -> None:
     """``train.compile``: ``torch.compile`` the depth and pose networks in place (``nn.Module.compile``, so the
     state_dict keys and checkpoints are those of the eager model). Compilation happens at the first call; where it
     fails (no working C++ compiler, an unsupported operator) that network runs eagerly and torch logs one warning
-    (``torch._dynamo.config.suppress_errors``). Measured on the 2-core CPU: 451 s to compile monodepth2, then
-    slower than eager, so it is off by default; ``scripts/gpu_check.sh`` measures it on CUDA."""
+    (``torch._dynamo.config.suppress_errors``). Off by default: compiling monodepth2 takes minutes, and on the
+    CPU the compiled step is no faster than the eager one (``scripts/bench_train.py`` measures both)."""
     import torch._dynamo
 
     torch._dynamo.config.suppress_errors = True
@@ -379,7 +364,7 @@ class Trainer:
         self.world_size = int(os.environ.get("WORLD_SIZE", "1"))
         self.rank = int(os.environ.get("RANK", "0"))
         self.local_rank = int(os.environ.get("LOCAL_RANK", "0"))
-        self.device = resolve_device(cfg.train.device, self.local_rank)
+        self.device = resolve_device(cfg.train.device, self.local_rank, "train.device")
         self.distributed = self.world_size > 1
         if self.distributed and not dist.is_initialized():
             if self.device.type == "cuda":
@@ -768,9 +753,8 @@ class Trainer:
         without bounds), and a one-time warning when nearly all of them sit on one bound.
 
         monodepth2's depth is a sigmoid squashed into ``[min_depth, max_depth]``: a map saturated at a bound
-        gets almost no gradient there. From scratch on the synthetic data one seed in six went to max_depth
-        within 46 steps and stayed there for all 600 (README, Results: Seeds); median-scaled validation
-        metrics only show it as the constant map's score.
+        gets almost no gradient there, so it rarely leaves it; median-scaled validation metrics only show it as
+        the constant map's score.
         """
         from plgin_train.eval.depth import depth_bounds, depth_range_fractions
 
@@ -788,8 +772,8 @@ class Trainer:
                 self.saturation_warned.add(key)
                 name = key.removeprefix("at_")
                 tqdm.write(f"warning: step {self.step}: {fractions[key]:.1%} of the predicted depths are at {name} "
-                           f"({bound:g}); the depth network has saturated there, where its gradient vanishes, and the "
-                           f"runs seen so far did not recover: try another train.seed or model.depth range")
+                           f"({bound:g}): the depth network has saturated there, where its gradient vanishes, so "
+                           f"the run is unlikely to recover; restart with another train.seed or model.depth range")
         return fractions
 
     def _log_scalars(self, total: torch.Tensor, terms: dict, rate: float, bounds: dict | None = None) -> None:
@@ -889,7 +873,7 @@ class Trainer:
     # ------------------------------------------------------------------------------------------ checkpoints
     @property
     def checkpoint_dir(self) -> Path:
-        return self.out_dir / "checkpoints"
+        return self.out_dir / CHECKPOINT_FOLDER
 
     def state_dict(self) -> dict:
         """Everything exact resume needs, as tensors and plain values (``plgin_train.checkpoint``)."""
@@ -911,9 +895,9 @@ class Trainer:
         if not self.is_main:
             return None
         self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
-        path = write_checkpoint(self.state_dict(), self.checkpoint_dir / f"step_{self.step:08d}.pt")
+        path = write_checkpoint(self.state_dict(), self.checkpoint_dir / checkpoint_name(self.step))
         keep = max(1, self.cfg.output.keep_checkpoints)
-        for old in sorted(self.checkpoint_dir.glob("step_*.pt"))[:-keep]:
+        for old in run_checkpoints(self.out_dir)[:-keep]:
             old.unlink()
         return path
 
@@ -931,7 +915,7 @@ class Trainer:
         if target.is_file():
             self.load_checkpoint(target)
             return target
-        found = sorted((target / "checkpoints").glob("step_*.pt"), reverse=True) if target.is_dir() else []
+        found = run_checkpoints(target)[::-1]  # newest first
         if not found:
             raise FileNotFoundError(f"train.resume={resume!r}: no checkpoints/step_*.pt under {target}")
         for path in found:

@@ -5,7 +5,7 @@ File format: one ``.npz`` (``np.savez_compressed``) holding one float32 (H, W) m
 ``test_files.txt``, under the keys ``"000000"``, ``"000001"``, ... in split order; no pickled objects.
 
 ``depth_source`` picks where the depth comes from; for the Velodyne sources two choices change the numbers
-(REFERENCE.md section 6, :func:`plgin_train.data.calib.velodyne_to_depth_map`):
+(:func:`plgin_train.data.calib.velodyne_to_depth_map`; FIDELITY.md, Evaluation):
 
 * ``lidar_x`` (the default of every split but ``eigen_benchmark``) stores the Velodyne forward coordinate, as
   the legacy Eigen ground truth behind published numbers does; it is ~0.27 m more than the camera depth.

@@ -8,7 +8,7 @@ target ``t`` and source ``t + 1``; a network's ``("T", 0, 1)`` must be inverted 
 
 Chaining. Within a snippet the poses in the first frame's coordinates are ``Q_0 = I``,
 ``Q_{k+1} = Q_k @ rel_{i+k}`` (right-multiplication, since ``inv(P_i) P_{i+k+1} = inv(P_i) P_{i+k} rel_{i+k}``);
-left-multiplying, as monodepth2 has been questioned for (REFERENCE.md section 7, issue #143), gives other
+left-multiplying (the order questioned in monodepth2's issue #143 on its ``evaluate_pose.py``) gives other
 positions as soon as rotations and translations do not commute.
 
 ATE of one snippet (Zhou et al.): ``pred += gt[0] - pred[0]``; ``s = sum(gt * pred) / sum(pred^2)``;
@@ -25,11 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
+from plgin_train.constants import SNIPPET_LENGTH
 from plgin_train.data.calib import read_odometry_poses
+from plgin_train.device import DEVICE_CHOICES, resolve_device
 from plgin_train.errors import add_debug_flag, one_line_errors
-from plgin_train.eval.depth import checkpoint_predictor, resolve_device
 
-SNIPPET_LENGTH = 5
 #: Largest deviation accepted in a predicted pose: max |R^T R - I|, |det R - 1| and |last row - (0, 0, 0, 1)|.
 #: float32 network output composed in float64 stays near 1e-6; a non-rigid matrix is off by O(1).
 RIGID_TOLERANCE = 1e-3
@@ -198,7 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
     source.add_argument("--checkpoint", help="run folder or checkpoint file to predict with")
     source.add_argument("--pred_poses", type=Path, help=".npy (N-1, 4, 4) relative poses inv(P_t) @ P_t+1")
     parser.add_argument("--json", type=Path, help="write the result to this JSON file")
-    parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    parser.add_argument("--device", default="auto", help=DEVICE_CHOICES)
     add_debug_flag(parser)
     return parser
 
@@ -248,8 +248,10 @@ def run_pose_evaluation(args: argparse.Namespace) -> dict:
     if args.checkpoint is not None:
         # Snippets: a 5-frame network (Zhou et al.) predicts each snippet directly; pairwise networks are
         # chained inside the predictor, which then scores exactly like evaluate_pose on relative poses.
-        predict_snippet_poses = checkpoint_predictor("predict_snippet_poses")
-        pred = predict_snippet_poses(args.checkpoint, str(args.data_path), args.sequence, resolve_device(args.device))
+        from plgin_train.eval.predict import predict_snippet_poses  # the model code, only for --checkpoint
+
+        device = resolve_device(args.device, option="--device")
+        pred = predict_snippet_poses(args.checkpoint, str(args.data_path), args.sequence, device)
     else:
         pred = load_predicted_poses(args.pred_poses)
     metrics = evaluate_pose_snippets(gt_poses, pred) if np.ndim(pred) == 4 else evaluate_pose(gt_poses, pred)

@@ -52,11 +52,13 @@ from PIL import Image
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-from plgin_train.checkpoint import CheckpointError, read_checkpoint
+from plgin_train.checkpoint import CheckpointError, newest_checkpoint, read_checkpoint
 from plgin_train.config import Config, config_from_dict
+from plgin_train.constants import SNIPPET_LENGTH
 from plgin_train.data.augment import resize_image
 from plgin_train.data.build import build_dataset, collate_batch
 from plgin_train.data.kitti import KittiOdomDataset, read_image
+from plgin_train.device import DEVICE_CHOICES, resolve_device
 from plgin_train.errors import add_debug_flag, one_line_errors
 from plgin_train.model import DepthPoseModel, build_model
 from plgin_train.registry import ConfigError
@@ -64,8 +66,6 @@ from plgin_train.visualize import colorize_disparity
 
 #: File suffixes :func:`predict_images` picks up in a folder (case-insensitive).
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
-#: Frames per ATE snippet (Zhou et al.'s protocol; the same constant as ``plgin_train.eval.pose``).
-SNIPPET_LENGTH = 5
 
 
 # -------------------------------------------------------------------------------------------- checkpoints
@@ -78,14 +78,15 @@ def resolve_checkpoint(path: str | Path) -> Path:
     path = Path(path).expanduser()
     if path.is_file():
         return path
-    found = sorted((path / "checkpoints").glob("step_*.pt")) if path.is_dir() else []
-    if not found:
+    found = newest_checkpoint(path)
+    if found is None:
         raise FileNotFoundError(f"no checkpoint at {path} (expected a .pt file or a run folder with checkpoints/)")
-    return found[-1]
+    return found
 
 
 def load_checkpoint_model(path: str | Path, device: str | torch.device = "cpu") -> tuple[DepthPoseModel, Config]:
-    """Rebuild the model from a checkpoint's saved config and load its weights (eval mode).
+    """Rebuild the model from a checkpoint's saved config and load its weights (eval mode), on ``device``
+    (:func:`plgin_train.device.resolve_device`).
 
     Raises:
         FileNotFoundError: see :func:`resolve_checkpoint`.
@@ -106,14 +107,7 @@ def load_checkpoint_model(path: str | Path, device: str | torch.device = "cpu") 
     except RuntimeError as error:
         first = str(error).strip().splitlines()[0]
         raise CheckpointError(f"{file}: the weights do not fit the model of its saved config: {first}") from None
-    return model.to(device).eval(), cfg
-
-
-def resolve_device(device: str | torch.device) -> torch.device:
-    """``auto`` -> CUDA when available, else CPU; anything else as given."""
-    if str(device) == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
+    return model.to(resolve_device(device)).eval(), cfg
 
 
 # ------------------------------------------------------------------------------------------- split depth
@@ -201,6 +195,7 @@ def predict_disparities(
 ) -> np.ndarray:
     """(N, h, w) evaluated disparities (:func:`evaluation_disparity`) of a checkpoint on ``split``'s test files
     (used by scripts/evaluate_depth.py, whose ``--save_pred`` writes them: monodepth2's scaled disparities)."""
+    device = resolve_device(device)
     model, cfg = load_checkpoint_model(checkpoint, device)
     disps, _ = predict_split_disparities(model, cfg, split, device, batch_size, post_process, data_path=data_path)
     return disps
@@ -566,7 +561,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--checkpoint", required=True, help="run folder (its newest checkpoint) or checkpoint file")
     parser.add_argument("--input", required=True, type=Path, help="image file or folder of .png / .jpg images")
     parser.add_argument("--out", required=True, type=Path, help="output folder (created)")
-    parser.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
+    parser.add_argument("--device", default="auto", help=DEVICE_CHOICES)
     parser.add_argument("--batch_size", type=int, default=8, help="images per network pass")
     parser.add_argument("--no_progress", action="store_true", help="no progress bar")
     add_debug_flag(parser)
@@ -577,8 +572,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``scripts/predict.py``; input errors exit with one line (``plgin_train.errors``) instead of a traceback."""
     args = build_parser().parse_args(argv)
     with one_line_errors(args.debug):
+        device = resolve_device(args.device, option="--device")
         written = predict_images(
-            args.checkpoint, args.input, args.out, args.device, args.batch_size, progress=not args.no_progress
+            args.checkpoint, args.input, args.out, device, args.batch_size, progress=not args.no_progress
         )
     print(f"wrote depth, colour map and side-by-side image of {len(written)} image(s) to {args.out}")
     print("depth (<name>_depth.npy) is relative: a monocular model knows depth only up to one unknown scale")

@@ -67,9 +67,9 @@ DEPTH_TABLES = ("table1", "table3")
 SYNTHETIC_TRAINING = ("data.height=96", "data.width=320", "train.batch_size=4", "train.scheduler_step=0",
                       "val.max_batches=2")
 #: Loss settings of ``--synthetic`` that differ from the paper rows' configs, by loss name (``--paper_losses``
-#: keeps the configs'). Both are failures from scratch on the synthetic data measured in the README (Results):
-#: auto-masking locks the low-contrast synthetic road into a wrong depth (Seeds), and the paper's second-order
-#: smoothness 0.5 on the raw disparity collapses DispNet to one input-independent map (the Zhou table).
+#: keeps the configs'). Both settings fail from scratch on the synthetic data (docs/results.md): auto-masking
+#: can lock the low-contrast synthetic road into a wrong depth, and the paper's second-order smoothness 0.5 on
+#: the raw disparity collapses DispNet to one input-independent map.
 SYNTHETIC_LOSSES = {
     "monodepth2_photometric": {"automask": "false"},
     "second_order_smoothness": {"weight": "0.01"},
@@ -123,7 +123,6 @@ def row_kind(row: str, configs_dir: str | Path = CONFIGS_DIR) -> str:
     raise ValueError(f"row '{row}': data.dataset '{dataset}' is neither kitti_raw (depth) nor kitti_odom (pose)")
 
 
-# ------------------------------------------------------------------------------------------ pose metric
 # ------------------------------------------------------------------------------------------- a reproduction
 @dataclass
 class Reproduction:

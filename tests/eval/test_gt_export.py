@@ -6,7 +6,7 @@ colour camera at pixel centres (sky = 0). Measured on it: camera_z + round GT di
 median of ~0.05 m (a Velodyne point lands up to half a pixel from the pixel centre whose depth it is compared
 with; at this small size that often crosses a depth edge); lidar_x + round by a median of +0.26 m (the LiDAR
 x axis starts ~0.27 m behind the camera); lidar_x + monodepth2 rounding by a median absolute ~0.23 m
-(REFERENCE.md section 6: ~0.24 m).
+(the one-pixel shift of monodepth2's ``generate_depth_map`` adds to the LiDAR offset).
 """
 
 from __future__ import annotations
