@@ -451,7 +451,7 @@ def test_scale_crop_and_flip_move_content_where_k_projects(
 def test_depth_gt_from_velodyne(raw_root: Path, raw_lines: list[str]) -> None:
     """depth_gt is the target frame's scan projected into the line's camera (cam 3 for r), equal to
     calib.velodyne_to_depth_map with that camera; its returns agree with the generator's dense z-depth of
-    that camera (camera_z, plain rounding: the REFERENCE measures a ~0.02 m median error on exact data; the
+    that camera (camera_z, plain rounding: a point lands up to half a pixel from the centre it is compared with; the
     median relative error here must stay under 2 %), and they are many and between 0.5 m and 80 m."""
     for side in ("l", "r"):
         line = next(line for line in raw_lines if line.split()[2] == side)
