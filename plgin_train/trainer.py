@@ -847,27 +847,18 @@ class Trainer:
         return results
 
     def evaluate_test(self) -> dict:
-        """Eigen-protocol depth evaluation of the current model on the split's test_files.txt.
-
-        Also scores a constant prediction on the same ground truth (``constant_baseline``): after per-image
-        median scaling it is the best constant depth map, the floor a trained model must clearly beat. The
-        failure signals that median scaling hides are recorded too (metrics.json and TensorBoard ``test/``):
-        the median scale GT / prediction and its spread over images (``median_scale``, ``scale_std``), and
-        the fractions of predicted pixels at the network's depth bounds (``at_min_depth``, ``at_max_depth``).
-        """
-        from plgin_train.eval.depth import depth_bounds, depth_range_fractions, evaluate_depth_maps
-        from plgin_train.eval.predict import predict_split_disparities
+        """Eigen-protocol depth evaluation of the current model on the split's test_files.txt, next to the
+        constant depth map's (``constant_baseline``) and with the scale and depth-bound statistics
+        (:func:`plgin_train.eval.predict.evaluate_model_depth`); the statistics also go to TensorBoard ``test/``."""
+        from plgin_train.eval.predict import evaluate_model_depth
 
         split = self.cfg.eval.split or self.cfg.data.split
-        disps, gts = predict_split_disparities(
-            self.model, self.cfg, split, self.device, self.cfg.eval.batch_size, progress=self.progress, load_depth=True
-        )
-        metrics = evaluate_depth_maps(gts, disps)
-        metrics.update(depth_range_fractions(1.0 / disps, *depth_bounds(self.model.depth_net)))
-        metrics["constant_baseline"] = evaluate_depth_maps(gts, np.ones_like(disps))
+        metrics = evaluate_model_depth(self.model, self.cfg, split, self.device, self.cfg.eval.batch_size,
+                                       progress=self.progress)
         if self.writer is not None:
             for key in ("abs_rel", "rmse", "a1", "median_scale", "scale_std", "at_min_depth", "at_max_depth"):
-                self.writer.add_scalar(f"test/{key}", metrics[key], self.step)
+                if key in metrics:
+                    self.writer.add_scalar(f"test/{key}", metrics[key], self.step)
         return metrics
 
     # ------------------------------------------------------------------------------------------ checkpoints

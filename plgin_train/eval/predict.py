@@ -175,14 +175,53 @@ def predict_split_disparities(
 
 
 def evaluate_model_depth(
-    model: DepthPoseModel, cfg: Config, split: str, device: torch.device | str, batch_size: int = 8, progress: bool = True
-) -> dict:
-    """Eigen-protocol metrics of ``model`` on ``split``'s test files, GT projected from Velodyne scans with
-    ``data.gt_depth_source`` / ``data.gt_rounding`` (camera_z + round on synthetic data)."""
-    from plgin_train.eval.depth import evaluate_depth_maps
+    model: DepthPoseModel,
+    cfg: Config,
+    split: str,
+    device: torch.device | str,
+    batch_size: int = 8,
+    progress: bool = True,
+    gt_depths: Sequence[np.ndarray] | None = None,
+    protocol: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Eigen-protocol metrics of ``model`` on ``split``'s test files, and of the constant depth map on the same
+    ground truth: the evaluation behind the trainer's ``eval.after_training``, ``reproduce`` and ``compare``.
 
-    disps, gts = predict_split_disparities(model, cfg, split, device, batch_size, progress=progress, load_depth=True)
-    return evaluate_depth_maps(gts, disps)
+    The constant map, after per-image median scaling, is the best constant depth map: the floor a trained model
+    must clearly beat. The failure signals that median scaling hides are reported too: the median scale
+    GT / prediction and its spread (``median_scale``, ``scale_std``) and, for a network with depth bounds, the
+    fractions of predicted pixels at them (``at_min_depth``, ``at_max_depth``,
+    :func:`plgin_train.eval.depth.depth_range_fractions`).
+
+    Args:
+        model, cfg: the model (eval mode is set here) and its config (data settings, resolution).
+        split: split name or folder whose ``test_files.txt`` is predicted.
+        device: where the model runs.
+        batch_size: images per network pass.
+        progress: show a tqdm bar.
+        gt_depths: the ground-truth maps of the split's test lines in order (e.g. an exported ``gt_depths.npz``,
+            :func:`plgin_train.eval.gt_export.load_gt_depths`); None projects the dataset's Velodyne scans with
+            ``data.gt_depth_source`` / ``data.gt_rounding``.
+        protocol: keyword options of :func:`plgin_train.eval.depth.evaluate_depth_maps` (the mask of
+            :func:`plgin_train.eval.gt_export.evaluation_protocol`); None is the Eigen protocol's.
+
+    Returns:
+        :func:`~plgin_train.eval.depth.evaluate_depth_maps`'s metrics of the model, the bound fractions, and
+        ``constant_baseline``: the constant map's metrics.
+    """
+    from plgin_train.eval.depth import depth_bounds, depth_range_fractions, evaluate_depth_maps
+
+    protocol = dict(protocol or {})
+    disps, loaded = predict_split_disparities(model, cfg, split, device, batch_size, progress=progress,
+                                              load_depth=gt_depths is None)
+    gts = list(loaded if gt_depths is None else gt_depths)
+    metrics: dict[str, Any] = evaluate_depth_maps(gts, disps, **protocol)
+    try:
+        metrics.update(depth_range_fractions(1.0 / disps, *depth_bounds(model.depth_net)))
+    except ValueError:
+        pass  # a network without depth bounds has no fraction at them
+    metrics["constant_baseline"] = evaluate_depth_maps(gts, np.ones_like(disps), **protocol)
+    return metrics
 
 
 def predict_disparities(

@@ -40,7 +40,6 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 import yaml
 
@@ -277,13 +276,9 @@ def train_row(row: str, kind: str, settings: Reproduction) -> Path:
 def evaluate_depth_row(
     model: DepthPoseModel, cfg: Config, settings: Reproduction, device: torch.device
 ) -> dict[str, Any]:
-    """Eigen-protocol metrics of a depth row (module docstring).
-
-    ``constant_baseline`` holds the metrics of a constant prediction on the same ground truth: after
-    per-image median scaling it is the best constant depth map, the floor a trained model must beat (what
-    short synthetic runs should be read against).
-    """
-    from plgin_train.eval.depth import evaluate_depth_maps
+    """Eigen-protocol metrics of a depth row (module docstring), with the constant depth map's on the same
+    ground truth as ``constant_baseline`` (:func:`plgin_train.eval.predict.evaluate_model_depth`): the floor a
+    trained model must beat, what short synthetic runs should be read against."""
     from plgin_train.eval.gt_export import (
         default_depth_source,
         default_gt_path,
@@ -291,29 +286,22 @@ def evaluate_depth_row(
         export_gt_depths,
         load_gt_depths,
     )
-    from plgin_train.eval.predict import predict_split_disparities
+    from plgin_train.eval.predict import evaluate_model_depth
 
     root = settings.data_root("depth")
-    protocol = evaluation_protocol("camera_z")
     if settings.synthetic:
         cfg = replace(cfg, data=replace(cfg.data, path=str(root), gt_depth_source="camera_z", gt_rounding="round"))
-        disps, gts = predict_split_disparities(model, cfg, str(root / "splits"), device, settings.eval_batch_size,
-                                               progress=settings.progress, load_depth=True)
-    else:
-        cfg = replace(cfg, data=replace(cfg.data, path=str(root)))
-        split = cfg.eval.split or "eigen"
-        depth_source = default_depth_source(split)
-        protocol = evaluation_protocol(depth_source)
-        gt_path = default_gt_path(split, depth_source)
-        if not gt_path.is_file():
-            print(f"exporting the {depth_source} ground truth of split '{split}' to {gt_path}", flush=True)
-            export_gt_depths(root, split, gt_path, depth_source, progress=settings.progress)
-        disps, _ = predict_split_disparities(model, cfg, split, device, settings.eval_batch_size,
-                                             progress=settings.progress)
-        gts = load_gt_depths(gt_path)
-    metrics: dict[str, Any] = evaluate_depth_maps(gts, disps, **protocol)
-    metrics["constant_baseline"] = evaluate_depth_maps(gts, np.ones_like(disps), **protocol)
-    return metrics
+        return evaluate_model_depth(model, cfg, str(root / "splits"), device, settings.eval_batch_size,
+                                    progress=settings.progress, protocol=evaluation_protocol("camera_z"))
+    cfg = replace(cfg, data=replace(cfg.data, path=str(root)))
+    split = cfg.eval.split or "eigen"
+    depth_source = default_depth_source(split)
+    gt_path = default_gt_path(split, depth_source)
+    if not gt_path.is_file():
+        print(f"exporting the {depth_source} ground truth of split '{split}' to {gt_path}", flush=True)
+        export_gt_depths(root, split, gt_path, depth_source, progress=settings.progress)
+    return evaluate_model_depth(model, cfg, split, device, settings.eval_batch_size, progress=settings.progress,
+                                gt_depths=load_gt_depths(gt_path), protocol=evaluation_protocol(depth_source))
 
 
 def pose_sequences(settings: Reproduction) -> list[str]:
