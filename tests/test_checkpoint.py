@@ -12,10 +12,13 @@ import torch
 from plgin_train.checkpoint import (
     CheckpointError,
     capture_rng_state,
+    checkpoint_name,
+    newest_checkpoint,
     read_checkpoint,
     remove_stale_temporaries,
     restore_cuda_rng_states,
     restore_rng_state,
+    run_checkpoints,
     write_checkpoint,
 )
 
@@ -95,3 +98,16 @@ def test_remove_stale_temporaries(tmp_path):
     assert remove_stale_temporaries(tmp_path) == [tmp_path / "step_00000005.pt.tmp"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["step_00000004.pt"]
     assert remove_stale_temporaries(tmp_path / "absent") == []
+
+
+def test_run_checkpoints_are_in_step_order_and_the_newest_is_last(tmp_path):
+    """Zero-padded names sort by step (step 100 after step 99); stray files and missing folders are ignored."""
+    assert run_checkpoints(tmp_path) == [] and newest_checkpoint(tmp_path / "absent") is None
+    folder = tmp_path / "checkpoints"
+    folder.mkdir()
+    for step in (100, 99, 7):
+        (folder / checkpoint_name(step)).write_bytes(b"")
+    (folder / "notes.txt").write_text("")
+    (folder / f"{checkpoint_name(200)}.tmp").write_bytes(b"")
+    assert [p.name for p in run_checkpoints(tmp_path)] == ["step_00000007.pt", "step_00000099.pt", "step_00000100.pt"]
+    assert newest_checkpoint(tmp_path) == folder / "step_00000100.pt"

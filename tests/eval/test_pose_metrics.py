@@ -9,6 +9,7 @@ import types
 
 import numpy as np
 import pytest
+import torch
 
 from plgin_train.eval.pose import (
     compute_ate,
@@ -160,12 +161,9 @@ def test_cli_on_synthetic_odometry(synthetic_odom_root, tmp_path) -> None:
 
 
 def test_cli_checkpoint_hook(synthetic_odom_root, monkeypatch) -> None:
-    """Without plgin_train.eval.predict the CLI says checkpoint evaluation is not available; with it, it calls
-    predict_snippet_poses(checkpoint, data_path, sequence, device) and evaluates the snippets."""
+    """With --checkpoint the CLI calls predict_snippet_poses(checkpoint, data_path, sequence, device), the device
+    resolved, and evaluates the snippets."""
     args = ["--data_path", str(synthetic_odom_root), "--sequence", "2", "--checkpoint", "run", "--device", "cpu"]
-    monkeypatch.setitem(sys.modules, "plgin_train.eval.predict", None)
-    with pytest.raises(SystemExit, match="checkpoint evaluation is not available yet"):
-        main(args)
     calls = []
 
     def predict_snippet_poses(checkpoint, data_path, sequence, device):
@@ -177,6 +175,6 @@ def test_cli_checkpoint_hook(synthetic_odom_root, monkeypatch) -> None:
     module.predict_snippet_poses = predict_snippet_poses
     monkeypatch.setitem(sys.modules, "plgin_train.eval.predict", module)
     result = main(args)
-    assert calls == [("run", str(synthetic_odom_root), "2", "cpu")]
+    assert calls == [("run", str(synthetic_odom_root), "2", torch.device("cpu"))]
     assert result["metrics"]["ate_mean"] == pytest.approx(0.0, abs=1e-9)
     assert result["sequence"] == "02"
