@@ -98,51 +98,60 @@ def run_folder(out: Path, label: str, seed: int) -> Path:
 
 
 # ------------------------------------------------------------------------------------------------ a run
+#: Version of the stored ``evaluation.json``; a stored evaluation of another version is computed again.
+EVALUATION_FORMAT = 2
+
+
 def evaluate_checkpoint(checkpoint: Path, device: torch.device, batch_size: int = 8, progress: bool = True) -> dict:
     """Per-image Eigen metrics of a checkpoint on its config's test split, and of the constant map.
 
+    When ``<data.path>/synthetic_gt`` holds a moving-object mask for every test line
+    (:func:`plgin_train.eval.depth.has_region_masks`), the moving and static pixels are also scored apart.
+
     Returns:
-        ``metrics`` (the means, as :func:`plgin_train.eval.depth.evaluate_depth_maps` reports them, plus
-        :func:`~plgin_train.eval.depth.depth_range_fractions`), ``per_image`` ({metric: N values}),
-        ``constant_per_image`` (the same for a constant prediction), ``constant_baseline`` (its means), ``steps``.
+        ``metrics`` (the means, as :func:`plgin_train.eval.depth.evaluate_depth_maps` reports them, with its
+        ``regions`` when there are masks, plus :func:`~plgin_train.eval.depth.depth_range_fractions`),
+        ``per_image`` ({metric: N values}), ``regions_per_image`` ({region: {metric: N values}}, NaN where an
+        image has no scored pixel in the region; with masks only), ``constant_per_image`` (the same for a
+        constant prediction), ``constant_baseline`` (its means), ``steps``.
     """
-    from plgin_train.eval.depth import depth_bounds, depth_range_fractions
+    from plgin_train.data.splits import read_split
+    from plgin_train.eval.depth import depth_bounds, depth_range_fractions, has_region_masks, load_region_masks
     from plgin_train.eval.predict import load_checkpoint_model, predict_split_disparities
 
     model, cfg = load_checkpoint_model(checkpoint, device)
     split = cfg.eval.split or cfg.data.split
     disps, gts = predict_split_disparities(model, cfg, split, device, batch_size, progress=progress, load_depth=True)
-    metrics = evaluate_depth_maps(gts, disps)
+    mask_root = Path(cfg.data.path).expanduser() / "synthetic_gt"
+    lines = read_split(split, "test")
+    regions = load_region_masks(mask_root, lines) if has_region_masks(mask_root, lines) else None
+    evaluated = evaluate_depth_maps(gts, disps, regions=regions, per_image=True)
+    metrics = {k: v for k, v in evaluated.items() if k not in ("per_image", "regions_per_image")}
     metrics.update(depth_range_fractions(1.0 / disps, *depth_bounds(model.depth_net)))
-    constant = np.ones_like(disps)
-    return {
+    constant = evaluate_depth_maps(gts, np.ones_like(disps), per_image=True)
+    result = {
         "steps": checkpoint_step(checkpoint),
         "metrics": metrics,
-        "per_image": per_image_metrics(gts, disps),
-        "constant_baseline": evaluate_depth_maps(gts, constant),
-        "constant_per_image": per_image_metrics(gts, constant),
+        "per_image": evaluated["per_image"],
+        "constant_baseline": {k: v for k, v in constant.items() if k != "per_image"},
+        "constant_per_image": constant["per_image"],
     }
+    if regions is not None:
+        result["regions_per_image"] = evaluated["regions_per_image"]
+    return result
 
 
 def cached_evaluation(checkpoint: Path, device: torch.device, batch_size: int = 8, progress: bool = True) -> dict:
     """:func:`evaluate_checkpoint`, stored as ``<run>/evaluation.json`` and reused while it names the same
-    checkpoint file (a reused run is not predicted again; a resumed one is; delete the file after a change of
-    the evaluation code)."""
+    checkpoint file and :data:`EVALUATION_FORMAT` (a reused run is not predicted again; a resumed one is)."""
     cache = checkpoint.parent.parent / "evaluation.json"
     if cache.is_file():
         stored = json.loads(cache.read_text())
-        if stored.get("checkpoint") == checkpoint.name:
+        if stored.get("checkpoint") == checkpoint.name and stored.get("format") == EVALUATION_FORMAT:
             return stored["result"]
     result = evaluate_checkpoint(checkpoint, device, batch_size, progress)
-    cache.write_text(json.dumps({"checkpoint": checkpoint.name, "result": result}) + "\n")
+    cache.write_text(json.dumps({"checkpoint": checkpoint.name, "format": EVALUATION_FORMAT, "result": result}) + "\n")
     return result
-
-
-def per_image_metrics(gt_depths: Sequence[np.ndarray], pred_disps: np.ndarray) -> dict[str, list[float]]:
-    """``{metric: [value of image 0, 1, ...]}``: :func:`evaluate_depth_maps` of each image alone (their means
-    are its result on all images, which averages the per-image metrics)."""
-    rows = [evaluate_depth_maps([gt], pred_disps[i : i + 1]) for i, gt in enumerate(gt_depths)]
-    return {name: [row[name] for row in rows] for name in METRIC_NAMES}
 
 
 # --------------------------------------------------------------------------------------------- statistics
@@ -217,6 +226,11 @@ def summarize(runs: dict[str, dict[int, dict]]) -> dict[str, Any]:
             "mean": {name: value["mean"] for name, value in stats.items()},
             "std": {name: value["std"] for name, value in stats.items()},
         }
+        if all("regions" in by_seed[s]["metrics"] for s in seeds):
+            configs[label]["regions"] = {
+                region: _region_summary([by_seed[s]["metrics"]["regions"][region] for s in seeds])
+                for region in by_seed[seeds[0]]["metrics"]["regions"]
+            }
     pairs = []
     for first, second in itertools.combinations(runs, 2):
         common = sorted(set(runs[first]) & set(runs[second]))
@@ -227,8 +241,37 @@ def summarize(runs: dict[str, dict[int, dict]]) -> dict[str, Any]:
             a = np.array([runs[first][s]["per_image"][name] for s in common])
             b = np.array([runs[second][s]["per_image"][name] for s in common])
             differences[name] = paired_bootstrap(a, b)
-        pairs.append({"a": first, "b": second, "seeds": common, "difference": differences})
+        pair = {"a": first, "b": second, "seeds": common, "difference": differences}
+        if all("regions_per_image" in runs[label][s] for label in (first, second) for s in common):
+            pair["regions"] = {
+                region: _region_differences([runs[first][s]["regions_per_image"][region] for s in common],
+                                            [runs[second][s]["regions_per_image"][region] for s in common])
+                for region in runs[first][common[0]]["regions_per_image"]
+            }
+        pairs.append(pair)
     return {"configs": configs, "pairs": pairs}
+
+
+def _region_summary(per_seed: Sequence[dict]) -> dict[str, Any]:
+    """Mean / std over seeds of a region's metrics (each seed's mean over the images with pixels in it)."""
+    stats = {name: seed_mean_std([entry[name] for entry in per_seed]) for name in METRIC_NAMES}
+    return {"mean": {n: v["mean"] for n, v in stats.items()}, "std": {n: v["std"] for n, v in stats.items()},
+            "n_images": per_seed[0]["n_images"], "n_pixels": per_seed[0]["n_pixels"]}
+
+
+def _region_differences(a: Sequence[dict], b: Sequence[dict]) -> dict[str, dict]:
+    """:func:`paired_bootstrap` of each metric over the images that have pixels in the region (NaN in
+    ``regions_per_image`` elsewhere; the masks and the ground truth are the same for every run, so the same
+    images have them)."""
+    differences = {}
+    for name in METRIC_NAMES:
+        first = np.array([entry[name] for entry in a], dtype=np.float64)
+        second = np.array([entry[name] for entry in b], dtype=np.float64)
+        keep = ~(np.isnan(first).any(axis=0) | np.isnan(second).any(axis=0))
+        if not keep.any():
+            raise ValueError("a region without a scored pixel in any test image")
+        differences[name] = paired_bootstrap(first[:, keep], second[:, keep])
+    return differences
 
 
 # ------------------------------------------------------------------------------------------------ report
@@ -267,6 +310,7 @@ def format_markdown(summary: dict[str, Any], command: str = "") -> str:
                 cells.append(f"{d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}]{mark}")
             lines.append(_md_row([f"`{pair['a']}`", f"`{pair['b']}`", ",".join(map(str, pair["seeds"])), *cells]))
         lines += ["", "`*`: the interval excludes 0."]
+    lines += _format_regions(summary)
     per_seed = ["", "Per seed (Abs Rel / constant map's Abs Rel / median scale):", ""]
     for label, entry in summary["configs"].items():
         values = ", ".join(
@@ -278,6 +322,40 @@ def format_markdown(summary: dict[str, Any], command: str = "") -> str:
     if summary.get("missing"):
         per_seed += ["", "Not finished yet (left out above): " + ", ".join(f"`{m}`" for m in summary["missing"]) + "."]
     return "\n".join(lines + per_seed) + "\n"
+
+
+#: The metrics of the per-region tables.
+REGION_METRICS = ("abs_rel", "rmse", "a1")
+
+
+def _format_regions(summary: dict[str, Any]) -> list[str]:
+    """The per-region tables of :func:`format_markdown` (none without masks)."""
+    configs = {label: entry for label, entry in summary["configs"].items() if "regions" in entry}
+    if not configs:
+        return []
+    headers = [METRIC_HEADERS[m] for m in REGION_METRICS]
+    lines = ["", "Per region (the test images' moving-object masks; each image keeps its whole-image median scale; "
+             "a region's metric is the mean over the images with scored pixels in it):", "",
+             _md_row(["config", "region", "images", "pixels", *headers]), "|" + "---|" * (len(headers) + 4)]
+    for label, entry in configs.items():
+        spread = len(entry["seeds"]) > 1
+        for region, stats in entry["regions"].items():
+            cells = [f"{stats['mean'][m]:.3f}" + (f" ± {stats['std'][m]:.3f}" if spread else "")
+                     for m in REGION_METRICS]
+            lines.append(_md_row([f"`{label}`", region, str(stats["n_images"]), str(stats["n_pixels"]), *cells]))
+    pairs = [pair for pair in summary["pairs"] if "regions" in pair]
+    if pairs:
+        lines += ["", "Paired difference B - A per region (same bootstrap as above, over the images with pixels "
+                  "in the region):", "", _md_row(["A", "B", "region", *headers]), "|" + "---|" * (len(headers) + 3)]
+        for pair in pairs:
+            for region, differences in pair["regions"].items():
+                cells = []
+                for name in REGION_METRICS:
+                    d = differences[name]
+                    mark = "" if d["low"] <= 0 <= d["high"] else " *"
+                    cells.append(f"{d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}]{mark}")
+                lines.append(_md_row([f"`{pair['a']}`", f"`{pair['b']}`", region, *cells]))
+    return lines
 
 
 def plot_seeds(summary: dict[str, Any], path: Path) -> bool:

@@ -22,15 +22,16 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from plgin_train.data.splits import read_split
+from plgin_train.data.splits import parse_line, read_split
 from plgin_train.errors import ReportedError, add_debug_flag, one_line_errors
 
 MIN_DEPTH = 1e-3
@@ -103,7 +104,9 @@ def evaluate_depth_maps(
     min_depth: float = MIN_DEPTH,
     max_depth: float = MAX_DEPTH,
     cap_gt: bool = True,
-) -> dict[str, float]:
+    regions: Mapping[str, Sequence[np.ndarray]] | None = None,
+    per_image: bool = False,
+) -> dict[str, Any]:
     """Evaluate predicted disparities against sparse ground truth with the Eigen protocol (module docstring).
 
     Args:
@@ -118,11 +121,19 @@ def evaluate_depth_maps(
             ground-truth depths that are scored.
         cap_gt: score only ``min_depth < gt < max_depth``; False scores every ``gt > 0`` (monodepth2's
             protocol for the depth-annotated ground truth).
+        regions: ``{name: N bool masks (H_i, W_i)}`` (e.g. :func:`load_region_masks`): each region is also
+            scored alone, on the scored pixels inside its mask, with the image's scale from all its scored
+            pixels (the prediction the whole-image metrics judge, looked at in one part of the image).
+        per_image: also return each image's metrics.
 
     Returns:
         The mean of the seven metrics over images, ``n_images``, ``median_scale`` (the median of the
         per-image ratios; ``scale_factor`` without median scaling) and ``scale_std`` (std of
-        ``ratios / median_scale``; 0 without median scaling).
+        ``ratios / median_scale``; 0 without median scaling). With ``regions``, ``regions[name]``: the seven
+        metrics averaged over the images with at least one scored pixel in the region, ``n_images`` (those
+        images) and ``n_pixels`` (their scored pixels in the region). With ``per_image``, ``per_image``
+        (``{metric: N values}``) and, with ``regions``, ``regions_per_image`` (``{name: {metric: N values}}``,
+        NaN for an image without a scored pixel in the region).
 
     Raises:
         ValueError: on a length mismatch, a non-2-D map, a NaN/inf or non-positive disparity, or an image
@@ -136,7 +147,12 @@ def evaluate_depth_maps(
         )
     if len(gt_depths) == 0:
         raise ValueError("no images to evaluate")
-    per_image = []
+    regions = dict(regions or {})
+    for name, masks in regions.items():
+        if len(masks) != len(gt_depths):
+            raise ValueError(f"region {name!r}: {len(masks)} masks for {len(gt_depths)} ground-truth depth maps")
+    errors = []
+    region_errors: dict[str, list[dict[str, float] | None]] = {name: [] for name in regions}
     ratios = []
     for index, (gt, disp) in enumerate(zip(gt_depths, pred_disps)):
         gt = np.asarray(gt)
@@ -167,9 +183,27 @@ def evaluate_depth_maps(
         else:
             ratio = scale_factor
         pred_valid = np.clip(pred_valid * ratio, min_depth, max_depth)
-        per_image.append(compute_depth_errors(gt_valid, pred_valid))
-    result = {name: float(np.mean([m[name] for m in per_image])) for name in METRIC_NAMES}
-    result["n_images"] = len(per_image)
+        errors.append(compute_depth_errors(gt_valid, pred_valid))
+        for name, masks in regions.items():
+            region = np.asarray(masks[index])
+            if region.shape != gt.shape:
+                raise ValueError(f"image {index}: region {name!r} mask is {region.shape}, its ground truth {gt.shape}")
+            inside = region.astype(bool)[mask]
+            region_errors[name].append(
+                dict(compute_depth_errors(gt_valid[inside], pred_valid[inside]), n_pixels=int(inside.sum()))
+                if inside.any() else None
+            )
+    result: dict[str, Any] = {name: float(np.mean([m[name] for m in errors])) for name in METRIC_NAMES}
+    result["n_images"] = len(errors)
+    if regions:
+        result["regions"] = {name: _region_means(rows) for name, rows in region_errors.items()}
+    if per_image:
+        result["per_image"] = {name: [m[name] for m in errors] for name in METRIC_NAMES}
+        if regions:
+            result["regions_per_image"] = {
+                region: {name: [np.nan if m is None else m[name] for m in rows] for name in METRIC_NAMES}
+                for region, rows in region_errors.items()
+            }
     if median_scaling:
         median_ratio = float(np.median(ratios))
         result["median_scale"] = median_ratio
@@ -178,6 +212,51 @@ def evaluate_depth_maps(
         result["median_scale"] = float(scale_factor)
         result["scale_std"] = 0.0
     return result
+
+
+def _region_means(rows: Sequence[dict[str, float] | None]) -> dict[str, float]:
+    """The mean metrics over the images that have pixels in a region (NaN when none has), their count and pixels."""
+    present = [row for row in rows if row is not None]
+    means = {name: float(np.mean([row[name] for row in present])) if present else float("nan") for name in METRIC_NAMES}
+    return {**means, "n_images": len(present), "n_pixels": int(sum(row["n_pixels"] for row in present))}
+
+
+#: The region of :func:`load_region_masks` and its complement in the scored pixels.
+MOVING_REGION, STATIC_REGION = "moving", "static"
+
+
+def region_mask_path(mask_root: str | Path, line: str, name: str = MOVING_REGION) -> Path:
+    """Mask file of a raw split line: ``<mask_root>/<folder>/<name>_0{2,3}/<frame:010d>.png`` (the camera of the
+    line's side; the layout the synthetic data writes under ``synthetic_gt``)."""
+    folder, frame, side = parse_line(line)
+    return Path(mask_root) / folder / f"{name}_0{2 if side == 'l' else 3}" / f"{frame:010d}.png"
+
+
+def load_region_masks(
+    mask_root: str | Path, lines: Sequence[str], name: str = MOVING_REGION
+) -> dict[str, list[np.ndarray]]:
+    """Masks of the test lines for :func:`evaluate_depth_maps`' ``regions``: ``name`` (a pixel is in it where its
+    8-bit mask is above 127) and ``static``, everything else.
+
+    Raises:
+        FileNotFoundError: a mask file is missing (its path is named).
+        ValueError: a mask file cannot be read.
+    """
+    inside = []
+    for line in lines:
+        path = region_mask_path(mask_root, line, name)
+        if not path.is_file():
+            raise FileNotFoundError(f"region mask not found: {path} (split line {line!r})")
+        mask = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        if mask is None:
+            raise ValueError(f"unreadable region mask: {path}")
+        inside.append(mask > 127)
+    return {name: inside, STATIC_REGION: [~mask for mask in inside]}
+
+
+def has_region_masks(mask_root: str | Path, lines: Sequence[str], name: str = MOVING_REGION) -> bool:
+    """Whether every line has its mask under ``mask_root`` (:func:`region_mask_path`)."""
+    return bool(lines) and all(region_mask_path(mask_root, line, name).is_file() for line in lines)
 
 
 #: Relative distance to a depth bound within which :func:`depth_range_fractions` counts a pixel as at the bound.
@@ -414,6 +493,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--scale_factor", type=float, default=1.0, help="fixed scale with --no_median_scaling")
     parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     parser.add_argument("--batch_size", type=int, default=16)
+    parser.add_argument("--regions", action="store_true",
+                        help="also score the pixels inside and outside each test image's mask "
+                             "(MASK_ROOT/<folder>/<mask_name>_0{2,3}/<frame>.png), e.g. the synthetic data's "
+                             "moving cars")
+    parser.add_argument("--mask_root", type=Path,
+                        help="folder of the --regions masks (default: DATA_PATH/synthetic_gt)")
+    parser.add_argument("--mask_name", default=MOVING_REGION, help="mask folder prefix and region name (default moving)")
     add_debug_flag(parser)
     return parser
 
@@ -432,7 +518,18 @@ def run_depth_evaluation(args: argparse.Namespace) -> dict:
         raise ValueError("--post_process needs --checkpoint (it predicts on flipped images)")
     if args.scale_factor != 1.0 and not args.no_median_scaling:
         raise ValueError("--scale_factor is only used with --no_median_scaling")
-    n_lines = len(read_split(args.split, "test"))
+    lines = read_split(args.split, "test")
+    n_lines = len(lines)
+    regions = None
+    if args.regions:
+        mask_root = args.mask_root
+        if mask_root is None:
+            if args.data_path is None:
+                raise ValueError("--regions needs --mask_root or --data_path (masks under DATA_PATH/synthetic_gt)")
+            mask_root = args.data_path / "synthetic_gt"
+        regions = load_region_masks(mask_root, lines, args.mask_name)
+    elif args.mask_root is not None:
+        raise ValueError("--mask_root is only used with --regions")
     depth_source = args.depth_source or default_depth_source(args.split)
     gt_path = args.gt if args.gt is not None else default_gt_path(args.split, depth_source, args.rounding)
     if not gt_path.is_file():
@@ -465,7 +562,7 @@ def run_depth_evaluation(args: argparse.Namespace) -> dict:
 
     metrics = evaluate_depth_maps(
         gt_depths, disps, median_scaling=not args.no_median_scaling, scale_factor=args.scale_factor,
-        **evaluation_protocol(depth_source),
+        **evaluation_protocol(depth_source), regions=regions,
     )
     return {
         "metrics": metrics,
@@ -491,6 +588,10 @@ def main(argv: Sequence[str] | None = None) -> dict:
     if result["median_scaling"]:
         print(f"median scaling ratios: median {metrics['median_scale']:.3f}, std {metrics['scale_std']:.3f}")
     print(f"{metrics['n_images']} images")
+    for name, region in metrics.get("regions", {}).items():
+        print(f"region {name}: {region['n_images']} images, {region['n_pixels']} scored pixels")
+        if region["n_images"]:
+            print(format_depth_row(region).split("\n")[1])
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2) + "\n")

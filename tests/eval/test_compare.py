@@ -105,6 +105,49 @@ def test_summary_of_hand_made_runs():
     assert (difference["low"], difference["high"]) == pytest.approx((-0.2, -0.1))
 
 
+def _with_regions(run: dict, moving: list[float]) -> dict:
+    """``run`` with a moving region whose images have Abs Rel (and every metric) ``moving`` (NaN: no pixel) and a
+    static region equal to the whole image."""
+    kept = [v for v in moving if not math.isnan(v)]
+    run = dict(run, metrics=dict(run["metrics"]))
+    run["metrics"]["regions"] = {
+        "moving": {name: float(np.mean(kept)) for name in METRIC_NAMES} | {"n_images": len(kept), "n_pixels": 7},
+        "static": {name: run["metrics"][name] for name in METRIC_NAMES} | {"n_images": 3, "n_pixels": 90},
+    }
+    run["regions_per_image"] = {"moving": {name: list(moving) for name in METRIC_NAMES},
+                                "static": {name: list(run["per_image"][name]) for name in METRIC_NAMES}}
+    return run
+
+
+def test_region_summary_of_hand_made_runs():
+    """Image 1 has no moving pixel (NaN). Moving Abs Rel of A: seeds (0.6 + 0.8) / 2 = 0.7 and (0.4 + 0.6) / 2 =
+    0.5, mean 0.6, std sqrt(0.02); of B: 0.3 and 0.2. The paired difference is over images 0 and 2 only: per seed
+    -0.4 and -0.3 (mean -0.35), the seeds-only quantiles of a constant-per-seed difference [-0.4, -0.3]."""
+    nan = float("nan")
+    runs = {
+        "A": {0: _with_regions(_fake_run([0.1, 0.2, 0.3], 2.0), [0.6, nan, 0.8]),
+              1: _with_regions(_fake_run([0.3, 0.4, 0.5], 3.0), [0.4, nan, 0.6])},
+        "B": {0: _with_regions(_fake_run([0.0, 0.1, 0.2], 2.5), [0.2, nan, 0.4]),
+              1: _with_regions(_fake_run([0.1, 0.2, 0.3], 3.5), [0.1, nan, 0.3])},
+    }
+    summary = summarize(runs)
+    moving = summary["configs"]["A"]["regions"]["moving"]
+    assert moving["mean"]["abs_rel"] == pytest.approx(0.6) and moving["std"]["abs_rel"] == pytest.approx(math.sqrt(0.02))
+    assert moving["n_images"] == 2
+    assert summary["configs"]["B"]["regions"]["moving"]["mean"]["abs_rel"] == pytest.approx(0.25)
+    (pair,) = summary["pairs"]
+    difference = pair["regions"]["moving"]["abs_rel"]
+    assert difference["images"] == 2 and difference["mean"] == pytest.approx(-0.35)
+    assert (difference["low"], difference["high"]) == pytest.approx((-0.4, -0.3))
+    # the static region is the whole image here: its difference is the whole image's
+    assert pair["regions"]["static"]["abs_rel"] == pytest.approx(pair["difference"]["abs_rel"])
+    text = format_markdown(summary)
+    assert "| `A` | moving | 2 | 7 | 0.600 ± 0.141 |" in text
+    assert "| `A` | `B` | moving | -0.350 [-0.400, -0.300] * |" in text
+    # runs without masks get no region tables
+    assert "Per region" not in format_markdown(summarize({"A": {0: _fake_run([0.1, 0.2, 0.3], 2.0)}}))
+
+
 # ------------------------------------------------------------------------------------------- range stats
 def test_markdown_shows_a_spread_only_over_several_seeds():
     """Two seeds of A (Abs Rel 0.2, 0.4): 0.300 ± 0.141; one seed of B (0.15): 0.150, no "± 0.000"."""
