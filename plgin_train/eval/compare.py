@@ -103,10 +103,11 @@ EVALUATION_FORMAT = 2
 
 
 def evaluate_checkpoint(checkpoint: Path, device: torch.device, batch_size: int = 8, progress: bool = True) -> dict:
-    """Per-image Eigen metrics of a checkpoint on its config's test split, and of the constant map.
+    """Per-image Eigen metrics of a checkpoint on its config's test split, and of the constant map
+    (:func:`plgin_train.eval.predict.evaluate_model_depth`).
 
     When ``<data.path>/synthetic_gt`` holds a moving-object mask for every test line
-    (:func:`plgin_train.eval.depth.has_region_masks`), the moving and static pixels are also scored apart.
+    (:func:`plgin_train.eval.predict.split_region_masks`), the moving and static pixels are also scored apart.
 
     Returns:
         ``metrics`` (the means, as :func:`plgin_train.eval.depth.evaluate_depth_maps` reports them, with its
@@ -115,29 +116,24 @@ def evaluate_checkpoint(checkpoint: Path, device: torch.device, batch_size: int 
         image has no scored pixel in the region; with masks only), ``constant_per_image`` (the same for a
         constant prediction), ``constant_baseline`` (its means), ``steps``.
     """
-    from plgin_train.data.splits import read_split
-    from plgin_train.eval.depth import depth_bounds, depth_range_fractions, has_region_masks, load_region_masks
-    from plgin_train.eval.predict import load_checkpoint_model, predict_split_disparities
+    from plgin_train.eval.predict import evaluate_model_depth, load_checkpoint_model, split_region_masks
 
     model, cfg = load_checkpoint_model(checkpoint, device)
     split = cfg.eval.split or cfg.data.split
-    disps, gts = predict_split_disparities(model, cfg, split, device, batch_size, progress=progress, load_depth=True)
-    mask_root = Path(cfg.data.path).expanduser() / "synthetic_gt"
-    lines = read_split(split, "test")
-    regions = load_region_masks(mask_root, lines) if has_region_masks(mask_root, lines) else None
-    evaluated = evaluate_depth_maps(gts, disps, regions=regions, per_image=True)
-    metrics = {k: v for k, v in evaluated.items() if k not in ("per_image", "regions_per_image")}
-    metrics.update(depth_range_fractions(1.0 / disps, *depth_bounds(model.depth_net)))
-    constant = evaluate_depth_maps(gts, np.ones_like(disps), per_image=True)
+    regions = split_region_masks(cfg, split)
+    metrics = evaluate_model_depth(model, cfg, split, device, batch_size, progress=progress, regions=regions,
+                                   per_image=True)
+    constant = metrics.pop("constant_baseline")
+    per_image, regions_per_image = metrics.pop("per_image"), metrics.pop("regions_per_image", None)
     result = {
         "steps": checkpoint_step(checkpoint),
         "metrics": metrics,
-        "per_image": evaluated["per_image"],
+        "per_image": per_image,
         "constant_baseline": {k: v for k, v in constant.items() if k != "per_image"},
         "constant_per_image": constant["per_image"],
     }
-    if regions is not None:
-        result["regions_per_image"] = evaluated["regions_per_image"]
+    if regions_per_image is not None:
+        result["regions_per_image"] = regions_per_image
     return result
 
 

@@ -1,6 +1,6 @@
 """KITTI Eigen depth evaluation with the community protocol's exact constants.
 
-Protocol (REFERENCE.md section 7), per test image:
+Protocol (monodepth2's ``evaluate_depth.py``; FIDELITY.md, Evaluation), per test image:
 
 1. resize the predicted *disparity* to the ground-truth size with bilinear interpolation (``cv2.resize``,
    pixel centres at half-integers), then ``depth = 1 / disparity``;
@@ -20,9 +20,8 @@ third decimal that tables report.
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +31,8 @@ import torch
 import torch.nn.functional as F
 
 from plgin_train.data.splits import parse_line, read_split
-from plgin_train.errors import ReportedError, add_debug_flag, one_line_errors
+from plgin_train.device import DEVICE_CHOICES, resolve_device
+from plgin_train.errors import add_debug_flag, one_line_errors
 
 MIN_DEPTH = 1e-3
 MAX_DEPTH = 80.0
@@ -438,39 +438,6 @@ def format_depth_row(metrics: dict[str, float]) -> str:
     return f"{header}\n{row}"
 
 
-class PredictorUnavailable(ReportedError, RuntimeError):
-    """``plgin_train.eval.predict`` (checkpoint inference) is missing or lacks the requested function."""
-
-
-def checkpoint_predictor(name: str) -> Callable:
-    """Import ``plgin_train.eval.predict.<name>`` lazily, so that evaluating saved predictions needs no model code.
-
-    Raises:
-        PredictorUnavailable: when the module or the function does not exist.
-    """
-    module_name = "plgin_train.eval.predict"
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        if exc.name != module_name:
-            raise
-        raise PredictorUnavailable(
-            f"checkpoint evaluation is not available yet ({module_name} does not exist); "
-            "evaluate saved predictions instead (--pred_disps / --pred_poses)"
-        ) from None
-    function = getattr(module, name, None)
-    if function is None:
-        raise PredictorUnavailable(f"checkpoint evaluation is not available yet: {module_name} has no '{name}'")
-    return function
-
-
-def resolve_device(device: str) -> str:
-    """``auto`` -> ``cuda`` when available, else ``cpu``; other names are returned unchanged."""
-    if device == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    return device
-
-
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``scripts/evaluate_depth.py``."""
     parser = argparse.ArgumentParser(description="Evaluate depth predictions on a KITTI split (Eigen protocol).")
@@ -491,7 +458,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--save_pred", type=Path, help="save the evaluated disparities (1 / depth) to this .npy")
     parser.add_argument("--no_median_scaling", action="store_true", help="use --scale_factor instead of medians")
     parser.add_argument("--scale_factor", type=float, default=1.0, help="fixed scale with --no_median_scaling")
-    parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    parser.add_argument("--device", default="auto", help=DEVICE_CHOICES)
     parser.add_argument("--batch_size", type=int, default=16)
     parser.add_argument("--regions", action="store_true",
                         help="also score the pixels inside and outside each test image's mask "
@@ -545,10 +512,11 @@ def run_depth_evaluation(args: argparse.Namespace) -> dict:
     if args.checkpoint is not None:
         if args.data_path is None:
             raise ValueError("--checkpoint needs --data_path (the test images)")
-        predict_disparities = checkpoint_predictor("predict_disparities")
+        from plgin_train.eval.predict import predict_disparities  # the model code, only for --checkpoint
+
+        device = resolve_device(args.device, option="--device")
         disps = predict_disparities(
-            args.checkpoint, str(args.data_path), str(args.split), resolve_device(args.device), args.batch_size,
-            args.post_process,
+            args.checkpoint, str(args.data_path), str(args.split), device, args.batch_size, args.post_process
         )
     else:
         if not args.pred_disps.is_file():

@@ -183,6 +183,8 @@ def evaluate_model_depth(
     progress: bool = True,
     gt_depths: Sequence[np.ndarray] | None = None,
     protocol: dict[str, Any] | None = None,
+    regions: dict[str, Sequence[np.ndarray]] | None = None,
+    per_image: bool = False,
 ) -> dict[str, Any]:
     """Eigen-protocol metrics of ``model`` on ``split``'s test files, and of the constant depth map on the same
     ground truth: the evaluation behind the trainer's ``eval.after_training``, ``reproduce`` and ``compare``.
@@ -204,10 +206,14 @@ def evaluate_model_depth(
             ``data.gt_depth_source`` / ``data.gt_rounding``.
         protocol: keyword options of :func:`plgin_train.eval.depth.evaluate_depth_maps` (the mask of
             :func:`plgin_train.eval.gt_export.evaluation_protocol`); None is the Eigen protocol's.
+        regions: region masks of the test lines (:func:`plgin_train.eval.depth.load_region_masks`,
+            :func:`split_region_masks`): the model is also scored inside each.
+        per_image: also return each image's metrics, the model's and the constant map's.
 
     Returns:
-        :func:`~plgin_train.eval.depth.evaluate_depth_maps`'s metrics of the model, the bound fractions, and
-        ``constant_baseline``: the constant map's metrics.
+        :func:`~plgin_train.eval.depth.evaluate_depth_maps`'s result for the model (with ``regions``,
+        ``per_image`` and ``regions_per_image`` as asked), the bound fractions, and ``constant_baseline``: the
+        constant map's result (with its ``per_image`` as asked; never per region).
     """
     from plgin_train.eval.depth import depth_bounds, depth_range_fractions, evaluate_depth_maps
 
@@ -215,13 +221,24 @@ def evaluate_model_depth(
     disps, loaded = predict_split_disparities(model, cfg, split, device, batch_size, progress=progress,
                                               load_depth=gt_depths is None)
     gts = list(loaded if gt_depths is None else gt_depths)
-    metrics: dict[str, Any] = evaluate_depth_maps(gts, disps, **protocol)
+    metrics: dict[str, Any] = evaluate_depth_maps(gts, disps, **protocol, regions=regions, per_image=per_image)
     try:
         metrics.update(depth_range_fractions(1.0 / disps, *depth_bounds(model.depth_net)))
     except ValueError:
         pass  # a network without depth bounds has no fraction at them
-    metrics["constant_baseline"] = evaluate_depth_maps(gts, np.ones_like(disps), **protocol)
+    metrics["constant_baseline"] = evaluate_depth_maps(gts, np.ones_like(disps), **protocol, per_image=per_image)
     return metrics
+
+
+def split_region_masks(cfg: Config, split: str) -> dict[str, list[np.ndarray]] | None:
+    """The moving / static masks of a split's test lines when ``<data.path>/synthetic_gt`` holds one for every
+    line (:func:`plgin_train.eval.depth.has_region_masks`), else None."""
+    from plgin_train.data.splits import read_split
+    from plgin_train.eval.depth import has_region_masks, load_region_masks
+
+    mask_root = Path(cfg.data.path).expanduser() / "synthetic_gt"
+    lines = read_split(split, "test")
+    return load_region_masks(mask_root, lines) if has_region_masks(mask_root, lines) else None
 
 
 def predict_disparities(

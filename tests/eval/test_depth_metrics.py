@@ -291,24 +291,18 @@ def test_main_with_saved_predictions(tmp_path) -> None:
         main(["--split", str(split), "--pred_disps", str(tmp_path / "short.npy")])
 
 
-def test_main_without_gt_or_predictor(tmp_path, monkeypatch) -> None:
-    """Missing GT and no --data_path is an error naming the file; --checkpoint without the predict module (made
-    unimportable with a None entry in sys.modules) or without its function says that checkpoint evaluation
-    is not available rather than raising ImportError."""
+def test_main_without_gt_or_with_bad_options(tmp_path) -> None:
+    """Missing GT and no --data_path is an error naming the file; --post_process without --checkpoint and an
+    unknown --device are one-line errors too."""
     split = _write_split(tmp_path, 1)
     np.save(tmp_path / "disps.npy", np.ones((1, 4, 4), dtype=np.float32))
     with pytest.raises(SystemExit, match="gt_depths.npz does not exist"):
         main(["--split", str(split), "--pred_disps", str(tmp_path / "disps.npy")])
     np.savez_compressed(split / "gt_depths.npz", **{"000000": np.full((8, 8), 5.0, dtype=np.float32)})
-    checkpoint_args = ["--split", str(split), "--checkpoint", "run", "--data_path", str(tmp_path)]
-    monkeypatch.setitem(sys.modules, "plgin_train.eval.predict", None)
-    with pytest.raises(SystemExit, match="checkpoint evaluation is not available yet .*does not exist"):
-        main(checkpoint_args)
-    monkeypatch.setitem(sys.modules, "plgin_train.eval.predict", types.ModuleType("plgin_train.eval.predict"))
-    with pytest.raises(SystemExit, match="has no 'predict_disparities'"):
-        main(checkpoint_args)
     with pytest.raises(SystemExit, match="--post_process needs --checkpoint"):
         main(["--split", str(split), "--pred_disps", str(tmp_path / "disps.npy"), "--post_process"])
+    with pytest.raises(SystemExit, match=r"'--device': 'gpu' is not a device"):
+        main(["--split", str(split), "--checkpoint", "run", "--data_path", str(tmp_path), "--device", "gpu"])
 
 
 def test_main_calls_the_checkpoint_hook(tmp_path, monkeypatch) -> None:
@@ -329,6 +323,6 @@ def test_main_calls_the_checkpoint_hook(tmp_path, monkeypatch) -> None:
         ["--split", str(split), "--checkpoint", "run", "--data_path", str(tmp_path), "--device", "cpu",
          "--batch_size", "3", "--post_process", "--no_median_scaling", "--save_pred", str(tmp_path / "p.npy")]
     )
-    assert calls == [("run", str(tmp_path), str(split), "cpu", 3, True)]
+    assert calls == [("run", str(tmp_path), str(split), torch.device("cpu"), 3, True)]
     assert result["metrics"]["abs_rel"] == pytest.approx(0.0, abs=1e-6)
     np.testing.assert_array_equal(np.load(tmp_path / "p.npy"), np.full((2, 4, 4), 0.25))
