@@ -26,7 +26,8 @@ TOOLS = {
     "evaluate_depth": ("plgin_train.eval.depth", "Eigen-protocol depth evaluation"),
     "evaluate_pose": ("plgin_train.eval.pose", "ATE on KITTI odometry snippets"),
     "predict": ("plgin_train.eval.predict", "depth for your own images"),
-    "reproduce": ("plgin_train.eval.reproduce", "train and evaluate paper table rows"),
+    "reproduce": ("plgin_train.experiments.reproduce", "train and evaluate paper table rows"),
+    "compare": ("plgin_train.experiments.compare", "compare configs over seeds"),
 }
 
 EPILOG = """\

@@ -849,8 +849,8 @@ class Trainer:
     def evaluate_test(self) -> dict:
         """Eigen-protocol depth evaluation of the current model on the split's test_files.txt, next to the
         constant depth map's (``constant_baseline``) and with the scale and depth-bound statistics
-        (:func:`plgin_train.eval.predict.evaluate_model_depth`); the statistics also go to TensorBoard ``test/``."""
-        from plgin_train.eval.predict import evaluate_model_depth
+        (:func:`plgin_train.eval.depth.evaluate_model_depth`); the statistics also go to TensorBoard ``test/``."""
+        from plgin_train.eval.depth import evaluate_model_depth
 
         split = self.cfg.eval.split or self.cfg.data.split
         metrics = evaluate_model_depth(self.model, self.cfg, split, self.device, self.cfg.eval.batch_size,

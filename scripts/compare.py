@@ -4,12 +4,12 @@
 trains every config x seed (reusing finished runs, resuming interrupted ones), evaluates each on the test split
 and writes ``<out>/results.md``, ``<out>/results.json`` and ``<out>/seeds.png``.
 
-The logic lives in :func:`plgin_train.eval.compare.main`.
+The logic lives in :func:`plgin_train.experiments.compare.main`.
 """
 
 import sys
 
-from plgin_train.eval.compare import main
+from plgin_train.experiments.compare import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -4,12 +4,12 @@
 [--steps N] [--out reproduction] [--synthetic] [--device auto] [key=value ...]`` writes
 ``<out>/results.md``, ``<out>/results.json`` and ``<out>/figure1.png``; ``--list`` shows the rows.
 
-The logic lives in :func:`plgin_train.eval.reproduce.main`.
+The logic lives in :func:`plgin_train.experiments.reproduce.main`.
 """
 
 import sys
 
-from plgin_train.eval.reproduce import main
+from plgin_train.experiments.reproduce import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -95,8 +95,8 @@ def find_circle(graph: dict[str, set[str]]) -> list[str] | None:
 def test_the_package_has_no_import_circle() -> None:
     graph = import_graph(PACKAGE_DIR, "plgin_train")
     assert {"plgin_train.trainer", "plgin_train.ot.sinkhorn", "plgin_train.config"} <= set(graph)
-    # The walk sees what it must: the trainer's validation imports predict inside a method.
-    assert "plgin_train.eval.predict" in graph["plgin_train.trainer"]
+    # The walk sees what it must: the trainer imports the depth evaluation inside its methods only.
+    assert "plgin_train.eval.depth" in graph["plgin_train.trainer"]
     circle = find_circle(graph)
     assert circle is None, "import circle: " + " -> ".join(circle)
 
@@ -110,6 +110,15 @@ def test_layers() -> None:
     leaves = {"plgin_train.registry", "plgin_train.schema", "plgin_train.resources"}
     assert graph["plgin_train.config"] <= leaves, graph["plgin_train.config"]
     assert graph["plgin_train.losses.wcl"] >= {"plgin_train.ot"}
+    # The experiments (reproduce, compare) sit above the trainer and the evaluators: no module outside them
+    # imports them, and no evaluator imports the trainer.
+    experiments = {name for name in graph if name.startswith("plgin_train.experiments")}
+    assert {"plgin_train.experiments.reproduce", "plgin_train.experiments.compare"} <= experiments
+    upward = {name: targets & experiments for name, targets in graph.items() if name not in experiments}
+    assert not any(upward.values()), {name: targets for name, targets in upward.items() if targets}
+    eval_to_trainer = [name for name, targets in graph.items()
+                       if name.startswith("plgin_train.eval") and "plgin_train.trainer" in targets]
+    assert not eval_to_trainer, eval_to_trainer
 
 
 def test_the_walk_finds_a_circle_through_a_function_level_import(tmp_path: Path) -> None:

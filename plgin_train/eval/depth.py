@@ -15,6 +15,9 @@ Protocol (monodepth2's ``evaluate_depth.py``; FIDELITY.md, Evaluation), per test
 
 The metrics are computed in float64 (the reference code stays in float32); the difference is below the
 third decimal that tables report.
+
+A model is scored by :func:`evaluate_model_depth` (its predictions from :mod:`plgin_train.eval.predict`, next
+to the constant depth map's); everything else here works on saved predictions and needs no model code.
 """
 
 from __future__ import annotations
@@ -41,8 +44,6 @@ GARG_CROP_ROWS = (0.40810811, 0.99189189)
 GARG_CROP_COLS = (0.03594771, 0.96405229)
 #: The reported metrics, in the column order of the papers' tables.
 METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
-#: Width of one ramp of :func:`post_process_disparity` as a fraction of the image width.
-POST_PROCESS_RAMP = 0.05
 
 
 def garg_crop_mask(height: int, width: int) -> np.ndarray:
@@ -388,46 +389,6 @@ def depth_metrics_batch(
     return result
 
 
-def post_process_disparity(
-    disp: np.ndarray | torch.Tensor, disp_flipped: np.ndarray | torch.Tensor
-) -> np.ndarray | torch.Tensor:
-    """Merge a prediction with the prediction of the horizontally flipped image (monodepth2-style).
-
-    With ``x = linspace(0, 1, W)`` over the columns, ``l_mask = 1 - clip(20 (x - 0.05), 0, 1)`` (1 on the left
-    5 %, ramping to 0 at 10 %) and ``r_mask = l_mask`` mirrored; with ``r_disp`` the flipped prediction flipped
-    back and ``mean = (disp + r_disp) / 2``::
-
-        result = r_mask * disp + l_mask * r_disp + (1 - l_mask - r_mask) * mean
-
-    so the left 5 % comes from the flipped prediction, the right 5 % from the plain one and the middle is the
-    average. Why: disparity networks trained on stereo-like warps show a border artefact on one side of the
-    image; the flipped prediction has it on the other side.
-
-    Args:
-        disp: (..., H, W) prediction of the image.
-        disp_flipped: (..., H, W) prediction of the mirrored image, as predicted (still mirrored).
-
-    Returns:
-        (..., H, W), the same array type as the inputs.
-    """
-    if tuple(disp.shape) != tuple(disp_flipped.shape):
-        raise ValueError(f"disp {tuple(disp.shape)} and disp_flipped {tuple(disp_flipped.shape)} differ in shape")
-    width = disp.shape[-1]
-    ramp_slope = 1.0 / POST_PROCESS_RAMP
-    if isinstance(disp, torch.Tensor):
-        r_disp = torch.flip(disp_flipped, dims=[-1])
-        x = torch.linspace(0.0, 1.0, width, dtype=disp.dtype, device=disp.device)
-        l_mask = 1.0 - (ramp_slope * (x - POST_PROCESS_RAMP)).clamp(0.0, 1.0)
-        r_mask = torch.flip(l_mask, dims=[-1])
-    else:
-        r_disp = np.asarray(disp_flipped)[..., ::-1]
-        x = np.linspace(0.0, 1.0, width)
-        l_mask = 1.0 - np.clip(ramp_slope * (x - POST_PROCESS_RAMP), 0.0, 1.0)
-        r_mask = l_mask[::-1]
-    mean = 0.5 * (disp + r_disp)
-    return r_mask * disp + l_mask * r_disp + (1.0 - l_mask - r_mask) * mean
-
-
 def format_depth_row(metrics: dict[str, float]) -> str:
     """A header and a row of the seven metrics in the tables' column order, 3 decimals."""
     missing = [name for name in METRIC_NAMES if name not in metrics]
@@ -436,6 +397,71 @@ def format_depth_row(metrics: dict[str, float]) -> str:
     header = " | ".join(f"{name:>8}" for name in METRIC_NAMES)
     row = " | ".join(f"{metrics[name]:8.3f}" for name in METRIC_NAMES)
     return f"{header}\n{row}"
+
+
+# ------------------------------------------------------------------------------------------ models
+def evaluate_model_depth(
+    model: torch.nn.Module,
+    cfg: Any,
+    split: str,
+    device: torch.device | str,
+    batch_size: int = 8,
+    progress: bool = True,
+    gt_depths: Sequence[np.ndarray] | None = None,
+    protocol: dict[str, Any] | None = None,
+    regions: dict[str, Sequence[np.ndarray]] | None = None,
+    per_image: bool = False,
+) -> dict[str, Any]:
+    """Eigen-protocol metrics of ``model`` on ``split``'s test files, and of the constant depth map on the same
+    ground truth: the evaluation behind the trainer's ``eval.after_training``, ``reproduce`` and ``compare``.
+
+    The constant map, after per-image median scaling, is the best constant depth map: the floor a trained model
+    must clearly beat. The failure signals that median scaling hides are reported too: the median scale
+    GT / prediction and its spread (``median_scale``, ``scale_std``) and, for a network with depth bounds, the
+    fractions of predicted pixels at them (``at_min_depth``, ``at_max_depth``,
+    :func:`depth_range_fractions`).
+
+    Args:
+        model, cfg: the model (eval mode is set here) and its config (data settings, resolution).
+        split: split name or folder whose ``test_files.txt`` is predicted.
+        device: where the model runs.
+        batch_size: images per network pass.
+        progress: show a tqdm bar.
+        gt_depths: the ground-truth maps of the split's test lines in order (e.g. an exported ``gt_depths.npz``,
+            :func:`plgin_train.eval.gt_export.load_gt_depths`); None projects the dataset's Velodyne scans with
+            ``data.gt_depth_source`` / ``data.gt_rounding``.
+        protocol: keyword options of :func:`evaluate_depth_maps` (the mask of
+            :func:`plgin_train.eval.gt_export.evaluation_protocol`); None is the Eigen protocol's.
+        regions: region masks of the test lines (:func:`load_region_masks`,
+            :func:`split_region_masks`): the model is also scored inside each.
+        per_image: also return each image's metrics, the model's and the constant map's.
+
+    Returns:
+        :func:`evaluate_depth_maps`'s result for the model (with ``regions``,
+        ``per_image`` and ``regions_per_image`` as asked), the bound fractions, and ``constant_baseline``: the
+        constant map's result (with its ``per_image`` as asked; never per region).
+    """
+    from plgin_train.eval.predict import predict_split_disparities  # the model code, only when models are run
+
+    protocol = dict(protocol or {})
+    disps, loaded = predict_split_disparities(model, cfg, split, device, batch_size, progress=progress,
+                                              load_depth=gt_depths is None)
+    gts = list(loaded if gt_depths is None else gt_depths)
+    metrics: dict[str, Any] = evaluate_depth_maps(gts, disps, **protocol, regions=regions, per_image=per_image)
+    try:
+        metrics.update(depth_range_fractions(1.0 / disps, *depth_bounds(model.depth_net)))
+    except ValueError:
+        pass  # a network without depth bounds has no fraction at them
+    metrics["constant_baseline"] = evaluate_depth_maps(gts, np.ones_like(disps), **protocol, per_image=per_image)
+    return metrics
+
+
+def split_region_masks(cfg: Any, split: str) -> dict[str, list[np.ndarray]] | None:
+    """The moving / static masks of a split's test lines when ``<data.path>/synthetic_gt`` holds one for every
+    line (:func:`has_region_masks`), else None."""
+    mask_root = Path(cfg.data.path).expanduser() / "synthetic_gt"
+    lines = read_split(split, "test")
+    return load_region_masks(mask_root, lines) if has_region_masks(mask_root, lines) else None
 
 
 def build_parser() -> argparse.ArgumentParser:

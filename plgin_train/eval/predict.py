@@ -66,6 +66,8 @@ from plgin_train.visualize import colorize_disparity
 
 #: File suffixes :func:`predict_images` picks up in a folder (case-insensitive).
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+#: Width of one ramp of :func:`post_process_disparity` as a fraction of the image width.
+POST_PROCESS_RAMP = 0.05
 
 
 # -------------------------------------------------------------------------------------------- checkpoints
@@ -120,7 +122,7 @@ def evaluation_disparity(model: DepthPoseModel, image: torch.Tensor, post_proces
     the evaluator's job (:func:`plgin_train.eval.depth.evaluate_depth_maps`).
 
     With ``post_process`` the mirrored image is predicted too and the two scaled disparities are merged by
-    :func:`plgin_train.eval.depth.post_process_disparity`, as monodepth2 merges its ``disp_to_depth`` outputs.
+    :func:`post_process_disparity`, as monodepth2 merges its ``disp_to_depth`` outputs.
 
     Args:
         model: the model, in eval mode.
@@ -130,8 +132,6 @@ def evaluation_disparity(model: DepthPoseModel, image: torch.Tensor, post_proces
     Returns:
         (B, 1, H, W) positive disparity, ``1 / depth``.
     """
-    from plgin_train.eval.depth import post_process_disparity
-
     def scaled(batch: torch.Tensor) -> torch.Tensor:
         return 1.0 / model.depth_net.disp_to_depth(model.predict_depth(batch)[0])
 
@@ -139,6 +139,46 @@ def evaluation_disparity(model: DepthPoseModel, image: torch.Tensor, post_proces
     if post_process:
         disp = post_process_disparity(disp, scaled(torch.flip(image, dims=[3])))
     return disp
+
+
+def post_process_disparity(
+    disp: np.ndarray | torch.Tensor, disp_flipped: np.ndarray | torch.Tensor
+) -> np.ndarray | torch.Tensor:
+    """Merge a prediction with the prediction of the horizontally flipped image (monodepth2-style).
+
+    With ``x = linspace(0, 1, W)`` over the columns, ``l_mask = 1 - clip(20 (x - 0.05), 0, 1)`` (1 on the left
+    5 %, ramping to 0 at 10 %) and ``r_mask = l_mask`` mirrored; with ``r_disp`` the flipped prediction flipped
+    back and ``mean = (disp + r_disp) / 2``::
+
+        result = r_mask * disp + l_mask * r_disp + (1 - l_mask - r_mask) * mean
+
+    so the left 5 % comes from the flipped prediction, the right 5 % from the plain one and the middle is the
+    average. Why: disparity networks trained on stereo-like warps show a border artefact on one side of the
+    image; the flipped prediction has it on the other side.
+
+    Args:
+        disp: (..., H, W) prediction of the image.
+        disp_flipped: (..., H, W) prediction of the mirrored image, as predicted (still mirrored).
+
+    Returns:
+        (..., H, W), the same array type as the inputs.
+    """
+    if tuple(disp.shape) != tuple(disp_flipped.shape):
+        raise ValueError(f"disp {tuple(disp.shape)} and disp_flipped {tuple(disp_flipped.shape)} differ in shape")
+    width = disp.shape[-1]
+    ramp_slope = 1.0 / POST_PROCESS_RAMP
+    if isinstance(disp, torch.Tensor):
+        r_disp = torch.flip(disp_flipped, dims=[-1])
+        x = torch.linspace(0.0, 1.0, width, dtype=disp.dtype, device=disp.device)
+        l_mask = 1.0 - (ramp_slope * (x - POST_PROCESS_RAMP)).clamp(0.0, 1.0)
+        r_mask = torch.flip(l_mask, dims=[-1])
+    else:
+        r_disp = np.asarray(disp_flipped)[..., ::-1]
+        x = np.linspace(0.0, 1.0, width)
+        l_mask = 1.0 - np.clip(ramp_slope * (x - POST_PROCESS_RAMP), 0.0, 1.0)
+        r_mask = l_mask[::-1]
+    mean = 0.5 * (disp + r_disp)
+    return r_mask * disp + l_mask * r_disp + (1.0 - l_mask - r_mask) * mean
 
 
 @torch.no_grad()
@@ -172,73 +212,6 @@ def predict_split_disparities(
         if load_depth:
             gts.extend(g[0].numpy() for g in batch["depth_gt"])
     return np.concatenate(disps, axis=0), gts
-
-
-def evaluate_model_depth(
-    model: DepthPoseModel,
-    cfg: Config,
-    split: str,
-    device: torch.device | str,
-    batch_size: int = 8,
-    progress: bool = True,
-    gt_depths: Sequence[np.ndarray] | None = None,
-    protocol: dict[str, Any] | None = None,
-    regions: dict[str, Sequence[np.ndarray]] | None = None,
-    per_image: bool = False,
-) -> dict[str, Any]:
-    """Eigen-protocol metrics of ``model`` on ``split``'s test files, and of the constant depth map on the same
-    ground truth: the evaluation behind the trainer's ``eval.after_training``, ``reproduce`` and ``compare``.
-
-    The constant map, after per-image median scaling, is the best constant depth map: the floor a trained model
-    must clearly beat. The failure signals that median scaling hides are reported too: the median scale
-    GT / prediction and its spread (``median_scale``, ``scale_std``) and, for a network with depth bounds, the
-    fractions of predicted pixels at them (``at_min_depth``, ``at_max_depth``,
-    :func:`plgin_train.eval.depth.depth_range_fractions`).
-
-    Args:
-        model, cfg: the model (eval mode is set here) and its config (data settings, resolution).
-        split: split name or folder whose ``test_files.txt`` is predicted.
-        device: where the model runs.
-        batch_size: images per network pass.
-        progress: show a tqdm bar.
-        gt_depths: the ground-truth maps of the split's test lines in order (e.g. an exported ``gt_depths.npz``,
-            :func:`plgin_train.eval.gt_export.load_gt_depths`); None projects the dataset's Velodyne scans with
-            ``data.gt_depth_source`` / ``data.gt_rounding``.
-        protocol: keyword options of :func:`plgin_train.eval.depth.evaluate_depth_maps` (the mask of
-            :func:`plgin_train.eval.gt_export.evaluation_protocol`); None is the Eigen protocol's.
-        regions: region masks of the test lines (:func:`plgin_train.eval.depth.load_region_masks`,
-            :func:`split_region_masks`): the model is also scored inside each.
-        per_image: also return each image's metrics, the model's and the constant map's.
-
-    Returns:
-        :func:`~plgin_train.eval.depth.evaluate_depth_maps`'s result for the model (with ``regions``,
-        ``per_image`` and ``regions_per_image`` as asked), the bound fractions, and ``constant_baseline``: the
-        constant map's result (with its ``per_image`` as asked; never per region).
-    """
-    from plgin_train.eval.depth import depth_bounds, depth_range_fractions, evaluate_depth_maps
-
-    protocol = dict(protocol or {})
-    disps, loaded = predict_split_disparities(model, cfg, split, device, batch_size, progress=progress,
-                                              load_depth=gt_depths is None)
-    gts = list(loaded if gt_depths is None else gt_depths)
-    metrics: dict[str, Any] = evaluate_depth_maps(gts, disps, **protocol, regions=regions, per_image=per_image)
-    try:
-        metrics.update(depth_range_fractions(1.0 / disps, *depth_bounds(model.depth_net)))
-    except ValueError:
-        pass  # a network without depth bounds has no fraction at them
-    metrics["constant_baseline"] = evaluate_depth_maps(gts, np.ones_like(disps), **protocol, per_image=per_image)
-    return metrics
-
-
-def split_region_masks(cfg: Config, split: str) -> dict[str, list[np.ndarray]] | None:
-    """The moving / static masks of a split's test lines when ``<data.path>/synthetic_gt`` holds one for every
-    line (:func:`plgin_train.eval.depth.has_region_masks`), else None."""
-    from plgin_train.data.splits import read_split
-    from plgin_train.eval.depth import has_region_masks, load_region_masks
-
-    mask_root = Path(cfg.data.path).expanduser() / "synthetic_gt"
-    lines = read_split(split, "test")
-    return load_region_masks(mask_root, lines) if has_region_masks(mask_root, lines) else None
 
 
 def predict_disparities(

@@ -1,6 +1,6 @@
 """Compare configs over seeds, with error bars: every config x seed trained (or reused), evaluated, summarised.
 
-``python scripts/compare.py --configs A B [C ...] --seeds 0,1,2 [--steps N] [--out DIR] [key=value ...]``
+``plgin-train compare --configs A B [C ...] --seeds 0,1,2 [--steps N] [--out DIR] [key=value ...]``
 
 A config is a name under ``configs/`` without ``.yaml`` (``quickstart``, ``ablation/wcl_lambda0.1``) or a path
 to a YAML file, optionally followed by overrides of that config only, separated by colons:
@@ -11,7 +11,7 @@ the table row) is the whole text.
    ``key=value`` overrides (every config), the config's own overrides, then ``train.seed=K``,
    ``output.dir``, ``output.keep_checkpoints=1`` and, with ``--steps``, ``train.max_steps=N``. A finished run
    is reused (with its stored evaluation, ``evaluation.json``) and an interrupted one resumed with the
-   trainer's exact resume (:func:`plgin_train.eval.reproduce.train_or_resume`), so a comparison can span
+   trainer's exact resume (:func:`plgin_train.experiments.runs.train_or_resume`), so a comparison can span
    sessions.
 2. **Evaluate** the newest checkpoint of each run as the trainer's ``eval.after_training`` does (the config's
    ``eval.split`` or ``data.split``, ground truth from its Velodyne scans, the Eigen protocol with median
@@ -45,15 +45,19 @@ from typing import Any
 import numpy as np
 import torch
 
-from plgin_train.eval.depth import METRIC_NAMES, evaluate_depth_maps
-from plgin_train.eval.reproduce import (
-    CONFIGS_DIR,
-    METRIC_HEADERS,
+from plgin_train.constants import METRIC_HEADERS
+from plgin_train.device import DEVICE_CHOICES, resolve_device
+from plgin_train.eval.depth import METRIC_NAMES
+from plgin_train.experiments.runs import (
     checkpoint_step,
     finished_checkpoint,
+    md_header,
+    md_row,
+    steps_overrides,
     train_or_resume,
 )
 from plgin_train.registry import ConfigError
+from plgin_train.resources import CONFIGS_DIR
 
 #: Scale statistics reported next to the metrics (see :func:`plgin_train.eval.depth.depth_range_fractions`).
 SCALE_NAMES = ("median_scale", "scale_std", "at_min_depth", "at_max_depth")
@@ -104,10 +108,10 @@ EVALUATION_FORMAT = 2
 
 def evaluate_checkpoint(checkpoint: Path, device: torch.device, batch_size: int = 8, progress: bool = True) -> dict:
     """Per-image Eigen metrics of a checkpoint on its config's test split, and of the constant map
-    (:func:`plgin_train.eval.predict.evaluate_model_depth`).
+    (:func:`plgin_train.eval.depth.evaluate_model_depth`).
 
     When ``<data.path>/synthetic_gt`` holds a moving-object mask for every test line
-    (:func:`plgin_train.eval.predict.split_region_masks`), the moving and static pixels are also scored apart.
+    (:func:`plgin_train.eval.depth.split_region_masks`), the moving and static pixels are also scored apart.
 
     Returns:
         ``metrics`` (the means, as :func:`plgin_train.eval.depth.evaluate_depth_maps` reports them, with its
@@ -116,7 +120,8 @@ def evaluate_checkpoint(checkpoint: Path, device: torch.device, batch_size: int 
         image has no scored pixel in the region; with masks only), ``constant_per_image`` (the same for a
         constant prediction), ``constant_baseline`` (its means), ``steps``.
     """
-    from plgin_train.eval.predict import evaluate_model_depth, load_checkpoint_model, split_region_masks
+    from plgin_train.eval.depth import evaluate_model_depth, split_region_masks
+    from plgin_train.eval.predict import load_checkpoint_model
 
     model, cfg = load_checkpoint_model(checkpoint, device)
     split = cfg.eval.split or cfg.data.split
@@ -271,10 +276,6 @@ def _region_differences(a: Sequence[dict], b: Sequence[dict]) -> dict[str, dict]
 
 
 # ------------------------------------------------------------------------------------------------ report
-def _md_row(cells: Sequence[str]) -> str:
-    return "| " + " | ".join(cells) + " |"
-
-
 def format_markdown(summary: dict[str, Any], command: str = "") -> str:
     """``results.md``: the per-config table (mean ± std over seeds) and the paired differences with intervals."""
     lines = ["# Comparison over seeds", ""]
@@ -285,26 +286,25 @@ def format_markdown(summary: dict[str, Any], command: str = "") -> str:
                "at min_depth", "at max_depth"]
     lines += ["Mean ± standard deviation over seeds (per-image median scaling; scale = GT / prediction; "
               "'at min/max_depth': predicted pixels within 1 % of the network's depth bounds).", ""]
-    lines += [_md_row(["config", "seeds", "steps", *headers]), "|" + "---|" * (len(headers) + 3)]
+    lines += md_header(["config", "seeds", "steps", *headers])
     for label, entry in summary["configs"].items():
         # One seed has no spread to show: its std would print as a misleading "± 0.000".
         spread = len(entry["seeds"]) > 1
         cells = [f"{entry['mean'][n]:.3f}" + (f" ± {entry['std'][n]:.3f}" if spread else "") for n in names]
         steps = sorted(set(entry["steps"]))
-        lines.append(_md_row([f"`{label}`", ",".join(map(str, entry["seeds"])), "/".join(map(str, steps)), *cells]))
+        lines.append(md_row([f"`{label}`", ",".join(map(str, entry["seeds"])), "/".join(map(str, steps)), *cells]))
     if summary["pairs"]:
         lines += ["", f"Paired difference B - A over the common seeds, with a {INTERVAL_LEVEL:.0%} interval "
                   "(bootstrap over seeds and test images); an interval that excludes 0 is a difference "
                   "the seeds and images resolve.", ""]
-        lines += [_md_row(["A", "B", "seeds", *(METRIC_HEADERS[m] for m in METRIC_NAMES)]),
-                  "|" + "---|" * (len(METRIC_NAMES) + 3)]
+        lines += md_header(["A", "B", "seeds", *(METRIC_HEADERS[m] for m in METRIC_NAMES)])
         for pair in summary["pairs"]:
             cells = []
             for name in METRIC_NAMES:
                 d = pair["difference"][name]
                 mark = "" if d["low"] <= 0 <= d["high"] else " *"
                 cells.append(f"{d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}]{mark}")
-            lines.append(_md_row([f"`{pair['a']}`", f"`{pair['b']}`", ",".join(map(str, pair["seeds"])), *cells]))
+            lines.append(md_row([f"`{pair['a']}`", f"`{pair['b']}`", ",".join(map(str, pair["seeds"])), *cells]))
         lines += ["", "`*`: the interval excludes 0."]
     lines += _format_regions(summary)
     per_seed = ["", "Per seed (Abs Rel / constant map's Abs Rel / median scale):", ""]
@@ -332,17 +332,17 @@ def _format_regions(summary: dict[str, Any]) -> list[str]:
     headers = [METRIC_HEADERS[m] for m in REGION_METRICS]
     lines = ["", "Per region (the test images' moving-object masks; each image keeps its whole-image median scale; "
              "a region's metric is the mean over the images with scored pixels in it):", "",
-             _md_row(["config", "region", "images", "pixels", *headers]), "|" + "---|" * (len(headers) + 4)]
+             *md_header(["config", "region", "images", "pixels", *headers])]
     for label, entry in configs.items():
         spread = len(entry["seeds"]) > 1
         for region, stats in entry["regions"].items():
             cells = [f"{stats['mean'][m]:.3f}" + (f" ± {stats['std'][m]:.3f}" if spread else "")
                      for m in REGION_METRICS]
-            lines.append(_md_row([f"`{label}`", region, str(stats["n_images"]), str(stats["n_pixels"]), *cells]))
+            lines.append(md_row([f"`{label}`", region, str(stats["n_images"]), str(stats["n_pixels"]), *cells]))
     pairs = [pair for pair in summary["pairs"] if "regions" in pair]
     if pairs:
         lines += ["", "Paired difference B - A per region (same bootstrap as above, over the images with pixels "
-                  "in the region):", "", _md_row(["A", "B", "region", *headers]), "|" + "---|" * (len(headers) + 3)]
+                  "in the region):", "", *md_header(["A", "B", "region", *headers])]
         for pair in pairs:
             for region, differences in pair["regions"].items():
                 cells = []
@@ -350,7 +350,7 @@ def _format_regions(summary: dict[str, Any]) -> list[str]:
                     d = differences[name]
                     mark = "" if d["low"] <= 0 <= d["high"] else " *"
                     cells.append(f"{d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}]{mark}")
-                lines.append(_md_row([f"`{pair['a']}`", f"`{pair['b']}`", region, *cells]))
+                lines.append(md_row([f"`{pair['a']}`", f"`{pair['b']}`", region, *cells]))
     return lines
 
 
@@ -423,7 +423,7 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """Arguments of ``scripts/compare.py``."""
+    """Arguments of ``plgin-train compare`` (``scripts/compare.py``)."""
     parser = argparse.ArgumentParser(
         description="Train every config with every seed (reusing finished runs), evaluate each on the test split "
         "and report means, standard deviations and paired differences with bootstrap intervals.",
@@ -432,9 +432,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--configs", nargs="+", required=True, metavar="CONFIG", help="configs to compare")
     parser.add_argument("--seeds", type=parse_seeds, default=[0, 1, 2], help="train.seed values (default 0,1,2)")
-    parser.add_argument("--steps", type=int, help="train steps of every run, whatever the config's train.epochs (default: the config's length)")
+    parser.add_argument("--steps", type=int,
+                        help="train steps of every run, whatever the config's train.epochs "
+                        "(default: the config's length)")
     parser.add_argument("--out", type=Path, default=Path("comparison"), help="output folder")
-    parser.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
+    parser.add_argument("--device", default="auto", help=DEVICE_CHOICES)
     parser.add_argument("--eval_batch_size", type=int, default=8, help="images per evaluation batch")
     parser.add_argument("--no_progress", action="store_true", help="no progress bars")
     parser.add_argument("--report_only", action="store_true",
@@ -462,15 +464,11 @@ def run_overrides(args: argparse.Namespace, own: Sequence[str], seed: int, folde
     quickstart's 20 epochs are 460 steps) would end the run early."""
     overrides = [*args.overrides, *own, f"train.seed={seed}", f"train.device={args.device}", f"output.dir={folder}",
                  "output.keep_checkpoints=1"]
-    if args.steps is not None:
-        overrides += ["train.epochs=1000000", f"train.max_steps={args.steps}"]
-    return overrides
+    return overrides + steps_overrides(args.steps)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``scripts/compare.py``; returns the exit status (input errors print one line and return 1)."""
-    from plgin_train.eval.predict import resolve_device
-
+    """``plgin-train compare``; returns the exit status (input errors print one line and return 1)."""
     arguments = list(sys.argv[1:] if argv is None else argv)
     args = parse_arguments(arguments)
     if args.steps is not None and args.steps < 1:
@@ -480,14 +478,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     if bad:
         print(f"error: overrides must be key=value, got {bad[0]!r}", file=sys.stderr)
         return 1
-    command = "python scripts/compare.py " + " ".join(arguments)
+    command = "plgin-train compare " + " ".join(arguments)
     runs: dict[str, dict[int, dict]] = {}
     missing: list[str] = []
     try:
         entries = [parse_entry(text) for text in args.configs]
         if len({e.label for e in entries}) != len(entries):
             raise ValueError("--configs lists a config twice")
-        device = resolve_device(args.device)
+        device = resolve_device(args.device, option="--device")
         for entry in entries:
             runs[entry.label] = {}
             for seed in args.seeds:

@@ -1,24 +1,25 @@
 """Reproduce rows of the paper's tables: train (or reuse) each row's config, evaluate it, compare with the paper.
 
-``python scripts/reproduce.py --rows monodepth2_416x128,monodepth2_416x128_wcl --kitti_raw DIR --kitti_odom DIR
+``plgin-train reproduce --rows monodepth2_416x128,monodepth2_416x128_wcl --kitti_raw DIR --kitti_odom DIR
 [--steps N] [--out reproduction] [--synthetic] [--device auto] [key=value ...]``
 
 A *row* is a config name: the path under ``configs/`` without ``.yaml`` (``monodepth2_416x128_wcl``,
 ``ablation/wcl_lambda0.1``); the paper's numbers for it are in ``paper_results.yaml`` (Tables 1-3). Per row:
 
-1. **Train** with :class:`plgin_train.trainer.Trainer`: the row's config, ``data.path`` set to the dataset
-   (``kitti_raw`` rows: ``--kitti_raw``, ``kitti_odom`` rows: ``--kitti_odom``), ``output.dir = <out>/<row>``,
-   ``train.max_steps = N`` with ``--steps``, ``output.keep_checkpoints = 1``, then the trailing ``key=value``
-   overrides. A run folder that already has a checkpoint is reused: as it is when it holds ``N`` steps (or,
-   without ``--steps``, when its ``metrics.json`` says training finished), otherwise training resumes from it
-   (``train.resume=auto``).
+1. **Train** with :class:`plgin_train.trainer.Trainer` (:func:`plgin_train.experiments.runs.train_or_resume`):
+   the row's config, ``data.path`` set to the dataset (``kitti_raw`` rows: ``--kitti_raw``, ``kitti_odom`` rows:
+   ``--kitti_odom``), ``output.keep_checkpoints = 1``, the trailing ``key=value`` overrides, then
+   ``output.dir = <out>/<row>`` and, with ``--steps``, ``train.max_steps = N`` whatever the config's
+   ``train.epochs`` (:func:`plgin_train.experiments.runs.steps_overrides`). A run folder that already has a
+   checkpoint is reused: as it is when it holds ``N`` steps (or, without ``--steps``, when its ``metrics.json``
+   says training finished), otherwise training resumes from it (``train.resume=auto``).
 2. **Evaluate** the newest checkpoint. Depth rows (``kitti_raw``): the Eigen protocol
    (:func:`plgin_train.eval.depth.evaluate_depth_maps`) on the config's ``eval.split`` (``eigen``) against the
    exported legacy ground truth ``gt_depths.npz`` (LiDAR x, monodepth2 rounding: the numbers published tables
    use; exported on first use by :mod:`plgin_train.eval.gt_export`; an ``eigen_benchmark`` split is scored
    against the depth-annotated PNGs with monodepth2's protocol for them). Pose rows (``kitti_odom``): ATE over
-   5-frame snippets on sequences 09 and 10 (:func:`plgin_train.eval.pose.evaluate_pose_snippets`; Zhou et al.'s 5-frame network predicts each
-   snippet directly, pairwise networks chain their 4 pair predictions).
+   5-frame snippets on sequences 09 and 10 (:func:`plgin_train.eval.pose.evaluate_pose_snippets`; Zhou et al.'s
+   5-frame network predicts each snippet directly, pairwise networks chain their 4 pair predictions).
 3. **Report** ``<out>/results.md`` (our numbers next to the paper's), ``<out>/results.json`` and
    ``<out>/figure1.png`` (Sq Rel against RMSE log, as the paper's Figure 1; needs matplotlib).
 
@@ -26,8 +27,9 @@ A *row* is a config name: the path under ``configs/`` without ``.yaml`` (``monod
 ``<out>/data/synthetic_{raw,odom}`` (or the folders given with ``--kitti_raw`` / ``--kitti_odom``), on the CPU
 in minutes: images are PNG, training from scratch (no ImageNet weights) at 96x320 with batch 4 and a constant
 learning rate, auto-masking off and Zhou's second-order smoothness at 0.01 (:data:`SYNTHETIC_LOSSES`;
-``--paper_losses`` keeps the configs'), depth evaluated against the synthetic Velodyne scans projected with camera z and plain rounding, pose on the synthetic
-test sequence. Its numbers show that the pipeline works end to end; they are not comparable with the paper's.
+``--paper_losses`` keeps the configs'), depth evaluated against the synthetic Velodyne scans projected with
+camera z and plain rounding, pose on the synthetic test sequence. Its numbers show that the pipeline works end
+to end; they are not comparable with the paper's.
 """
 
 from __future__ import annotations
@@ -43,11 +45,13 @@ from typing import Any
 import torch
 import yaml
 
-from plgin_train.checkpoint import read_checkpoint
-from plgin_train.config import Config, DataConfig, SyntheticConfig, load_config, load_yaml_chain
+from plgin_train.config import Config, DataConfig, SyntheticConfig, load_yaml_chain
+from plgin_train.constants import METRIC_HEADERS
+from plgin_train.device import DEVICE_CHOICES, resolve_device
 from plgin_train.errors import USER_ERRORS, add_debug_flag, one_line
 from plgin_train.eval.depth import METRIC_NAMES
 from plgin_train.eval.pose import evaluate_pose_snippets, load_gt_poses
+from plgin_train.experiments.runs import checkpoint_step, md_header, md_row, steps_overrides, train_or_resume
 from plgin_train.model import DepthPoseModel
 from plgin_train.resources import CONFIGS_DIR  # row names are paths under it without .yaml
 
@@ -55,11 +59,6 @@ from plgin_train.resources import CONFIGS_DIR  # row names are paths under it wi
 PAPER_RESULTS = Path(__file__).with_name("paper_results.yaml")
 #: KITTI odometry sequences of Table 2.
 KITTI_POSE_SEQUENCES = ("09", "10")
-#: Table columns of the depth metrics.
-METRIC_HEADERS = {
-    "abs_rel": "Abs Rel", "sq_rel": "Sq Rel", "rmse": "RMSE", "rmse_log": "RMSE log",
-    "a1": "δ<1.25", "a2": "δ<1.25²", "a3": "δ<1.25³",
-}
 #: Which paper table a row's numbers are taken from, in this order of preference.
 DEPTH_TABLES = ("table1", "table3")
 #: Training settings of ``--synthetic`` (before the user's overrides).
@@ -175,16 +174,12 @@ class Reproduction:
         if self.synthetic:
             overrides += [f"data.split={root / 'splits'}", f"eval.split={root / 'splits'}", "data.png=true",
                           "data.gt_depth_source=camera_z", "data.gt_rounding=round", *SYNTHETIC_TRAINING]
-            if self.steps is not None:
-                overrides.append("train.epochs=1000000")  # synthetic epochs are tiny: let --steps decide
             if not self.paper_losses:
                 overrides += synthetic_loss_overrides(config_path(row, self.configs_dir))
             overrides += from_scratch_overrides(config_path(row, self.configs_dir))
         overrides += list(self.overrides)
         overrides.append(f"output.dir={self.run_dir(row)}")
-        if self.steps is not None:
-            overrides.append(f"train.max_steps={self.steps}")
-        return overrides
+        return overrides + steps_overrides(self.steps)
 
     def prepare_synthetic(self, kinds: set[str]) -> None:
         """Default the dataset folders to ``<out>/data/synthetic_*`` and generate what is absent."""
@@ -214,59 +209,6 @@ def from_scratch_overrides(config_file: Path) -> list[str]:
     return [f"model.{net}.pretrained=null" for net in ("depth", "pose") if "pretrained" in (model.get(net) or {})]
 
 
-def newest_checkpoint(run_dir: Path) -> Path | None:
-    """The newest ``checkpoints/step_*.pt`` of a run folder, or None."""
-    found = sorted((run_dir / "checkpoints").glob("step_*.pt"))
-    return found[-1] if found else None
-
-
-def checkpoint_step(path: Path) -> int:
-    """The optimiser steps a checkpoint was saved after."""
-    return int(read_checkpoint(path, required=("step",))["step"])
-
-
-def finished_checkpoint(run_dir: Path, steps: int | None) -> Path | None:
-    """The newest checkpoint of a finished run in ``run_dir``, else None: finished is ``steps`` steps or more,
-    or without ``steps``, a ``metrics.json`` (the trainer writes it when training ends)."""
-    existing = newest_checkpoint(run_dir)
-    if existing is None:
-        return None
-    if steps is None:
-        return existing if (run_dir / "metrics.json").is_file() else None
-    return existing if checkpoint_step(existing) >= steps else None
-
-
-def train_or_resume(
-    label: str, config_file: Path, overrides: Sequence[str], run_dir: Path, steps: int | None, progress: bool = True
-) -> Path:
-    """Train a config into ``run_dir``, or reuse / resume what is there; returns the newest checkpoint.
-
-    A finished run (:func:`finished_checkpoint`) is reused as it is; a run folder with an earlier checkpoint
-    resumes from it (``train.resume=auto``), which continues exactly where it stopped. ``overrides`` must set
-    ``output.dir`` to ``run_dir``.
-    """
-    from plgin_train.trainer import Trainer
-
-    finished = finished_checkpoint(run_dir, steps)
-    if finished is not None:
-        print(f"[{label}] reusing {finished}", flush=True)
-        return finished
-    existing = newest_checkpoint(run_dir)
-    overrides = list(overrides) + (["train.resume=auto"] if existing is not None else [])
-    cfg = load_config(config_file, overrides)
-    print(f"[{label}] training into {run_dir}" + (f" (resuming {existing.name})" if existing else ""), flush=True)
-    Trainer(cfg, progress=progress).train()
-    checkpoint = newest_checkpoint(run_dir)
-    if checkpoint is None:
-        raise RuntimeError(f"[{label}] training wrote no checkpoint under {run_dir / 'checkpoints'}")
-    done = checkpoint_step(checkpoint)
-    if steps is not None and done < steps:
-        # Otherwise every later call would "resume" a run that cannot get longer and report it as finished.
-        raise ValueError(f"[{label}] training ended after {done} of {steps} steps: train.epochs "
-                         f"({cfg.train.epochs}) is the limit; raise it")
-    return checkpoint
-
-
 def train_row(row: str, kind: str, settings: Reproduction) -> Path:
     """Train a row (or reuse / resume its run folder, :func:`train_or_resume`); returns the newest checkpoint."""
     return train_or_resume(row, config_path(row, settings.configs_dir), settings.row_overrides(row, kind),
@@ -277,7 +219,7 @@ def evaluate_depth_row(
     model: DepthPoseModel, cfg: Config, settings: Reproduction, device: torch.device
 ) -> dict[str, Any]:
     """Eigen-protocol metrics of a depth row (module docstring), with the constant depth map's on the same
-    ground truth as ``constant_baseline`` (:func:`plgin_train.eval.predict.evaluate_model_depth`): the floor a
+    ground truth as ``constant_baseline`` (:func:`plgin_train.eval.depth.evaluate_model_depth`): the floor a
     trained model must beat, what short synthetic runs should be read against."""
     from plgin_train.eval.gt_export import (
         default_depth_source,
@@ -286,7 +228,7 @@ def evaluate_depth_row(
         export_gt_depths,
         load_gt_depths,
     )
-    from plgin_train.eval.predict import evaluate_model_depth
+    from plgin_train.eval.depth import evaluate_model_depth
 
     root = settings.data_root("depth")
     if settings.synthetic:
@@ -332,11 +274,11 @@ def evaluate_pose_row(
 
 def run_row(row: str, settings: Reproduction) -> dict[str, Any]:
     """Train (or reuse) and evaluate one row; returns its entry of ``results.json``."""
-    from plgin_train.eval.predict import load_checkpoint_model, resolve_device
+    from plgin_train.eval.predict import load_checkpoint_model
 
     kind = row_kind(row, settings.configs_dir)
     checkpoint = train_row(row, kind, settings)
-    device = resolve_device(settings.device)
+    device = resolve_device(settings.device, option="--device")
     model, cfg = load_checkpoint_model(checkpoint, device)
     print(f"[{row}] evaluating {checkpoint}", flush=True)
     if kind == "depth":
@@ -366,14 +308,6 @@ def _ate_cell(value: dict | None, mean_key: str, std_key: str) -> str:
     return f"{value[mean_key]:.4f} ± {value[std_key]:.4f}"
 
 
-def _md_row(cells: Sequence[str]) -> str:
-    return "| " + " | ".join(cells) + " |"
-
-
-def _md_header(cells: Sequence[str]) -> list[str]:
-    return [_md_row(cells), "|" + "---|" * len(cells)]
-
-
 def format_results_markdown(results: Sequence[dict], paper: dict, synthetic: bool) -> str:
     """The markdown report: a depth table and a pose table, each row's numbers next to the paper's.
 
@@ -396,36 +330,36 @@ def format_results_markdown(results: Sequence[dict], paper: dict, synthetic: boo
     pose = [r for r in results if r["kind"] == "pose"]
     if depth:
         lines += ["## Depth (Eigen protocol, median scaling, depth < 80 m)", ""]
-        lines += _md_header(["row", "method", "size", "WCL", "source", "steps", *(METRIC_HEADERS[m] for m in METRIC_NAMES)])
+        lines += md_header(["row", "method", "size", "WCL", "source", "steps", *(METRIC_HEADERS[m] for m in METRIC_NAMES)])
         for result in depth:
             found = paper_row(paper, result["row"], "depth")
             entry = found[1] if found else None
             ours = [f"{result['metrics'][m]:.3f}" for m in METRIC_NAMES]
-            lines.append(_md_row([result["row"], method_label(entry) if entry else "", result["resolution"],
+            lines.append(md_row([result["row"], method_label(entry) if entry else "", result["resolution"],
                                   _wcl_mark(entry), "ours", str(result["steps"]), *ours]))
             if found:
                 theirs = [f"{found[1]['metrics'][m]:.3f}" for m in METRIC_NAMES]
-                lines.append(_md_row(["", "", found[1]["resolution"], "", f"paper ({_table_label(found[0])})", "", *theirs]))
+                lines.append(md_row(["", "", found[1]["resolution"], "", f"paper ({_table_label(found[0])})", "", *theirs]))
         floor = next((r["metrics"]["constant_baseline"] for r in depth if "constant_baseline" in r["metrics"]), None)
         if floor is not None:
             values = [f"{floor[m]:.3f}" for m in METRIC_NAMES]
-            lines.append(_md_row(["constant depth", "floor: the best constant map", "", "", "ours", "", *values]))
+            lines.append(md_row(["constant depth", "floor: the best constant map", "", "", "ours", "", *values]))
         lines.append("")
     if pose:
         sequences = list(KITTI_POSE_SEQUENCES)
         for result in pose:
             sequences += [s for s in result["metrics"] if s not in sequences]
         lines += ["## Pose (ATE in metres over 5-frame snippets, mean ± std)", ""]
-        lines += _md_header(["row", "method", "size", "WCL", "source", "steps", *(f"seq {s}" for s in sequences)])
+        lines += md_header(["row", "method", "size", "WCL", "source", "steps", *(f"seq {s}" for s in sequences)])
         for result in pose:
             found = paper_row(paper, result["row"], "pose")
             entry = found[1] if found else None
             ours = [_ate_cell(result["metrics"].get(s), "ate_mean", "ate_std") for s in sequences]
-            lines.append(_md_row([result["row"], entry["method"] if entry else "", result["resolution"],
+            lines.append(md_row([result["row"], entry["method"] if entry else "", result["resolution"],
                                   _wcl_mark(entry), "ours", str(result["steps"]), *ours]))
             if entry:
                 theirs = [_ate_cell(entry["ate"].get(s), "mean", "std") for s in sequences]
-                lines.append(_md_row(["", "", entry["resolution"], "", "paper (Table 2)", "", *theirs]))
+                lines.append(md_row(["", "", entry["resolution"], "", "paper (Table 2)", "", *theirs]))
         lines.append("")
     return "\n".join(lines)
 
@@ -520,7 +454,7 @@ def _parse_size(text: str) -> tuple[int, int]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """Arguments of ``scripts/reproduce.py``."""
+    """Arguments of ``plgin-train reproduce`` (``scripts/reproduce.py``)."""
     parser = argparse.ArgumentParser(
         description="Train and evaluate rows of the PLG-IN tables and compare them with the paper "
         "(writes results.md, results.json and figure1.png).",
@@ -531,7 +465,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--list", action="store_true", help="list the rows (configs) and exit")
     parser.add_argument("--kitti_raw", type=Path, help="KITTI raw root (depth rows)")
     parser.add_argument("--kitti_odom", type=Path, help="KITTI odometry root (pose rows)")
-    parser.add_argument("--steps", type=int, help="train.max_steps of every row (default: the config's schedule)")
+    parser.add_argument("--steps", type=int,
+                        help="train steps of every row, whatever its train.epochs (default: the config's schedule)")
     parser.add_argument("--out", type=Path, default=Path("reproduction"), help="output folder")
     parser.add_argument("--synthetic", action="store_true", help="small synthetic data on the CPU (not comparable)")
     parser.add_argument("--synthetic_size", type=_parse_size, default=(192, 640), help="rendered HEIGHTxWIDTH")
@@ -539,7 +474,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--paper_losses", action="store_true",
                         help="--synthetic: keep the configs' loss settings (default: auto-masking off, "
                         "second-order smoothness 0.01; see SYNTHETIC_LOSSES)")
-    parser.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
+    parser.add_argument("--device", default="auto", help=DEVICE_CHOICES)
     parser.add_argument("--eval_batch_size", type=int, default=8, help="images per evaluation batch")
     parser.add_argument("--no_progress", action="store_true", help="no progress bars")
     add_debug_flag(parser)
@@ -548,7 +483,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``scripts/reproduce.py``; returns the exit status (errors print one line and return 1)."""
+    """``plgin-train reproduce``; returns the exit status (errors print one line and return 1)."""
     args = build_parser().parse_args(argv)
     if args.list:
         paper = load_paper_results()

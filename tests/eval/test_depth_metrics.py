@@ -19,8 +19,8 @@ from plgin_train.eval.depth import (
     format_depth_row,
     garg_crop_mask,
     main,
-    post_process_disparity,
 )
+from plgin_train.eval.predict import post_process_disparity
 
 
 def test_compute_depth_errors_by_hand() -> None:

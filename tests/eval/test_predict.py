@@ -406,8 +406,8 @@ def test_depth_diagnostics_row_scores_the_network_depth_and_the_raw_sigmoid(trai
     """The row's Abs Rel is evaluate_model_depth's; its "1 / sigmoid" Abs Rel is the evaluator run on the
     raw network output (the sigmoid, read here from predict_depth directly) taken as a disparity."""
     from plgin_train.data.build import build_dataset
-    from plgin_train.eval.depth import evaluate_depth_maps
-    from plgin_train.eval.predict import evaluate_model_depth, predict_split_disparities
+    from plgin_train.eval.depth import evaluate_depth_maps, evaluate_model_depth
+    from plgin_train.eval.predict import predict_split_disparities
 
     diagnostics = _depth_diagnostics()
     row = diagnostics.diagnose(str(trained_run), "cpu", None, None)

@@ -9,7 +9,9 @@ import shutil
 import numpy as np
 import pytest
 
-from plgin_train.eval.compare import (
+from plgin_train.config import load_config
+from plgin_train.eval.depth import METRIC_NAMES, depth_bounds, depth_range_fractions
+from plgin_train.experiments.compare import (
     format_markdown,
     main,
     paired_bootstrap,
@@ -21,13 +23,12 @@ from plgin_train.eval.compare import (
     seed_mean_std,
     summarize,
 )
-from plgin_train.config import load_config
-from plgin_train.eval.depth import METRIC_NAMES, depth_bounds, depth_range_fractions
-from plgin_train.eval.reproduce import CONFIGS_DIR, train_or_resume
+from plgin_train.experiments.runs import train_or_resume
+from plgin_train.networks import build_network
+from plgin_train.resources import CONFIGS_DIR
 
 #: Test lines of the session's raw tree: 2 test drives (one per date) x 10 frames with neighbours.
 N_TEST_LINES = 20
-from plgin_train.networks import build_network
 
 
 # --------------------------------------------------------------------------------------------- statistics

@@ -16,7 +16,7 @@ from plgin_train.config import DataConfig, load_config, load_yaml_chain
 from plgin_train.eval.gt_export import load_gt_depths
 from plgin_train.eval.pose import evaluate_pose, evaluate_pose_snippets, load_gt_poses, relative_poses
 from plgin_train.eval.predict import model_relative_poses
-from plgin_train.eval.reproduce import (
+from plgin_train.experiments.reproduce import (
     CONFIGS_DIR,
     Reproduction,
     evaluate_depth_row,
