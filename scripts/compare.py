@@ -4,7 +4,7 @@
 trains every config x seed (reusing finished runs, resuming interrupted ones), evaluates each on the test split
 and writes ``<out>/results.md``, ``<out>/results.json`` and ``<out>/seeds.png``.
 
-The logic lives in :func:`plgin_train.experiments.compare.main`.
+The same as ``plgin-train compare ...``; the logic lives in :func:`plgin_train.experiments.compare.main`.
 """
 
 import sys

@@ -4,7 +4,7 @@
 [--steps N] [--out reproduction] [--synthetic] [--device auto] [key=value ...]`` writes
 ``<out>/results.md``, ``<out>/results.json`` and ``<out>/figure1.png``; ``--list`` shows the rows.
 
-The logic lives in :func:`plgin_train.experiments.reproduce.main`.
+The same as ``plgin-train reproduce ...``; the logic lives in :func:`plgin_train.experiments.reproduce.main`.
 """
 
 import sys

@@ -413,7 +413,7 @@ def evaluate_model_depth(
     per_image: bool = False,
 ) -> dict[str, Any]:
     """Eigen-protocol metrics of ``model`` on ``split``'s test files, and of the constant depth map on the same
-    ground truth: the evaluation behind the trainer's ``eval.after_training``, ``reproduce`` and ``compare``.
+    ground truth: the evaluation behind ``eval.after_training``, ``reproduce`` and ``compare``.
 
     The constant map, after per-image median scaling, is the best constant depth map: the floor a trained model
     must clearly beat. The failure signals that median scaling hides are reported too: the median scale

@@ -1,6 +1,6 @@
 """Running trained models: load a checkpoint, predict depth of a split or of any images, predict ego-motion.
 
-A checkpoint (``checkpoints/step_*.pt`` written by the trainer) stores the resolved config, so the
+A checkpoint (``checkpoints/step_*.pt`` written during training) stores the resolved config, so the
 architecture and the input resolution come from it; a run folder means its newest checkpoint. Checkpoints load
 with ``weights_only=True`` (``plgin_train.checkpoint``): a file holding pickled objects is refused, not run.
 
