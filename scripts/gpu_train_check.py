@@ -39,6 +39,7 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from plgin_train.checkpoint import newest_checkpoint  # noqa: E402
 from plgin_train.config import load_config  # noqa: E402
 from plgin_train.trainer import Trainer  # noqa: E402
 
@@ -112,7 +113,7 @@ def measure(config: str, amp: str, args: argparse.Namespace, out: Path) -> dict:
     row = {"config": config, "amp": amp, "steps": result["step"], "skipped": result["nonfinite_steps"],
            "img_s": args.batch_size / statistics.median(intervals), "mean_img_s": len(measured) * args.batch_size / wall,
            "run_s": run_seconds,
-           "checkpoint": any((out / "checkpoints").glob("step_*.pt")), "validated": bool(result["val"]),
+           "checkpoint": newest_checkpoint(out) is not None, "validated": bool(result["val"]),
            "util": "n/a", "syncs": "n/a", "peak": "n/a"}
     if cuda:
         busy = sum(s.elapsed_time(e) for _, _, s, e, _ in measured) / 1000
