@@ -130,8 +130,9 @@ def evaluate_depth_maps(
         The mean of the seven metrics over images, ``n_images``, ``median_scale`` (the median of the
         per-image ratios; ``scale_factor`` without median scaling) and ``scale_std`` (std of
         ``ratios / median_scale``; 0 without median scaling). With ``regions``, ``regions[name]``: the seven
-        metrics averaged over the images with at least one scored pixel in the region, ``n_images`` (those
-        images) and ``n_pixels`` (their scored pixels in the region). With ``per_image``, ``per_image``
+        metrics and ``log_bias`` (the mean of ``ln(scaled prediction / gt)``: above 0 where the region is
+        predicted too far relative to the rest of its image) averaged over the images with at least one
+        scored pixel in the region, ``n_images`` (those images) and ``n_pixels`` (their scored pixels in it). With ``per_image``, ``per_image``
         (``{metric: N values}``) and, with ``regions``, ``regions_per_image`` (``{name: {metric: N values}}``,
         NaN for an image without a scored pixel in the region).
 
@@ -189,10 +190,12 @@ def evaluate_depth_maps(
             if region.shape != gt.shape:
                 raise ValueError(f"image {index}: region {name!r} mask is {region.shape}, its ground truth {gt.shape}")
             inside = region.astype(bool)[mask]
-            region_errors[name].append(
-                dict(compute_depth_errors(gt_valid[inside], pred_valid[inside]), n_pixels=int(inside.sum()))
-                if inside.any() else None
-            )
+            if not inside.any():
+                region_errors[name].append(None)
+                continue
+            gt_region, pred_region = gt_valid[inside], pred_valid[inside]
+            region_errors[name].append(dict(compute_depth_errors(gt_region, pred_region), n_pixels=int(inside.sum()),
+                                            log_bias=float(np.mean(np.log(pred_region / gt_region)))))
     result: dict[str, Any] = {name: float(np.mean([m[name] for m in errors])) for name in METRIC_NAMES}
     result["n_images"] = len(errors)
     if regions:
@@ -217,8 +220,19 @@ def evaluate_depth_maps(
 def _region_means(rows: Sequence[dict[str, float] | None]) -> dict[str, float]:
     """The mean metrics over the images that have pixels in a region (NaN when none has), their count and pixels."""
     present = [row for row in rows if row is not None]
-    means = {name: float(np.mean([row[name] for row in present])) if present else float("nan") for name in METRIC_NAMES}
+    means = {name: float(np.mean([row[name] for row in present])) if present else float("nan")
+             for name in (*METRIC_NAMES, "log_bias")}
     return {**means, "n_images": len(present), "n_pixels": int(sum(row["n_pixels"] for row in present))}
+
+
+def depth_bin_regions(gt_depths: Sequence[np.ndarray], edges: Sequence[float]) -> dict[str, list[np.ndarray]]:
+    """Regions of :func:`evaluate_depth_maps` by ground-truth depth: ``"lo-hi m"`` holds ``lo <= gt < hi`` for
+    each pair of consecutive ``edges`` (increasing), e.g. ``(0, 10, 20, 40, 80)``: where in depth errors sit."""
+    edges = [float(e) for e in edges]
+    if len(edges) < 2 or any(b <= a for a, b in zip(edges, edges[1:])):
+        raise ValueError(f"depth bin edges must be at least two increasing values, got {edges}")
+    return {f"{lo:g}-{hi:g} m": [(np.asarray(g) >= lo) & (np.asarray(g) < hi) for g in gt_depths]
+            for lo, hi in zip(edges, edges[1:])}
 
 
 #: The region of :func:`load_region_masks` and its complement in the scored pixels.
@@ -500,6 +514,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--mask_root", type=Path,
                         help="folder of the --regions masks (default: DATA_PATH/synthetic_gt)")
     parser.add_argument("--mask_name", default=MOVING_REGION, help="mask folder prefix and region name (default moving)")
+    parser.add_argument("--depth_bins", type=lambda t: [float(v) for v in t.split(",")], metavar="EDGES",
+                        help="also score the pixels of each ground-truth depth bin, e.g. 0,10,20,40,80 (metres)")
     add_debug_flag(parser)
     return parser
 
@@ -541,6 +557,8 @@ def run_depth_evaluation(args: argparse.Namespace) -> dict:
     gt_depths = load_gt_depths(gt_path)
     if len(gt_depths) != n_lines:
         raise ValueError(f"{gt_path} holds {len(gt_depths)} maps but split '{args.split}' has {n_lines} test lines")
+    if args.depth_bins is not None:
+        regions = {**(regions or {}), **depth_bin_regions(gt_depths, args.depth_bins)}
 
     if args.checkpoint is not None:
         if args.data_path is None:

@@ -10,6 +10,7 @@ import pytest
 
 from plgin_train.data.synthetic import generate_raw
 from plgin_train.eval.depth import (
+    depth_bin_regions,
     evaluate_depth_maps,
     garg_crop_mask,
     has_region_masks,
@@ -56,6 +57,7 @@ def test_region_metrics_by_hand() -> None:
     assert moving["rmse"] == pytest.approx(10.0)
     assert moving["rmse_log"] == pytest.approx(np.log(2.0))
     assert (moving["a1"], moving["a2"], moving["a3"]) == (0.0, 0.0, 0.0)  # 1.25^3 = 1.953 < 2
+    assert moving["log_bias"] == pytest.approx(np.log(2.0))  # predicted twice as far as the ground truth
     assert static["n_pixels"] == 42 and static["abs_rel"] == pytest.approx(0.0, abs=1e-12)
     assert static["a1"] == 1.0
     assert result["abs_rel"] == pytest.approx(3 / 24)
@@ -78,6 +80,23 @@ def test_region_pixels_are_the_scored_pixels_and_empty_images_are_left_out() -> 
     assert per_image[0] == pytest.approx(1.0) and np.isnan(per_image[1])
     # Image 1 without its region's GT: every scored pixel exact; image 0: 2 of 23 scored pixels off.
     assert result["per_image"]["abs_rel"] == pytest.approx([2 / 23, 0.0])
+
+
+def test_depth_bins_by_hand() -> None:
+    """GT 5 m on the left half, 30 m on the right, prediction exact except 60 m on the right's top row: with bins
+    0-10-40 m the near bin is exact and the far bin has 3 of its 12 pixels at twice the GT (Abs Rel 0.25,
+    log bias ln(2) / 4); the scale stays 1 (the medians of prediction and GT: 17.5)."""
+    gt = np.where(np.arange(W) < 3, 5.0, 30.0) * np.ones((H, 1))
+    pred = gt.copy()
+    pred[0, 3:] = 60.0
+    regions = depth_bin_regions([gt], (0, 10, 40))
+    assert list(regions) == ["0-10 m", "10-40 m"]
+    result = evaluate_depth_maps([gt], 1.0 / pred[None], garg_crop=False, regions=regions)
+    near, far = result["regions"]["0-10 m"], result["regions"]["10-40 m"]
+    assert near["abs_rel"] == pytest.approx(0.0, abs=1e-12) and near["n_pixels"] == 12
+    assert far["abs_rel"] == pytest.approx(0.25) and far["log_bias"] == pytest.approx(np.log(2.0) / 4)
+    with pytest.raises(ValueError, match="increasing"):
+        depth_bin_regions([gt], (10, 5))
 
 
 def test_region_masks_are_checked() -> None:
@@ -137,6 +156,11 @@ def test_evaluate_depth_regions_from_the_command_line(tmp_path, capsys) -> None:
     assert moving["abs_rel"] == pytest.approx(1.0) and moving["rmse"] == pytest.approx(10.0)
     assert static["abs_rel"] == pytest.approx(0.0, abs=1e-6)
     assert json.loads(out.read_text())["metrics"]["regions"]["moving"]["n_pixels"] == 2
+    # --depth_bins adds GT-depth bins: every GT is 10 m, so 5-20 m holds all 20 scored pixels and 0-5 m none
+    binned = main(["--split", str(split), "--pred_disps", str(tmp_path / "disps.npy"), "--depth_bins", "0,5,20",
+                   "--gt", str(split / "gt_depths.npz")])["metrics"]["regions"]
+    assert (binned["0-5 m"]["n_images"], binned["5-20 m"]["n_pixels"]) == (0, 20)
+    assert binned["5-20 m"]["abs_rel"] == pytest.approx(result["metrics"]["abs_rel"])
     assert "region moving:" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="region mask not found: .*moving_02/0000000003.png"):
         main(["--split", str(split), "--pred_disps", str(tmp_path / "disps.npy"), "--regions",
