@@ -28,7 +28,7 @@ from typing import Any, Union
 
 import yaml
 
-from plgin_train.registry import DATASETS, LOSSES, NETWORKS, ConfigError, Registry, unknown_message
+from plgin_train.registry import DATASETS, LOSSES, NETWORKS, ConfigError, Registry, import_modules, unknown_message
 from plgin_train.resources import CONFIGS_DIR, available_configs, find_config
 
 
@@ -136,6 +136,7 @@ class Config:
     eval: EvalConfig = field(default_factory=EvalConfig)  # evaluation after training
     output: OutputConfig = field(default_factory=OutputConfig)  # run folder and logging
     losses: list[dict] = field(default_factory=_default_losses)  # loss entries {name, weight, ...}, summed
+    imports: list[str] = field(default_factory=list)  # modules to import first (they register losses, networks, datasets)
 
 
 SPECIAL_KEYS = ("base", "add_losses", "remove_losses")
@@ -373,6 +374,7 @@ INJECTED_LOSS_KEYS = ("frame_ids",)
 def validate_registries(cfg: Config) -> None:
     """Check network, loss and dataset names and parameters against the registries (a lookup imports the
     registered package: ``plgin_train.registry``)."""
+    import_modules(cfg.imports)
     DATASETS.get(cfg.data.dataset, where="data.dataset")
     cfg.model.depth = _check_entry(NETWORKS, cfg.model.depth, "model.depth", INJECTED_NETWORK_KEYS)
     cfg.model.pose = _check_entry(NETWORKS, cfg.model.pose, "model.pose", INJECTED_NETWORK_KEYS)

@@ -8,6 +8,8 @@ project run one way (the package imports the registry, never the reverse, except
 runs when a name is looked up and never while a module is being imported).
 Parameters of a registered class are its ``__init__`` keyword arguments: their defaults and type
 annotations are the documentation and the validation schema of the corresponding YAML entry.
+Entries defined outside the project register when their module is imported: ``import_modules`` imports the
+modules that the config's ``imports`` list names (docs/extending.md).
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ from __future__ import annotations
 import difflib
 import importlib
 import inspect
+import os
+import sys
 from typing import Any, Callable, Iterable, TypeVar
 
 T = TypeVar("T")
@@ -148,6 +152,30 @@ class Registry:
         accepted = self.parameters(name)
         extra = {k: v for k, v in injected.items() if k in accepted}
         return entry(**params, **extra)
+
+
+def import_modules(modules: Iterable[str], where: str = "imports") -> None:
+    """Import each dotted module name (``my_package.my_loss``), so that its ``register`` decorators run.
+
+    A name is looked up on ``sys.path`` and then in the working directory (as ``python -m`` would find it,
+    also when the ``plgin-train`` script runs): ``imports=[examples.losses.depth_prior]`` works from the
+    repository root. Importing a module a second time does nothing (Python keeps it in ``sys.modules``).
+
+    Raises:
+        ConfigError: a module cannot be imported, naming ``where.<index>`` and the import error.
+    """
+    for index, module in enumerate(modules):
+        try:
+            try:
+                importlib.import_module(module)
+            except ModuleNotFoundError as error:
+                top = module.split(".", 1)[0]
+                if error.name != top or os.getcwd() in sys.path:
+                    raise
+                sys.path.append(os.getcwd())
+                importlib.import_module(module)
+        except ImportError as error:
+            raise ConfigError(f"'{where}.{index}': cannot import module '{module}' ({error})") from None
 
 
 #: Networks (``plgin_train.networks``), losses (``plgin_train.losses``) and datasets (``plgin_train.data``).

@@ -65,7 +65,7 @@ from plgin_train.losses.common import (
     full_precision,
     sample_grid,
 )
-from plgin_train.losses.wasserstein import squared_distances
+from plgin_train.ot import squared_distances
 from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
 
 #: Upper bound on the (B, chunk, M) distance block held at once by the nearest-neighbour search.

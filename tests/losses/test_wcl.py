@@ -11,7 +11,7 @@ import plgin_train.losses.wcl as wcl_module
 from plgin_train.geometry.camera import backproject
 from plgin_train.losses import LOSSES
 from plgin_train.losses.common import draw_grid_offsets, sample_grid
-from plgin_train.losses.wasserstein import sinkhorn_cost
+from plgin_train.ot import sinkhorn_cost
 from plgin_train.losses.wcl import WassersteinConsistencyLoss
 from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
 from tests.losses.conftest import ROT_Z_90, identity, intrinsics, make_inputs, random_depth, translations_both_ways
