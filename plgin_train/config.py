@@ -136,7 +136,7 @@ class Config:
     eval: EvalConfig = field(default_factory=EvalConfig)  # evaluation after training
     output: OutputConfig = field(default_factory=OutputConfig)  # run folder and logging
     losses: list[dict] = field(default_factory=_default_losses)  # loss entries {name, weight, ...}, summed
-    imports: list[str] = field(default_factory=list)  # modules to import first (they register losses, networks, datasets)
+    imports: list[str] = field(default_factory=list)  # modules imported first: they register losses, networks, datasets
 
 
 SPECIAL_KEYS = ("base", "add_losses", "remove_losses")
