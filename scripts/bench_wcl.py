@@ -6,7 +6,7 @@
         [--cache data/bench_wcl_cache]
     python scripts/bench_wcl.py --loss_call [--batches 12] [--backends unrolled envelope online keops]
 
-Clouds (REFERENCE.md section 5): the synthetic street of ``plgin_train.data.synthetic`` (road, building
+Clouds: the synthetic street of ``plgin_train.data.synthetic`` (road, building
 facades, parked cars, poles; sky and anything farther capped at 80 m) rendered as a 128 x 416 depth image from
 frame 5 + 3 b of drive 0 for batch item b, back-projected on a regular grid with random offsets: every 16th
 row and 4th column (832 points, the paper's grid), (8, 2) for 3,328, (4, 1) for 13,312, every pixel for 53,248.
@@ -15,10 +15,10 @@ random axis and moved by 30 cm in a random direction. Both are float32 for the e
 
 Rows, all at eps = 1e-3 and ``--iters`` iterations unless stated, value = ``<P, C>``, gradients of its sum:
 
-* ``unrolled``, ``envelope``, ``online``, ``keops``: the backends of ``plgin_train.losses.wasserstein``
-  (``online`` with its default kernel truncation, ``plgin_train.losses.truncation``);
-  ``online-full``: the online backend without truncation (every block of the cost: the "before" of truncation);
-  ``online-eager``: ``online-full`` without ``torch.compile`` (eager blocks: the "before" of the fusion);
+* ``unrolled``, ``envelope``, ``online``, ``keops``: the backends of ``plgin_train.ot``
+  (``online`` with its default kernel truncation, ``plgin_train.ot.truncation``);
+  ``online-full``: the online backend without truncation (every block of the cost: what truncation saves);
+  ``online-eager``: ``online-full`` without ``torch.compile`` (eager blocks: what the fusion saves);
   ``online-anneal``: the online backend with eps-scaling (the ``wcl_converged`` config's engine);
   ``online (memory only)``: where a full online cell would exceed the time limit, one iteration, to show
   that its memory does not depend on the size (nor, see the tests, on the iterations); its time is not a result.
@@ -26,7 +26,8 @@ Rows, all at eps = 1e-3 and ``--iters`` iterations unless stated, value = ``<P, 
   autograd through its iterations, with our difference-form cost matrix (``ot.dist`` is the expanded form).
 * ``geomloss``: ``SamplesLoss("sinkhorn", p=2, blur=sqrt(eps / 2), debias=False)`` with ``scaling`` chosen for
   ~``--iters`` annealed iterations (GeomLoss always anneals; batches use its dense "tensorized" path); its value
-  is recomputed as ``<P, C>`` from its potentials (GeomLoss returns the regularised dual value of ``C / 2``).
+  is recomputed as ``<P, C>`` of the plan of its row potential with exact column marginals (``softmax_moments``;
+  GeomLoss returns the regularised dual value of ``C / 2``).
 * ``floor``: 200 half-iterations' worth of ``torch.logsumexp`` over a (B, n, n) float32 tensor (timed on 3 calls
   and scaled): "benign" values (standard normal) and "-C/eps" values (the pair's real argument, on which CPU
   ``exp`` underflows and is ~10x slower).
@@ -75,7 +76,7 @@ sys.path.insert(0, str(REPO))
 from plgin_train.data import synthetic  # noqa: E402
 from plgin_train.errors import add_debug_flag, one_line_errors  # noqa: E402
 from plgin_train.ot import keops_available, sinkhorn_cost, sinkhorn_potentials, squared_distances  # noqa: E402
-from plgin_train.ot.online import streamed_moments  # noqa: E402
+from plgin_train.ot.online import softmax_moments  # noqa: E402
 
 EPS = 1e-3
 #: Points per cloud -> (n_c, n_r) grid on the 128 x 416 image.
@@ -83,8 +84,9 @@ GRIDS = {832: (16, 4), 3328: (8, 2), 13312: (4, 1), 53248: (1, 1)}
 METHODS = ("unrolled", "envelope", "online", "online-full", "online-eager", "online-anneal", "keops", "pot", "geomloss")
 #: Methods whose work grows slower than the (B, n, n) cost: kernel truncation reduces ~ B n^1.5 terms here.
 TRUNCATED = ("online", "online-anneal", "online-memory")
-#: Model used before a method has been measured: seconds per element of the (B, n, n) cost and per
-#: iteration (forward and backward), and bytes per element at the peak, measured on this 2-core CPU.
+#: Estimates used until a method has a measured cell: seconds per element of the (B, n, n) cost and per
+#: iteration (forward and backward), and bytes per element at the peak; rough rates of a 2-core CPU, used only
+#: to decide whether a cell fits the time and memory limits.
 TIME_MODEL = {"unrolled": 1e-8, "envelope": 4e-9, "online": 5e-10, "online-full": 1.5e-9, "online-eager": 4e-9,
               "online-anneal": 1e-9, "keops": 4e-8, "pot": 3e-8, "geomloss": 8e-9, "online-memory": 5e-10}
 MEMORY_MODEL = {"unrolled": 20, "envelope": 20, "online": 0, "online-full": 0, "online-eager": 0, "online-anneal": 0,
@@ -173,11 +175,14 @@ def run_geomloss(x: torch.Tensor, y: torch.Tensor, iters: int) -> tuple[torch.Te
     with torch.no_grad():
         potentials = SamplesLoss("sinkhorn", p=2, blur=blur, scaling=scaling, debias=False,
                                  backend="tensorized", potentials=True)
-        f_half, g_half = potentials(x, y)
-        # GeomLoss: P = a b exp((F + G - C / 2) / (eps / 2)) -> log u = log a + 2 F / eps, likewise for v.
+        f_half, _ = potentials(x, y)
+        # GeomLoss: P = a b exp((F + G - C / 2) / (eps / 2)) -> log u = log a + 2 F / eps; the plan is formed
+        # from u with exact column marginals, as the engine forms its own (plgin_train.ot.core).
         log_w = -math.log(x.shape[1])
-        f, g = log_w + 2.0 * f_half / EPS, log_w + 2.0 * g_half / EPS
-        value, _ = streamed_moments(x.transpose(1, 2), y.transpose(1, 2), f, g, 1.0 / EPS, 256)
+        f = log_w + 2.0 * f_half / EPS
+        log_b = torch.full(y.shape[:2], -math.log(y.shape[1]), dtype=y.dtype, device=y.device)
+        value, _, _ = softmax_moments(x.transpose(1, 2), y.transpose(1, 2), f, log_b, 1.0, 1.0 / EPS, 256,
+                                      need_y=False)
     return value, count
 
 
@@ -383,8 +388,8 @@ def reference(x: torch.Tensor, y: torch.Tensor, iters: int, limit: float, device
     result = sinkhorn_potentials(xr, yr, EPS, 100 + iters, backend="online", anneal=True, anneal_iters=100, tol=1e-4)
     xt, yt = xr.transpose(1, 2), yr.transpose(1, 2)
     # The envelope gradient of <P, C>: 2 sum_j P_ij (x_i - y_j) and 2 sum_i P_ij (y_j - x_i).
-    value, moment_x = streamed_moments(xt, yt, result.f, result.g, 1.0 / EPS, 256)
-    _, moment_y = streamed_moments(yt, xt, result.g, result.f, 1.0 / EPS, 256)
+    log_b = torch.full(yr.shape[:2], -math.log(yr.shape[1]), dtype=yr.dtype, device=yr.device)
+    value, moment_x, moment_y = softmax_moments(xt, yt, result.f, log_b, 1.0, 1.0 / EPS, 256)
     return {"items": items, "value": value.cpu(), "grad_x": 2.0 * moment_x.transpose(1, 2).cpu(),
             "grad_y": 2.0 * moment_y.transpose(1, 2).cpu(), "error": float(result.error.max()),
             "iterations": result.iterations}

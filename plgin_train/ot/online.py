@@ -23,18 +23,22 @@ WARM_LOW = math.exp(-40.0)
 WARM_HIGH = math.exp(60.0)
 
 
-def _block_cost(xt: Tensor, yt: Tensor) -> Tensor:
-    """(B, p, q) squared distances in difference form between (B, D, p) and (B, D, q) coordinate blocks."""
-    cost = (xt[:, 0, :, None] - yt[:, 0, None, :]).square_()
+def block_cost(xt: Tensor, yt: Tensor, out: Tensor | None = None, scratch: Tensor | None = None) -> Tensor:
+    """(B, p, q) squared distances in difference form between (B, D, p) and (B, D, q) coordinate blocks.
+
+    With ``out`` (and ``scratch``), (B, p, q) buffers, the costs are written into ``out`` and no block-sized
+    tensor is allocated; without them (the compiled kernels) the result is a new tensor.
+    """
+    cost = torch.sub(xt[:, 0, :, None], yt[:, 0, None, :], out=out).square_()
     for k in range(1, xt.shape[1]):
-        cost.add_((xt[:, k, :, None] - yt[:, k, None, :]).square_())
+        cost.add_(torch.sub(xt[:, k, :, None], yt[:, k, None, :], out=scratch).square_())
     return cost
 
 
 def _block_max(xt: Tensor, yt: Tensor, h: Tensor, inv_eps: Tensor) -> Tensor:
     """(B, p) ``max_j(h_j - C_ij inv_eps)`` over one block; ``inv_eps`` is a 0-d tensor so that a compiled
     kernel serves every eps of an annealing schedule."""
-    return _block_cost(xt, yt).mul_(-inv_eps).add_(h.unsqueeze(1)).amax(dim=2)
+    return block_cost(xt, yt).mul_(-inv_eps).add_(h.unsqueeze(1)).amax(dim=2)
 
 
 def _block_sumexp(xt: Tensor, yt: Tensor, h: Tensor, shift: Tensor, inv_eps: Tensor, floor: float) -> Tensor:
@@ -42,7 +46,7 @@ def _block_sumexp(xt: Tensor, yt: Tensor, h: Tensor, shift: Tensor, inv_eps: Ten
 
     A single reduction of a pointwise expression, so ``torch.compile`` fuses it into one loop that keeps
     nothing but the (B, p) sums."""
-    argument = _block_cost(xt, yt).mul_(-inv_eps).add_(h.unsqueeze(1)).sub_(shift.unsqueeze(2))
+    argument = block_cost(xt, yt).mul_(-inv_eps).add_(h.unsqueeze(1)).sub_(shift.unsqueeze(2))
     return argument.clamp_(min=floor).exp_().sum(dim=2)
 
 
@@ -178,53 +182,6 @@ def streamed_logsumexp(
 
 
 @torch.no_grad()
-def streamed_moments(
-    xt: Tensor, yt: Tensor, f: Tensor, g: Tensor, inv_eps: float, tile: int | None
-) -> tuple[Tensor, Tensor]:
-    """Row moments of the plan ``P_ij = exp(f_i + g_j - C_ij inv_eps)`` of given potentials, block by block, for
-    potentials from elsewhere (``scripts/bench_wcl.py``: float64 references, GeomLoss' potentials). The engine
-    uses ``softmax_moments``: from two potentials the plan's mass is only as exact as ``f_i + g_j``, off by
-    ``e^k`` where potentials of ~1e8 are rounded in float32.
-
-    Args:
-        xt: (B, D, m) coordinates of the rows' points.
-        yt: (B, D, n) coordinates of the columns' points.
-        f: (B, m) row potentials.
-        g: (B, n) column potentials.
-        inv_eps: ``1 / eps``.
-        tile: points per block along each axis; None: one block (three (B, m, n) buffers).
-
-    Returns:
-        value: (B,) ``sum_ij P_ij C_ij``.
-        moment: (B, D, m) ``sum_j P_ij (x_i - y_j)`` (difference form: no cancellation on far coordinates).
-    """
-    batch, dims, m = xt.shape
-    n = yt.shape[2]
-    floor = exp_floor(xt.dtype)
-    value = xt.new_zeros(batch)
-    moment = xt.new_zeros(batch, dims, m)
-    row_tile, col_tile = min(tile or m, m), min(tile or n, n)
-    # Three block buffers reused by every block: fresh block-sized temporaries fragment the CPU heap, which
-    # grew the resident set by tens of MB over the ~10^4 blocks of a 13,312-point cloud.
-    work = xt.new_empty(3, batch, row_tile, col_tile)
-    for rows in block_slices(m, row_tile):
-        for cols in block_slices(n, col_tile):
-            x_block, y_block = xt[:, :, rows], yt[:, :, cols]
-            p, q = x_block.shape[2], y_block.shape[2]
-            cost, plan, scratch = work[0, :, :p, :q], work[1, :, :p, :q], work[2, :, :p, :q]
-            torch.sub(x_block[:, 0, :, None], y_block[:, 0, None, :], out=cost).square_()
-            for k in range(1, dims):
-                cost.add_(torch.sub(x_block[:, k, :, None], y_block[:, k, None, :], out=scratch).square_())
-            torch.add(f[:, rows, None], g[:, None, cols], out=plan).add_(cost, alpha=-inv_eps)
-            plan.clamp_(min=floor).exp_()
-            value += torch.mul(plan, cost, out=scratch).sum(dim=(1, 2))
-            for k in range(dims):
-                difference = torch.sub(x_block[:, k, :, None], y_block[:, k, None, :], out=scratch)
-                moment[:, k, rows] += difference.mul_(plan).sum(dim=2)
-    return value, moment
-
-
-@torch.no_grad()
 def softmax_moments(
     xt: Tensor,
     yt: Tensor,
@@ -278,10 +235,8 @@ def softmax_moments(
         same operations, so that the weights of the two passes below are the same numbers."""
         x_block, y_block = xt[:, :, rows], yt[:, :, cols]
         p, q = x_block.shape[2], y_block.shape[2]
-        cost, plan, scratch = work[0, :, :p, :q], work[1, :, :p, :q], work[2, :, :p, :q]
-        torch.sub(x_block[:, 0, :, None], y_block[:, 0, None, :], out=cost).square_()
-        for k in range(1, dims):
-            cost.add_(torch.sub(x_block[:, k, :, None], y_block[:, k, None, :], out=scratch).square_())
+        cost = block_cost(x_block, y_block, out=work[0, :, :p, :q], scratch=work[2, :, :p, :q])
+        plan = work[1, :, :p, :q]
         torch.sub(f[:, rows, None], cost, alpha=inv_eps, out=plan)
         if s is not None:
             plan.sub_(s.unsqueeze(1)).clamp_(min=floor, max=WEIGHT_CAP).exp_()
