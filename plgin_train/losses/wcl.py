@@ -6,7 +6,7 @@ For the target frame A = 0 and each source frame B = f (Hirose et al. 2020, eq. 
     Q_A^B = T_{B->A} Q_B^B  (("T", f, 0))   Q_B^A = T_{A->B} Q_A^A  (("T", 0, f))
     L_wass = W~^2(Q_A^A, Q_A^B) + W~^2(Q_B^B, Q_B^A)
 
-with ``W~^2`` the Sinkhorn cost of ``plgin_train.losses.wasserstein``. The clouds are subsampled on a regular
+with ``W~^2`` the Sinkhorn cost of ``plgin_train.ot``. The clouds are subsampled on a regular
 pixel grid (supplementary "Sparse Sampling"): every ``n_c``-th row and ``n_r``-th column, starting at random
 offsets redrawn at every call, so that all pixels are covered over training; one grid per call and scale,
 shared by both depth maps and all sources. ``n_c = n_r = 1`` uses every pixel.
@@ -16,7 +16,7 @@ Beyond the paper (all off by default, so that the paper's loss is reproduced exa
 clouds affordable; "online" truncates the negligible blocks of the cost, ``truncate``), eps-scaling
 (``anneal``), early stopping (``tol``), unbalanced transport (``tau``) and ``mask_outside``, which drops the
 points that project outside the other view (the paper's future work 2: those have no counterpart to be matched
-with). See ``plgin_train.losses.wasserstein``.
+with). docs/wcl.md describes the engine and every option.
 
 Aggregation over the sources (``reduction``). The paper defines L_wass for one pair (A, B) and adds
 ``lambda_w L_wass``; it does not say how the pairs of a 3- or 5-frame sample combine, only that each baseline
@@ -99,8 +99,9 @@ class WassersteinConsistencyLoss(Loss):
         n_c: vertical grid interval in rows (paper: 16).
         n_r: horizontal grid interval in columns (paper: 4); 8 x 104 = 832 points at 128 x 416.
         scales: depth scales ``s`` to evaluate, each with ``("inv_K", s)``; default the finest.
-        grad: legacy name of the dense backends: "unrolled" (the paper's back-propagation through the
-            iterations) or "envelope"; ``backend`` wins when given.
+        grad: the gradient of the dense backends: "unrolled" (the paper's back-propagation through the
+            iterations, which the paper-row configs set) or "envelope"; ``backend``, when given, selects the
+            backend.
         backend: "unrolled", "envelope", "online" (streamed, O(n) memory) or "keops" (needs pykeops);
             None: ``grad``.
         anneal: eps-scaling from the clouds' squared diameter down to ``eps`` with symmetric updates.

@@ -39,7 +39,9 @@ def squared_distances(x: Tensor, y: Tensor) -> Tensor:
 
 
 def exp_floor(dtype: torch.dtype) -> float:
-    """``log(tiny) + 1``: exponents below it are raised to it before ``exp`` (see ``plgin_train.ot.sinkhorn``)."""
+    """``log(tiny) + 1``: exponents below it are raised to it before ``exp``. Such a term is below ``3e-38`` of
+    the largest term of its log-sum-exp, so the sum does not change, and ``exp`` of an argument that underflows
+    is much slower on the CPU (docs/wcl.md, Numerics)."""
     return math.log(torch.finfo(dtype).tiny) + 1.0
 
 

@@ -2,88 +2,19 @@
 
 Pure functions, batched over a leading dimension B; device and dtype follow the inputs.
 
-``sinkhorn_cost(x, y)`` returns the paper's ``W~^2(X, Y) = <P, C>``: ``C_ij = |x_i - y_j|^2``, uniform weights
-``1/m`` and ``1/n``, and ``P = diag(u) G diag(v)`` with ``G = exp(-C / eps)`` after ``n_iters`` alternating
-scaling updates (``v = 1`` initially; each iteration updates ``u`` first, then ``v``). The value is the
-transport cost of the entropic plan, **without** the entropy term (as in the paper and POT's ``sinkhorn2``).
-The defaults (``eps = 1e-3``, 100 iterations, ``backend = "unrolled"``) are the paper's.
+``sinkhorn_cost(x, y)`` returns the paper's ``W~^2(X, Y) = <P, C>``: ``C_ij = |x_i - y_j|^2``, uniform weights,
+and ``P`` the plan after ``n_iters`` alternating scaling updates (``u`` first, then ``v``, from ``v = 1``),
+without the entropy term. The defaults (``eps = 1e-3``, 100 iterations, backend "unrolled") are the paper's.
+``sinkhorn_potentials`` returns the log-domain potentials of the iteration, ``sinkhorn_plan`` the dense plan.
 
-Numerics (see REFERENCE.md section 5):
+The iteration (``_iterate``) runs in the log domain on the two log-sum-exp reductions of a backend:
+"unrolled" and "envelope" hold the dense cost (``dense.py``; autograd through every iteration, or the envelope
+gradient of the final plan), "online" streams it in blocks (``online.py``, skipping the negligible blocks with
+``truncation.py``), "keops" hands the reductions to KeOps (``keops.py``). The value and the envelope moments
+come from the plan with an exact column marginal (``core.py``). Options, all off by default: eps-scaling
+(``anneal``), early stopping (``tol``), unbalanced transport (``tau``) and point masks (``x_mask``, ``y_mask``).
 
-* The iteration runs in the log domain on ``f_i = log u_i`` and ``g_j = log v_j`` (the paper's ``eps log u``
-  and ``eps log v`` divided by ``eps``): at ``eps = 1e-3`` on metre-scale clouds almost every entry of ``G``
-  underflows in float32, so the multiplicative form cannot be used. Each half-iteration is a log-sum-exp,
-  e.g. ``f_i = log(1/m) - logsumexp_j(g_j - C_ij / eps)``.
-* The cost is computed in difference form ``sum_k (x_ik - y_jk)^2``. The expanded form
-  ``|x|^2 + |y|^2 - 2 x.y`` loses up to ~1e-3 m^2 to cancellation on 80 m coordinates in float32, more than
-  ``eps``. In difference form the subtraction of two nearby floats is exact (Sterbenz), and the near pairs are
-  the only ones that carry mass. The envelope gradients ``sum_j P_ij (x_i - y_j)`` are likewise reduced in
-  difference form rather than as ``x_i sum_j P_ij - sum_j P_ij y_j``.
-* Inside a log-sum-exp, terms more than ``log(tiny) + 1`` (about -86 in float32) below the row maximum are
-  raised to that floor before ``exp``: they are below ``3e-38`` relative to the largest term, so the sum is
-  unchanged at any precision, and CPU ``exp`` is ~10x slower on arguments that underflow — which at
-  ``eps = 1e-3`` is 99.9 % of them.
-* The value and the envelope moments come from the plan of the last update, the columns' (``g``), written as
-  ``P_ij = m_j softmax_i(f_i - C_ij / eps)`` and normalised by the sum of its own terms (``plgin_train.ot.core``):
-  its column marginal is exact, and the value is a mean of costs, within ``[min C, max C]`` up to rounding in
-  every backend and dtype. Formed as ``exp(f_i + g_j - C_ij / eps)``, the float32 rounding of potentials of
-  ~1e8 (clouds 300 m apart at ``eps = 1e-3``) scaled the plan's mass by ``e^k``: values up to 2e21. The unrolled
-  backward normalises its recomputed softmaxes by their own sums in the same way (else its gradient is NaN there).
-* With ``eps = 1e-3`` and 100 iterations the iteration is far from converged on realistic clouds
-  (REFERENCE.md section 5): the value and the unrolled gradient are the paper's, not those of exact OT.
-
-Backends (``backend``; the legacy ``grad`` argument names the first two):
-
-* ``"unrolled"`` (the paper's method, default): the ``(B, m, n)`` cost is materialised and autograd
-  back-propagates through every iteration. Each half-iteration is a custom autograd function that recomputes
-  its log-sum-exp argument in backward instead of storing it, so memory is a few ``(B, m, n)`` tensors plus
-  ``O(B (m + n))`` per iteration; backward costs about twice the forward.
-* ``"envelope"``: the same dense iteration under ``no_grad``; the gradient comes from the final plan with
-  ``C`` differentiable, ``dL/dx_i = 2 sum_j P_ij (x_i - y_j)`` and ``dL/dy_j = 2 sum_i P_ij (y_j - x_i)``.
-  Memory is constant in ``n_iters``. At convergence this is, by the envelope theorem, the exact gradient of the
-  *regularised* cost ``<P, C> - eps H(P)``; it differs from the gradient of ``<P, C>`` by ``eps`` times the
-  gradient of the plan's entropy, which vanishes when the plan is nearly a permutation and as ``eps -> 0``.
-  Where the plan has not converged the unrolled and envelope gradients legitimately differ.
-* ``"online"``: the envelope gradient without ever materialising the ``(B, m, n)`` cost: every reduction
-  streams over blocks of ``tile`` points and recomputes the costs of a block from the coordinates, forward and
-  backward (a custom autograd function whose backward recomputes the plan block by block). Memory is
-  ``O(B (m + n))`` plus one block. The log-sum-exp of a block is fused into one loop by ``torch.compile``
-  (``fuse``): C++ on CPU, Triton on GPU, no temporary; two passes (maximum, then the sum of exponentials), or
-  one, shifted by the previous iteration's log-sum-exp of the same side where that is safe (it is checked).
-  Without a working compiler it falls back to eager blocks (a warning says so), ~2-4x slower on CPU.
-  ``truncate`` (on by default when both clouds have at least 128 points) skips the blocks of the cost whose
-  terms are all negligible, by a bound that holds for any potentials (``plgin_train.ot.truncation``): same
-  values and gradients to rounding, with a fraction of the work (a third of the blocks at 832 points, a few
-  percent on dense clouds). ``sinkhorn_cost`` solves a large batch in groups of items of at most
-  ``GROUP_POINTS`` points (the items are independent), so that the working memory is a group's.
-* ``"keops"``: like ``"online"`` with the reductions done by KeOps' lazy tensors (``pip install pykeops``;
-  it compiles each formula with a C++ compiler, or nvcc on GPU, on first use).
-
-All backends run the same iteration, so at the same ``n_iters`` they return the same value up to rounding;
-``envelope``, ``online`` and ``keops`` also return the same gradient.
-
-Options, all off by default so that the paper's setting is reproduced exactly:
-
-* ``anneal``: eps-scaling. The iteration starts from zero dual potentials at ``eps_0 =`` the squared diameter
-  of the two clouds and decreases eps geometrically to ``eps`` over the first ``anneal_iters`` iterations
-  (default ``n_iters - 1``). The potentials are kept in cost units (GeomLoss' ``F = eps (f - log a)``) across
-  eps changes, and every annealed iteration updates ``f`` and ``g`` from the *same* previous potentials and
-  averages each with its old value (symmetric updates): with alternating updates an annealed iteration
-  diverges (REFERENCE.md section 5). The remaining iterations (at least one) are Algorithm 1's alternating
-  updates at ``eps``, warm-started, which are safe there and converge twice as fast as averaged ones.
-* ``tol``: stop early once the marginal error ``|P 1 - a|_1`` of the current plan is below ``tol`` for every
-  batch item (of a group, for the online backend's ``sinkhorn_cost``; the column marginals are exact after a
-  ``g`` update). It is measured for free from two successive log-sum-exps at every alternating iteration (with
-  annealing: after the schedule) and read on the host once per ``CHECK_EVERY`` iterations (a host read waits for
-  the device); the result is that of the first iteration whose error is below ``tol``, as if checked every time. For ``tau`` it
-  measures the change of ``u`` instead.
-* ``tau``: unbalanced transport: the marginal constraints are relaxed to ``tau KL(P 1 | a) + tau KL(P^T 1 | b)``
-  (GeomLoss / Sejourne et al.: entropy ``eps KL(P | a b^T)``), so a point without a counterpart keeps most of
-  its mass instead of being matched far away; every update is damped by ``tau / (tau + eps)``. ``tau -> inf``
-  is the balanced problem. The value is still the transport cost ``<P, C>`` of the (now lighter) plan; the
-  envelope gradient is that of the whole unbalanced objective, which charges the mass left unmatched.
-* ``x_mask``, ``y_mask``: points with ``False`` get zero weight (the others share the mass uniformly), i.e.
-  they are dropped; an item with no valid point on either side costs 0.
+docs/wcl.md states the numerics, the backends and every option.
 """
 
 from __future__ import annotations
@@ -101,7 +32,7 @@ from plgin_train.ot.dense import DenseEnvelope, DenseReductions
 from plgin_train.ot.keops import KeOpsReductions
 from plgin_train.ot.online import OnlineReductions
 
-#: Values of the legacy ``grad`` argument.
+#: Values of ``grad``: the gradient of the dense backends (``backend``, when given, selects any backend).
 GRAD_MODES = ("unrolled", "envelope")
 #: Values of ``backend``.
 BACKENDS = ("unrolled", "envelope", "online", "keops")
@@ -134,7 +65,8 @@ class SinkhornPotentials(NamedTuple):
 
 
 def resolve_backend(grad: str, backend: str | None, owner: str = "sinkhorn") -> str:
-    """The backend to use: ``backend``, or the legacy ``grad`` ("unrolled" / "envelope") when it is None.
+    """The backend to use: ``backend``, or when it is None the dense backend of gradient ``grad`` ("unrolled" /
+    "envelope").
 
     Raises:
         ValueError: unknown names, or ``grad="envelope"`` together with ``backend="unrolled"``.
@@ -428,7 +360,7 @@ def sinkhorn_potentials(
     fuse: bool | None = None,
     truncate: bool | None = None,
 ) -> SinkhornPotentials:
-    """The log-domain Sinkhorn iteration (Algorithm 1, lines 3-6, and the options of the module docstring).
+    """The log-domain Sinkhorn iteration (Algorithm 1, lines 3-6, with the options of ``sinkhorn_cost``).
 
     Differentiable (unrolled) with backend "unrolled"; the other backends run under ``no_grad``.
 
@@ -438,7 +370,7 @@ def sinkhorn_potentials(
         eps: entropic regularisation ``eps > 0`` (squared distance units).
         n_iters: iterations, each one update of ``f`` and one of ``g``.
         backend: "unrolled", "envelope" (both dense), "online" or "keops".
-        anneal, anneal_iters, tol, tau, x_mask, y_mask: see the module docstring.
+        anneal, anneal_iters, tol, tau, x_mask, y_mask: see ``sinkhorn_cost``.
         tile: points per block of the online backend (default 4096 fused, 256 eager).
         fuse: online backend only: fuse blocks with ``torch.compile`` (None: where it works).
         truncate: online backend only: skip the negligible blocks (``plgin_train.ot.truncation``; None: when
@@ -482,7 +414,7 @@ def sinkhorn_plan(
         y: (B, n, D) second cloud.
         eps: entropic regularisation ``eps > 0`` (squared distance units).
         n_iters: number of iterations.
-        anneal, anneal_iters, tol, tau, x_mask, y_mask: see the module docstring.
+        anneal, anneal_iters, tol, tau, x_mask, y_mask: see ``sinkhorn_cost``.
 
     Returns:
         (B, m, n) the plan.
@@ -521,8 +453,8 @@ def sinkhorn_cost(
         y: (B, n, D) second cloud, uniform weights ``1/n``; ``m != n`` is allowed.
         eps: entropic regularisation ``eps > 0`` in squared distance units (the paper: 1e-3 m^2).
         n_iters: number of iterations (the paper: 100).
-        grad: legacy name of the dense backends, "unrolled" (the paper's) or "envelope"; ``backend`` wins.
-        backend: "unrolled", "envelope", "online" or "keops" (module docstring); None: ``grad``.
+        grad: the dense backend by its gradient, "unrolled" (the paper's) or "envelope"; ``backend`` wins.
+        backend: "unrolled", "envelope", "online" or "keops" (docs/wcl.md); None: ``grad``.
         anneal: eps-scaling with symmetric averaged updates.
         anneal_iters: iterations of the eps schedule (default ``n_iters - 1``); the rest run at ``eps``.
         tol: stop once the marginal L1 error is below ``tol`` (checked in the alternating iterations).

@@ -41,7 +41,7 @@ def engine_id(engine: tuple[str, dict]) -> str:
 def road_like_clouds(batch: int, points: int, seed: int, extra: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
     """float64 clouds like a back-projected street patch: rays in a 34 x 34 degree cone at depths 5-15 m; y is x
     with 3 % depth noise along the rays, turned by 0.5 degrees about the vertical axis and moved by (0.1, 0, 0.3)
-    m (REFERENCE.md section 5). Nearest neighbours are ~0.35 m apart, comparable to the noise, so the plan is
+    m (the perturbation of ``street_pair``). Nearest neighbours are ~0.35 m apart, comparable to the noise, so the plan is
     far from a permutation. ``extra`` more points are appended to y."""
     generator = torch.Generator().manual_seed(seed)
     total = points + extra
@@ -62,7 +62,7 @@ def road_like_clouds(batch: int, points: int, seed: int, extra: int = 0) -> tupl
 
 
 def street_pair(frame: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """float64 (1, 832, 3) clouds as WCL sees them (REFERENCE.md section 5): the synthetic street (road, walls,
+    """float64 (1, 832, 3) clouds as WCL sees them (as in scripts/bench_wcl.py): the synthetic street (road, walls,
     parked cars; sky and everything beyond capped at 80 m) rendered at 128 x 416 from frame ``frame`` of drive 0,
     back-projected on the paper's grid (every 16th row, 4th column); y is x with 3 % depth noise along the rays,
     turned by 0.5 degrees about the vertical axis and moved by (0.1, 0, 0.3) m."""
@@ -169,8 +169,8 @@ def test_all_gradients_equal_the_converged_one_on_an_easy_pair(engine: tuple[str
 
 def test_unrolled_and_envelope_differ_where_unconverged() -> None:
     """Where 100 iterations have not converged (eps = 1e-3 on the road-like pair) the unrolled gradient is not
-    the envelope gradient (REFERENCE.md section 5: cosine ~0.1-0.8 on real clouds): the backends are not
-    silently the same computation."""
+    the envelope gradient (scripts/bench_wcl.py's gradient cosine column compares them on street clouds): the
+    backends are not silently the same computation."""
     x, y = road_like_clouds(1, 100, seed=0)
     _, unrolled, _ = value_and_gradients(("unrolled", {}), x, y, eps=1e-3, n_iters=100)
     _, envelope, _ = value_and_gradients(("envelope", {}), x, y, eps=1e-3, n_iters=100)
@@ -332,8 +332,8 @@ def exact_ot(x: torch.Tensor, y: torch.Tensor) -> float:
 @pytest.mark.parametrize("frame", [5, 20])
 def test_annealing_reaches_exact_ot_where_the_paper_setting_does_not(frame: int) -> None:
     """On a street pair the paper's fixed eps = 1e-3 with 100 iterations stays > 10 % below the exact OT cost
-    (its marginals are not yet satisfied, so <P, C> can undercut OT; REFERENCE.md section 5 measured 13-19 %),
-    while symmetric eps-scaling with the same 100 iterations lands within 2.5 % of it (measured: 0.4 % and 2 %)."""
+    (its marginals are not yet satisfied, so <P, C> can undercut OT), while symmetric eps-scaling with the same
+    100 iterations lands within 2.5 % of it."""
     x, y = street_pair(frame)
     exact = exact_ot(x, y)
     fixed = sinkhorn_cost(x, y, eps=1e-3, n_iters=100, backend="envelope").item() / exact
@@ -345,8 +345,7 @@ def test_annealing_reaches_exact_ot_where_the_paper_setting_does_not(frame: int)
 def test_annealing_with_alternating_updates_would_diverge() -> None:
     """Why the annealed updates are symmetric: the same schedule (100 eps values from the squared diameter down to
     1e-3, potentials in cost units carried across eps changes) with Gauss-Seidel updates (f from the old g, then g
-    from the new f), written out here, ends at more than twice the exact cost on the street pair (measured 3.3x),
-    while the symmetric schedule is within 2.5 % (previous test)."""
+    from the new f), written out here, ends at more than twice the exact cost on the street pair, while the symmetric schedule is within 2.5 % (previous test)."""
     x, y = street_pair(5)
     cost = squared_distances(x, y)[0]
     log_w = math.log(1 / 832)

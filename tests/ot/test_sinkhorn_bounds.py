@@ -1,4 +1,4 @@
-"""The Sinkhorn value is a transport cost of unit mass, so it lies in ``[min C, max C]`` (issue 14, item 2), in
+"""The Sinkhorn value is a transport cost of unit mass, so it lies in ``[min C, max C]``, in
 every backend and dtype, however large the potentials; values and gradients are finite.
 
 Why the bound holds (``plgin_train.ot.core``): the plan is formed from the columns' softmax,
@@ -94,10 +94,11 @@ def test_value_is_within_the_costs_and_finite(kind: str, dtype: torch.dtype) -> 
 
 @pytest.mark.parametrize("shift", [300.0, 1000.0])
 def test_street_cloud_far_from_itself_in_float32(shift: float) -> None:
-    """The issue's case: an 832-point street cloud against itself shifted by 300 m / 1000 m, eps 1e-3, 100
-    iterations, float32, every engine with its defaults (fused, truncated online blocks). Before the fix the
-    values were 541,603 (unrolled, NaN gradient) and 263,371 (online) at 300 m, above max C = 117,446, and
-    2.4e21 (online) at 1000 m. The float64 value (83,173 at 300 m) is a mean of costs as well; float32 cannot
+    """An 832-point street cloud against itself shifted by 300 m / 1000 m, eps 1e-3, 100 iterations, float32,
+    every engine with its defaults (fused, truncated online blocks): the value stays within [min C, max C] and the
+    gradients finite. A plan formed as ``exp(f_i + g_j - C_ij / eps)`` would not: the float32 rounding of
+    potentials of ~1e8 scales its mass by ``e^k`` (values far above max C = 117,446 at 300 m, a NaN unrolled
+    gradient); the engine's plan with exact column marginals is bounded (``plgin_train.ot.core``). The float64 value (83,173 at 300 m) is a mean of costs as well; float32 cannot
     match it closely (the potentials, ~1e8, carry an absolute rounding error of several nats), but it is bounded
     the same way."""
     x64, _ = street_pair(0)
