@@ -41,8 +41,8 @@ def engine_id(engine: tuple[str, dict]) -> str:
 def road_like_clouds(batch: int, points: int, seed: int, extra: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
     """float64 clouds like a back-projected street patch: rays in a 34 x 34 degree cone at depths 5-15 m; y is x
     with 3 % depth noise along the rays, turned by 0.5 degrees about the vertical axis and moved by (0.1, 0, 0.3)
-    m (the perturbation of ``street_pair``). Nearest neighbours are ~0.35 m apart, comparable to the noise, so the plan is
-    far from a permutation. ``extra`` more points are appended to y."""
+    m (the perturbation of ``street_pair``). Nearest neighbours are ~0.35 m apart, comparable to the noise, so the
+    plan is far from a permutation. ``extra`` more points are appended to y."""
     generator = torch.Generator().manual_seed(seed)
     total = points + extra
     rays = torch.cat(
@@ -345,7 +345,8 @@ def test_annealing_reaches_exact_ot_where_the_paper_setting_does_not(frame: int)
 def test_annealing_with_alternating_updates_would_diverge() -> None:
     """Why the annealed updates are symmetric: the same schedule (100 eps values from the squared diameter down to
     1e-3, potentials in cost units carried across eps changes) with Gauss-Seidel updates (f from the old g, then g
-    from the new f), written out here, ends at more than twice the exact cost on the street pair, while the symmetric schedule is within 2.5 % (previous test)."""
+    from the new f), written out here, ends at more than twice the exact cost on the street pair, while the
+    symmetric schedule is within 2.5 % (previous test)."""
     x, y = street_pair(5)
     cost = squared_distances(x, y)[0]
     log_w = math.log(1 / 832)

@@ -98,9 +98,9 @@ def test_street_cloud_far_from_itself_in_float32(shift: float) -> None:
     every engine with its defaults (fused, truncated online blocks): the value stays within [min C, max C] and the
     gradients finite. A plan formed as ``exp(f_i + g_j - C_ij / eps)`` would not: the float32 rounding of
     potentials of ~1e8 scales its mass by ``e^k`` (values far above max C = 117,446 at 300 m, a NaN unrolled
-    gradient); the engine's plan with exact column marginals is bounded (``plgin_train.ot.core``). The float64 value (83,173 at 300 m) is a mean of costs as well; float32 cannot
-    match it closely (the potentials, ~1e8, carry an absolute rounding error of several nats), but it is bounded
-    the same way."""
+    gradient); the engine's plan with exact column marginals is bounded (``plgin_train.ot.core``). The float64
+    value (83,173 at 300 m) is a mean of costs as well; float32 cannot match it closely (the potentials, ~1e8,
+    carry an absolute rounding error of several nats), but it is bounded the same way."""
     x64, _ = street_pair(0)
     y64 = x64 + torch.tensor([shift, 0.0, 0.0], dtype=torch.float64)
     cost = squared_distances(x64, y64)
