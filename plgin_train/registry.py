@@ -102,6 +102,14 @@ class Registry:
 
         return decorator
 
+    def unregister(self, name: str) -> None:
+        """Remove entry ``name`` (a test that registers a temporary entry restores the registry with it).
+
+        Raises:
+            KeyError: nothing is registered under ``name``.
+        """
+        del self._entries[name]
+
     def names(self) -> list[str]:
         self._provide()
         return sorted(self._entries)
