@@ -133,9 +133,9 @@ class _BoxMean3(torch.autograd.Function):
 def box_mean3(x: Tensor) -> Tensor:
     """Mean of every 3x3 window of the last two dimensions, without padding (``avg_pool2d(x, 3, 1)``).
 
-    Computed as two separable running sums of three shifted slices, with the adjoint as backward: on the CPU
-    about 6x faster than ``avg_pool2d`` forward and 4x with the backward, equal to it up to float rounding (the
-    summation order differs).
+    Computed as two separable running sums of three shifted slices, with the adjoint as backward: faster than
+    ``avg_pool2d`` on the CPU, forward and backward, and equal to it up to float rounding (the summation order
+    differs).
 
     Args:
         x: (..., H, W) with H and W at least 3; any leading dimensions.

@@ -28,8 +28,8 @@ class _DenseLogSumExp(torch.autograd.Function):
         ctx: FunctionCtx, potential: Tensor, cost: Tensor, inv_eps: float, dim: int, workspace: Tensor
     ) -> Tensor:
         # In place in a (B, m, n) workspace reused by every half-iteration: a fresh (B, m, n) allocation per
-        # half-iteration fragments the CPU heap (glibc), which grew the resident set by ~1.5 GB over 100
-        # iterations at B = 4, 832 points; torch.logsumexp would also make its own shifted copy.
+        # half-iteration fragments the CPU heap (glibc), so that the resident set grows with the iterations;
+        # torch.logsumexp would also make its own shifted copy.
         argument = torch.sub(potential.unsqueeze(3 - dim), cost, alpha=inv_eps, out=workspace)
         shift = argument.amax(dim=dim, keepdim=True)
         floor = exp_floor(cost.dtype)

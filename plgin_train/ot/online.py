@@ -74,7 +74,7 @@ def fusion_available(device: torch.device, dtype: torch.dtype) -> bool:
         try:
             # Different sizes for every dimension, so that the compiled kernels do not assume any two are equal;
             # then a batch of 1, which torch.compile specialises (the truncated backend meets it, and compiling
-            # it here keeps the ~50 MB and ~1 s of a compilation out of the measured iteration).
+            # it here keeps that compilation out of the iteration).
             for batch in (2, 1):
                 xt = torch.zeros(batch, 3, 5, device=device, dtype=dtype)
                 yt = torch.zeros(batch, 3, 7, device=device, dtype=dtype)
@@ -85,7 +85,8 @@ def fusion_available(device: torch.device, dtype: torch.dtype) -> bool:
         except Exception as error:  # any compiler failure means: use the eager blocks
             warnings.warn(
                 f"sinkhorn: torch.compile cannot fuse the online log-sum-exp on {device.type} / {dtype} "
-                f"({type(error).__name__}: {error}); using eager blocks, which are ~2-4x slower on CPU",
+                f"({type(error).__name__}: {error}); using eager blocks, which are slower (fused blocks need a "
+                f"C++ compiler on the CPU, Triton on the GPU)",
                 RuntimeWarning,
                 stacklevel=2,
             )

@@ -2,10 +2,9 @@
 
 At ``eps = 1e-3`` m^2 on street-scale clouds, a row's log-sum-exp ``logsumexp_j(h_j - C_ij / eps)`` is decided
 by a few nearby columns: a term whose squared distance exceeds the nearest one's by 0.04 m^2 is ``e^-40`` below
-it. The online backend
-still evaluates all ``m n`` terms of every half-iteration. Here (Schmitzer 2019, "Stabilized sparse scaling
-algorithms for entropy regularized transport problems", section 3) the terms are skipped block by block, with a
-bound, so that the result is that of the full sum up to float rounding:
+it. The online backend still evaluates all ``m n`` terms of every half-iteration. Here (Schmitzer 2019,
+"Stabilized sparse scaling algorithms for entropy regularized transport problems", section 3) the terms are
+skipped block by block, with a bound, so that the result is that of the full sum up to float rounding:
 
 * Each cloud is reordered once per call so that consecutive clusters of ``cluster`` points are compact in space
   (a k-d ordering: sort by the longest axis of the bounding box, halve, repeat). Cluster ``R`` of the rows has a
@@ -28,8 +27,8 @@ bound, so that the result is that of the full sum up to float rounding:
 
 The bound holds for any potentials, so no tolerance is involved (the warm-started shift only changes the
 scale the sums are taken at, and is checked): the truncated backend returns the online backend's values and
-gradients to rounding (the sums are taken in another order). On the paper's 832-point street clouds about a
-third of the blocks are active; on dense clouds (53,248 points) a few percent.
+gradients to rounding (the sums are taken in another order). The denser the clouds relative to ``sqrt(eps)``,
+the smaller the fraction of active blocks (docs/wcl.md, Truncation).
 
 Host syncs: the active block pairs are a data-dependent set whose size sets the work's shape, so every
 truncated half-iteration reads their count (and whether a warm shift must be redone) on the host, two waits for
@@ -53,7 +52,7 @@ TRUNCATION_NATS = 40.0
 PLAN_FLOOR_NATS = -100.0
 #: Above this fraction of active block pairs the dense streamed reduction is used.
 DENSE_FRACTION = 0.8
-#: After finding most blocks active, the next this many reductions of that side skip the check (it costs ~8 %).
+#: After finding most blocks active, the next this many reductions of that side skip the check (a bound pass).
 DENSE_SKIP = 8
 #: Smallest cluster size; big clouds get larger clusters so that the (B, clusters, clusters) bounds stay small.
 MIN_CLUSTER = 32
@@ -243,8 +242,7 @@ class TruncatedReductions:
         inv = torch.full((), inv_eps, dtype=h.dtype, device=h.device)  # a fill, not a host-to-device copy
         h_tiles = cols.gather(h)  # (B Tc, t)
         # (B, Tr, Tc), contiguous even for the transposed distances of the column reductions, in a buffer that
-        # every reduction reuses (a new one per half-iteration fragments the heap: ~10 MB of resident set at
-        # 53,248 points).
+        # every reduction reuses (a new one per half-iteration fragments the heap).
         if self._bound is None or self._bound.dtype != h.dtype:
             self._bound = h.new_empty(distances.numel())
         bound = torch.sub(h_tiles.amax(dim=1).view(batch, 1, t_cols), distances, alpha=inv_eps,
