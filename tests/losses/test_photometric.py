@@ -351,7 +351,7 @@ def test_batched_reprojection_loss_equals_the_per_pair_loss():
 
 
 def test_automasked_pixels_get_no_photometric_gradient():
-    """The quickstart's failure mode (README, Seeds): where an unwarped source already matches the target better
+    """Why configs/quickstart.yaml turns automasking off: where an unwarped source already matches the target better
     than the warp (the identity term wins the per-pixel minimum), that pixel's depth gets no gradient from the
     photometric loss, so a wrong depth there cannot be corrected by it. With the L1 term alone the gradient at
     every masked pixel is exactly 0; with SSIM, exactly 0 wherever the pixel's whole 5x5 neighbourhood is masked
