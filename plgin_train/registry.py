@@ -165,9 +165,10 @@ class Registry:
 def import_modules(modules: Iterable[str], where: str = "imports") -> None:
     """Import each dotted module name (``my_package.my_loss``), so that its ``register`` decorators run.
 
-    A name is looked up on ``sys.path`` and then in the working directory (as ``python -m`` would find it,
-    also when the ``plgin-train`` script runs): ``imports=[examples.losses.depth_prior]`` works from the
-    repository root. Importing a module a second time does nothing (Python keeps it in ``sys.modules``).
+    A name is looked up on ``sys.path`` and then in the working directory, which ``python -m`` puts on the path
+    and the ``plgin-train`` script does not (the directory is then appended to ``sys.path``, so that worker
+    processes find the module too): ``imports=[examples.losses.depth_prior]`` works from the repository root
+    either way. Importing a module a second time does nothing (Python keeps it in ``sys.modules``).
 
     Raises:
         ConfigError: a module cannot be imported, naming ``where.<index>`` and the import error.
