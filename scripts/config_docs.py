@@ -139,9 +139,14 @@ def _config_sections(cls: type, prefix: str, docs: dict, out: list[str]) -> None
         _config_sections(sub, key, docs, out)
 
 
+def builtin_names(registry: Any) -> list[str]:
+    """The registry's names whose entries live in the package (not a test's or a config's ``imports``)."""
+    return [name for name in registry.names() if registry.get(name).__module__.startswith("plgin_train.")]
+
+
 def _registry_section(title: str, intro: str, registry: Any, injected: tuple[str, ...], out: list[str]) -> None:
     out += [f"## {title}", "", intro, ""]
-    for name in registry.names():
+    for name in builtin_names(registry):
         cls = registry.get(name)
         doc = inspect.getdoc(cls) or ""
         summary = doc.split("\n\n", 1)[0].replace("\n", " ").strip()
@@ -180,7 +185,7 @@ def render() -> str:
         f"the framework supplies {', '.join(f'`{k}`' for k in config.INJECTED_LOSS_KEYS)}. "
         "Options are the keyword arguments of the loss class.",
         LOSSES, config.INJECTED_LOSS_KEYS, out)
-    out += ["## Datasets", "", "`data.dataset` is one of: " + ", ".join(f"`{n}`" for n in DATASETS.names()) + ".", ""]
+    out += ["## Datasets", "", "`data.dataset` is one of: " + ", ".join(f"`{n}`" for n in builtin_names(DATASETS)) + ".", ""]
     return "\n".join(out).rstrip() + "\n"
 
 

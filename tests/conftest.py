@@ -16,6 +16,7 @@ machine with a filled cache and no test ever downloads. Subprocesses inherit bot
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -60,6 +61,24 @@ def synthetic_odom_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 #: torchvision's file name of the ResNet18 ImageNet checkpoint (IMAGENET1K_V1).
 RESNET18_FILE = "resnet18-f37072fd.pth"
+
+
+@pytest.fixture(autouse=True)
+def registries_restored() -> Iterator[None]:
+    """Entries a test registers (a config's ``imports``, an example loss) are removed after it, with the modules
+    that registered them, so that a later test sees the built-in registries and can import them again."""
+    from plgin_train.registry import DATASETS, LOSSES, NETWORKS
+
+    registries = (LOSSES, NETWORKS, DATASETS)
+    before = [set(registry.names()) for registry in registries]
+    yield
+    for registry, names in zip(registries, before):
+        for name in set(registry.names()) - names:
+            module = getattr(registry.get(name), "__module__", None)
+            registry.unregister(name)
+            if module and not module.startswith("plgin_train."):
+                for loaded in [m for m in sys.modules if m == module or m.startswith(module + ".")]:
+                    del sys.modules[loaded]
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -40,7 +40,8 @@ def test_every_config_key_and_registered_name_is_documented() -> None:
     text = (REPO / "docs" / "configs.md").read_text()
     missing = [key for key in _keys(Config) if f"| `{key}` |" not in text]
     assert not missing, f"keys missing from docs/configs.md: {missing}"
-    names = [name for name in LOSSES.names() + NETWORKS.names() if f"### `{name}`" not in text]
+    names = [name for registry in (LOSSES, NETWORKS) for name in _generator().builtin_names(registry)
+             if f"### `{name}`" not in text]
     assert not names, f"registered names missing from docs/configs.md: {names}"
 
 
