@@ -26,8 +26,6 @@ from plgin_train.config import load_config
 
 REPO = Path(__file__).resolve().parents[1]
 DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
-#: Where ``plgin-train compare`` lives until it is a subcommand of the CLI (``cli.TOOLS``).
-COMPARE_MODULES = ("plgin_train.experiments.compare", "plgin_train.eval.compare")
 
 
 def bash_commands(markdown: str) -> list[str]:
@@ -69,13 +67,6 @@ def _parse_only(monkeypatch: pytest.MonkeyPatch) -> None:
 def _tool_module(tool: str) -> str:
     if tool in cli.TOOLS:
         return cli.TOOLS[tool][0]
-    if tool == "compare":
-        for name in COMPARE_MODULES:
-            try:
-                importlib.import_module(name)
-                return name
-            except ImportError:
-                continue
     raise AssertionError(f"unknown tool '{tool}' (plgin-train tools: {', '.join(cli.TOOLS)})")
 
 
