@@ -247,8 +247,8 @@ def _trained_losses(row: str, settings: Reproduction) -> list[dict]:
 
 
 def test_synthetic_mode_turns_off_the_losses_that_fail_from_scratch(tmp_path):
-    """--synthetic trains without auto-masking and with Zhou's smoothness at 0.01 (the README's measured
-    failures on the synthetic data); --paper_losses, KITTI mode and a user's override keep what they say."""
+    """--synthetic trains without auto-masking and with Zhou's smoothness at 0.01 (SYNTHETIC_LOSSES: settings that
+    fail from scratch on the synthetic data); --paper_losses, KITTI mode and a user's override keep what they say."""
     roots = {"kitti_raw": tmp_path / "raw", "kitti_odom": tmp_path / "odom"}
     synthetic = Reproduction(out=tmp_path, synthetic=True, **roots)
     for row in ("monodepth2_416x128", "monodepth2_416x128_wcl", "monodepth2_odom_416x128"):
