@@ -330,7 +330,8 @@ def format_results_markdown(results: Sequence[dict], paper: dict, synthetic: boo
     pose = [r for r in results if r["kind"] == "pose"]
     if depth:
         lines += ["## Depth (Eigen protocol, median scaling, depth < 80 m)", ""]
-        lines += md_header(["row", "method", "size", "WCL", "source", "steps", *(METRIC_HEADERS[m] for m in METRIC_NAMES)])
+        lines += md_header(["row", "method", "size", "WCL", "source", "steps",
+                            *(METRIC_HEADERS[m] for m in METRIC_NAMES)])
         for result in depth:
             found = paper_row(paper, result["row"], "depth")
             entry = found[1] if found else None
@@ -339,7 +340,8 @@ def format_results_markdown(results: Sequence[dict], paper: dict, synthetic: boo
                                   _wcl_mark(entry), "ours", str(result["steps"]), *ours]))
             if found:
                 theirs = [f"{found[1]['metrics'][m]:.3f}" for m in METRIC_NAMES]
-                lines.append(md_row(["", "", found[1]["resolution"], "", f"paper ({_table_label(found[0])})", "", *theirs]))
+                source = f"paper ({_table_label(found[0])})"
+                lines.append(md_row(["", "", found[1]["resolution"], "", source, "", *theirs]))
         floor = next((r["metrics"]["constant_baseline"] for r in depth if "constant_baseline" in r["metrics"]), None)
         if floor is not None:
             values = [f"{floor[m]:.3f}" for m in METRIC_NAMES]

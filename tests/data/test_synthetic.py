@@ -236,7 +236,8 @@ def test_velodyne_projection_lands_on_dense_depth(synthetic_raw_root: Path, tmp_
     calibration files match the dense depth: a point lies <= 0.5 px from the pixel centre it is rounded to,
     which on the ground 5-20 m away changes the depth by < 1 % (measured median 0.5 %, 0.04 m). Dropping
     R_rect_00 (a 0.46 deg, ~1 px rotation) more than doubles the error; monodepth2's legacy recipe (LiDAR x,
-    round - 1) is off by ~0.24 m (the LiDAR x offset and the one-pixel shift). Runs over the first drive of every date of the fixture."""
+    round - 1) is off by ~0.24 m (the LiDAR x offset and the one-pixel shift). Runs over the first drive of every
+    date of the fixture."""
     for folder in first_drive_per_date(synthetic_raw_root):
         date_dir = synthetic_raw_root / folder.split("/")[0]
         no_rect = tmp_path / folder.split("/")[0] / "no_rect"
