@@ -185,4 +185,6 @@ def _load_failure(path: Path, error: Exception) -> str:
             f"with weights_only=True): a checkpoint written before checkpoint format {FORMAT} (retrain it) or "
             "not a plgin-train checkpoint"
         )
-    return f"{path} is not a plgin-train checkpoint: not a readable torch.save file (truncated, corrupt or another format)"
+    return (
+        f"{path} is not a plgin-train checkpoint: not a readable torch.save file (truncated, corrupt or another format)"
+    )

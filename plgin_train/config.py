@@ -57,11 +57,15 @@ class DataConfig:
     png: bool = False  # images are .png (True) or .jpg (monodepth2's JPEG-converted KITTI, False)
     use_resized: bool = True  # read <path>/resized/<width>x<height>/ when complete (plgin_train.data.prepare --resize)
     color_jitter: bool = True  # colour augmentation in jitter_style (training only)
-    jitter_style: str = "monodepth2"  # monodepth2 (b/c/s 0.8-1.2, hue 0.1, p 0.5, network inputs only) | vid2depth | gordon (their readers' operations, on the loss images too)
+    jitter_style: str = "monodepth2"  # monodepth2 (b/c/s 0.8-1.2, hue 0.1, p 0.5) | vid2depth | gordon
     flip: bool = True  # horizontal flip with p = 0.5, principal point mirrored (training only)
     scale_crop: float = 0.0  # Zhou et al.'s random scale in [1, 1 + scale_crop] then crop back; 0 = off
-    scale_crop_draw: str = "batch"  # one scale-crop draw per batch (Zhou et al.'s data_loader) | sample (vid2depth's reader)
-    intrinsics_convention: str = "monodepth2"  # K scaling on resize/flip: monodepth2 (plain multiply) | pixel_centre (exact)
+    scale_crop_draw: str = (
+        "batch"  # one scale-crop draw per batch (Zhou et al.'s data_loader) | sample (vid2depth's reader)
+    )
+    intrinsics_convention: str = (
+        "monodepth2"  # K scaling on resize/flip: monodepth2 (plain multiply) | pixel_centre (exact)
+    )
     gt_depth_source: str = "camera_z"  # Velodyne GT for validation/test: camera_z (geometric) | lidar_x (legacy Eigen)
     gt_rounding: str = "round"  # pixel rounding of projected Velodyne points: round | monodepth2 (round - 1)
     synthetic: SyntheticConfig = field(default_factory=SyntheticConfig)  # auto-generated synthetic data
@@ -72,7 +76,9 @@ class ModelConfig:
     depth: dict = field(default_factory=lambda: {"name": "resnet_depth", "num_layers": 18})  # depth network entry
     pose: dict = field(default_factory=lambda: {"name": "resnet_pose", "num_layers": 18})  # pose network entry
     scales: list[int] = field(default_factory=lambda: [0, 1, 2, 3])  # output scales (1/2^s of the input)
-    reverse_pose: str = "invert"  # T_{f->0} when a loss needs both directions: invert (T_{0->f}^-1) | network (second pass)
+    reverse_pose: str = (
+        "invert"  # T_{f->0} when a loss needs both directions: invert (T_{0->f}^-1) | network (second pass)
+    )
 
 
 @dataclass
@@ -86,7 +92,7 @@ class TrainConfig:
     scheduler_step: int = 15  # StepLR step size in epochs (stepped after each epoch's optimizer steps); 0 = constant
     scheduler_gamma: float = 0.1  # StepLR factor
     grad_clip: float = 0.0  # clip the gradient norm to this value (see grad_clip_mode); 0 = off
-    grad_clip_mode: str = "global"  # global (one norm over all parameters) | per_parameter (each tensor's own norm, slim's clip_gradient_norm)
+    grad_clip_mode: str = "global"  # global (one norm over all parameters) | per_parameter (each tensor's own, as slim)
     device: str = "auto"  # auto | cpu | cuda | cuda:N
     amp: str = "none"  # none | bf16 | fp16: the networks under autocast, the losses in float32; fp16 CUDA only
     compile: bool = False  # torch.compile the depth and pose networks (eager fallback with a warning); slower on CPU
@@ -379,9 +385,7 @@ def validate_registries(cfg: Config) -> None:
     cfg.model.pose = _check_entry(NETWORKS, cfg.model.pose, "model.pose", INJECTED_NETWORK_KEYS)
     # A loss may have its own 'scales' parameter (e.g. which depth scale WCL uses): only frame_ids and the
     # model's scales are injected, and 'scales' stays settable when the loss declares it.
-    cfg.losses = [
-        _check_entry(LOSSES, entry, f"losses.{i}", INJECTED_LOSS_KEYS) for i, entry in enumerate(cfg.losses)
-    ]
+    cfg.losses = [_check_entry(LOSSES, entry, f"losses.{i}", INJECTED_LOSS_KEYS) for i, entry in enumerate(cfg.losses)]
     _check_choice(cfg.train.device.split(":")[0], ("auto", "cpu", "cuda"), "train.device")
     _check_choice(cfg.train.amp, ("none", "bf16", "fp16"), "train.amp")
     _check_choice(cfg.model.reverse_pose, ("invert", "network"), "model.reverse_pose")
@@ -399,17 +403,36 @@ def validate_registries(cfg: Config) -> None:
 
 #: Settings that must be at least 1 (sizes, counts, rates that divide or repeat something).
 AT_LEAST_ONE = (
-    "data.height", "data.width", "data.synthetic.height", "data.synthetic.width", "data.synthetic.drives",
-    "data.synthetic.frames", "train.batch_size", "train.epochs", "train.max_nonfinite_steps", "eval.batch_size",
-    "output.log_every", "output.keep_checkpoints",
-    "data.synthetic.dates", "data.synthetic.test_drives",
+    "data.height",
+    "data.width",
+    "data.synthetic.height",
+    "data.synthetic.width",
+    "data.synthetic.drives",
+    "data.synthetic.frames",
+    "train.batch_size",
+    "train.epochs",
+    "train.max_nonfinite_steps",
+    "eval.batch_size",
+    "output.log_every",
+    "output.keep_checkpoints",
+    "data.synthetic.dates",
+    "data.synthetic.test_drives",
 )
 #: Settings that must be >= 0 (0 means "off", "no limit" or "the default", see each key's comment).
 NON_NEGATIVE = (
-    "data.scale_crop", "train.max_steps", "train.weight_decay", "train.scheduler_step", "train.grad_clip",
-    "train.num_workers", "val.every", "val.max_batches", "val.batch_size", "output.image_every",
+    "data.scale_crop",
+    "train.max_steps",
+    "train.weight_decay",
+    "train.scheduler_step",
+    "train.grad_clip",
+    "train.num_workers",
+    "val.every",
+    "val.max_batches",
+    "val.batch_size",
+    "output.image_every",
     "output.checkpoint_every",
-    "data.synthetic.moving_cars", "data.synthetic.exposure",
+    "data.synthetic.moving_cars",
+    "data.synthetic.exposure",
 )
 #: Settings that must be > 0.
 POSITIVE = ("train.lr", "train.scheduler_gamma")
@@ -434,7 +457,10 @@ def validate_values(cfg: Config) -> None:
     for where in NON_NEGATIVE:
         value = value_of(where)
         if not (math.isfinite(value) and value >= 0):
-            raise ConfigError(f"'{where}': must be a finite number >= 0 (0 = off or the default, see the key's comment), got {value!r}")
+            raise ConfigError(
+                f"'{where}': must be a finite number >= 0 (0 = off or the default, see the key's comment), "
+                f"got {value!r}"
+            )
     for where in POSITIVE:
         value = value_of(where)
         if not (math.isfinite(value) and value > 0):
@@ -453,8 +479,10 @@ def validate_values(cfg: Config) -> None:
             f"'data.synthetic.dates': must be at most data.synthetic.drives ({syn.drives}), got {syn.dates!r}"
         )
     if syn.kind and syn.test_drives >= syn.drives:
-        raise ConfigError(f"'data.synthetic.test_drives': must be less than data.synthetic.drives ({syn.drives}), "
-                          f"got {syn.test_drives!r}")
+        raise ConfigError(
+            f"'data.synthetic.test_drives': must be less than data.synthetic.drives ({syn.drives}), "
+            f"got {syn.test_drives!r}"
+        )
     if syn.exposure > 0.5:
         raise ConfigError(f"'data.synthetic.exposure': must be in [0, 0.5], got {syn.exposure!r}")
 
@@ -480,7 +508,9 @@ def config_file(name: str | Path) -> Path:
     return found
 
 
-def load_config(path: str | Path | None = None, overrides: list[str] | None = None, check_registries: bool = True) -> Config:
+def load_config(
+    path: str | Path | None = None, overrides: list[str] | None = None, check_registries: bool = True
+) -> Config:
     """Load defaults <- YAML chain <- overrides and validate (see the module docstring).
 
     ``path`` is a YAML file or a bare config name (``config_file``).

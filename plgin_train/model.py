@@ -26,7 +26,8 @@ The trainer passes the union of the losses' ``needs``; the model computes exactl
 
 from __future__ import annotations
 
-from typing import Any, Iterable, Sequence
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -144,6 +145,8 @@ class DepthPoseModel(nn.Module):
 
 def build_model(cfg: Config) -> DepthPoseModel:
     """Build the model of a validated config (``model.depth``, ``model.pose``, ``model.scales``)."""
-    depth_net = build_network(cfg.model.depth, "model.depth", scales=list(cfg.model.scales), frame_ids=cfg.data.frame_ids)
+    depth_net = build_network(
+        cfg.model.depth, "model.depth", scales=list(cfg.model.scales), frame_ids=cfg.data.frame_ids
+    )
     pose_net = build_network(cfg.model.pose, "model.pose", scales=list(cfg.model.scales), frame_ids=cfg.data.frame_ids)
     return DepthPoseModel(depth_net, pose_net, cfg.data.frame_ids, cfg.model.reverse_pose)

@@ -34,10 +34,11 @@ import json
 import os
 import random
 import time
+from collections.abc import Iterator
 from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 import torch
@@ -179,8 +180,10 @@ class ResumableSampler(Sampler[tuple[int, int, int]]):
 
 def float32_outputs(outputs: dict) -> dict:
     """``outputs`` with every half-precision (bfloat16 / float16) tensor cast to float32 (a differentiable cast)."""
-    return {k: (v.float() if torch.is_tensor(v) and v.dtype in (torch.float16, torch.bfloat16) else v)
-            for k, v in outputs.items()}
+    return {
+        k: (v.float() if torch.is_tensor(v) and v.dtype in (torch.float16, torch.bfloat16) else v)
+        for k, v in outputs.items()
+    }
 
 
 def compute_loss_terms(
@@ -429,8 +432,9 @@ class Trainer:
         # CUDA and on the CPU (torch's CPU autocast); fp16 needs CUDA, for its GradScaler and half kernels.
         self.amp_dtype = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(cfg.train.amp)
         if self.amp_dtype == torch.float16 and self.device.type != "cuda":
-            raise ConfigError(f"'train.amp': fp16 needs a CUDA device (train.device is {self.device}); "
-                              f"use train.amp=bf16 on the CPU")
+            raise ConfigError(
+                f"'train.amp': fp16 needs a CUDA device (train.device is {self.device}); use train.amp=bf16 on the CPU"
+            )
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp_dtype == torch.float16)
 
         self.step = 0
@@ -483,13 +487,16 @@ class Trainer:
             f"{self.cfg.train.batch_size * self.world_size}",
             f"depth network {self.cfg.model.depth['name']}: {depth:,} parameters | pose network "
             f"{self.cfg.model.pose['name']}: {pose:,} parameters",
-            f"losses: {', '.join(self.loss_names)} | model computes: {', '.join(sorted(self.needs)) or 'target depth + poses'}",
+            f"losses: {', '.join(self.loss_names)} | model computes: "
+            f"{', '.join(sorted(self.needs)) or 'target depth + poses'}",
             f"train samples {len(self.train_set)} ({self.sampler.batches_per_epoch()} steps/epoch) | "
             f"val samples {len(self.val_set) if self.val_set is not None else 0}",
         ]
         return "\n".join(lines)
 
-    def _loader(self, dataset: Dataset, sampler: Sampler | None, batch_size: int, persistent: bool = False) -> DataLoader:
+    def _loader(
+        self, dataset: Dataset, sampler: Sampler | None, batch_size: int, persistent: bool = False
+    ) -> DataLoader:
         """A loader; ``persistent`` keeps the workers across epochs (the sampler carries the epoch)."""
         return DataLoader(
             dataset,
@@ -607,8 +614,9 @@ class Trainer:
         gradient (e.g. decoder heads of scales no loss reads). ``unused_parameters`` finds out on this first
         batch; the processes agree on the answer (any process with unused parameters turns it on for all).
         """
-        flag = torch.tensor(float(bool(unused_parameters(self.model, self.compute_losses, batch, self.needs))),
-                            device=self.device)
+        flag = torch.tensor(
+            float(bool(unused_parameters(self.model, self.compute_losses, batch, self.needs))), device=self.device
+        )
         dist.all_reduce(flag, op=dist.ReduceOp.MAX)
         self.find_unused_parameters = bool(flag)
         self.net = nn.parallel.DistributedDataParallel(
@@ -628,8 +636,10 @@ class Trainer:
         self.nonfinite_total += 1
         self.nonfinite_run += 1
         if self.is_main:
-            tqdm.write(f"step {self.step}: {problem}; step skipped "
-                       f"({self.nonfinite_run} in a row, {self.nonfinite_total} in total)")
+            tqdm.write(
+                f"step {self.step}: {problem}; step skipped "
+                f"({self.nonfinite_run} in a row, {self.nonfinite_total} in total)"
+            )
         if self.nonfinite_run >= self.cfg.train.max_nonfinite_steps:
             raise NonFiniteLossError(
                 f"training stopped: {self.nonfinite_run} consecutive non-finite steps at step {self.step}; "
@@ -659,8 +669,14 @@ class Trainer:
             total, initial, unit = total_steps, self.step, "step"
         else:
             total, initial, unit = self.sampler.batches_per_epoch(), self.batch_in_epoch, "batch"
-        return tqdm(total=total, initial=initial, desc=self._progress_description(), unit=unit,
-                    disable=not (self.progress and self.is_main), dynamic_ncols=True)
+        return tqdm(
+            total=total,
+            initial=initial,
+            desc=self._progress_description(),
+            unit=unit,
+            disable=not (self.progress and self.is_main),
+            dynamic_ncols=True,
+        )
 
     def train(self) -> dict:
         """Run (or resume) training; returns the last validation metrics (and test metrics if asked)."""
@@ -771,9 +787,11 @@ class Trainer:
             if fractions[key] >= SATURATED_FRACTION and key not in self.saturation_warned:
                 self.saturation_warned.add(key)
                 name = key.removeprefix("at_")
-                tqdm.write(f"warning: step {self.step}: {fractions[key]:.1%} of the predicted depths are at {name} "
-                           f"({bound:g}): the depth network has saturated there, where its gradient vanishes, so "
-                           f"the run is unlikely to recover; restart with another train.seed or model.depth range")
+                tqdm.write(
+                    f"warning: step {self.step}: {fractions[key]:.1%} of the predicted depths are at {name} "
+                    f"({bound:g}): the depth network has saturated there, where its gradient vanishes, so "
+                    f"the run is unlikely to recover; restart with another train.seed or model.depth range"
+                )
         return fractions
 
     def _log_scalars(self, total: torch.Tensor, terms: dict, rate: float, bounds: dict | None = None) -> None:
@@ -782,7 +800,10 @@ class Trainer:
         text = " | ".join(f"{k} {v:.4g}" for k, v in values.items())
         if bounds:
             text += f" | at min/max depth {bounds['at_min_depth']:.1%}/{bounds['at_max_depth']:.1%}"
-        tqdm.write(f"step {self.step} | epoch {self.epoch + 1} | loss {float(total):.4f} | {text} | {rate:.1f} img/s | lr {lr:.2e}")
+        tqdm.write(
+            f"step {self.step} | epoch {self.epoch + 1} | loss {float(total):.4f} | {text} | {rate:.1f} img/s "
+            f"| lr {lr:.2e}"
+        )
         if self.writer is not None:
             for key, value in (bounds or {}).items():
                 self.writer.add_scalar(f"train/{key}", value, self.step)
@@ -853,8 +874,9 @@ class Trainer:
         from plgin_train.eval.depth import evaluate_model_depth
 
         split = self.cfg.eval.split or self.cfg.data.split
-        metrics = evaluate_model_depth(self.model, self.cfg, split, self.device, self.cfg.eval.batch_size,
-                                       progress=self.progress)
+        metrics = evaluate_model_depth(
+            self.model, self.cfg, split, self.device, self.cfg.eval.batch_size, progress=self.progress
+        )
         if self.writer is not None:
             for key in ("abs_rel", "rmse", "a1", "median_scale", "scale_std", "at_min_depth", "at_max_depth"):
                 if key in metrics:
@@ -918,7 +940,9 @@ class Trainer:
                 continue
             self.load_state(state, path)
             return path
-        raise CheckpointError(f"train.resume={resume!r}: none of the {len(found)} checkpoints under {target} is readable")
+        raise CheckpointError(
+            f"train.resume={resume!r}: none of the {len(found)} checkpoints under {target} is readable"
+        )
 
     def load_checkpoint(self, path: Path) -> None:
         """Restore everything ``state_dict`` saved, so training continues exactly where it stopped.
@@ -947,8 +971,18 @@ class Trainer:
 
 
 #: Keys a checkpoint needs for ``train.resume`` (inference needs only ``model`` and ``config``).
-RESUME_KEYS = ("model", "optimizer", "scheduler", "scaler", "step", "epoch", "batch_in_epoch", "nonfinite_total",
-               "rng", "config")
+RESUME_KEYS = (
+    "model",
+    "optimizer",
+    "scheduler",
+    "scaler",
+    "step",
+    "epoch",
+    "batch_in_epoch",
+    "nonfinite_total",
+    "rng",
+    "config",
+)
 
 
 def train(cfg: Config, progress: bool = True) -> dict[str, Any]:

@@ -29,9 +29,9 @@ The loader table (``--no_loader`` skips it, ``--loader_only`` prints only it) me
 its JPEG copies and the prepared cache of that size): per image source, a worker's milliseconds per training
 item (3 frames, 4 scales, flip and colour jitter as the trainer sets them up, timed in one process on one
 thread, as a DataLoader worker runs), the items/s of ``--loader_workers`` worker processes, and the cost per item
-of what this tree runs on ``--device`` after the transfer (the coarser pyramid scales, the colour jitter); next to it the images/s
-that the first config's step consumes. With ``--against`` both trees' loader rows are measured alternately
-(``--rounds``) in fresh processes, and the ratio of the worker costs is printed.
+of what this tree runs on ``--device`` after the transfer (the coarser pyramid scales, the colour jitter);
+next to it the images/s that the first config's step consumes. With ``--against`` both trees' loader rows are
+measured alternately (``--rounds``) in fresh processes, and the ratio of the worker costs is printed.
 """
 
 from __future__ import annotations
@@ -61,8 +61,8 @@ RESULT_TAG = "BENCH_RESULT "
 # Only names that every tree compared with --against has; newer modules are imported where they are used.
 from plgin_train.config import load_config  # noqa: E402
 from plgin_train.data.build import build_dataset, ensure_synthetic  # noqa: E402
-from plgin_train.trainer import Trainer, to_device  # noqa: E402
 from plgin_train.registry import ConfigError  # noqa: E402
+from plgin_train.trainer import Trainer, to_device  # noqa: E402
 
 
 def wcl_index(name: str) -> int | None:
@@ -91,7 +91,9 @@ def synthetic_overrides(args: argparse.Namespace) -> list[str]:
     try:
         height, width, frames = (int(v) for v in args.synthetic.split("x"))
     except ValueError:
-        raise SystemExit(f"bench_train: --synthetic {args.synthetic!r}: expected HEIGHTxWIDTHxFRAMES, e.g. 192x624x40")
+        raise SystemExit(
+            f"bench_train: --synthetic {args.synthetic!r}: expected HEIGHTxWIDTHxFRAMES, e.g. 192x624x40"
+        ) from None
     return [f"data.synthetic.height={height}", f"data.synthetic.width={width}", f"data.synthetic.frames={frames}"]
 
 
@@ -119,8 +121,13 @@ def bench_config(name: str, args: argparse.Namespace, extra: list[str]) -> dict:
     if args.weights:
         load_weights(trainer, Path(args.weights))
     # The same batches in every process and tree: the shuffle has its own seeded generator.
-    loader = DataLoader(trainer.train_set, batch_size=args.batch_size, shuffle=True, drop_last=True,
-                        generator=torch.Generator().manual_seed(0))
+    loader = DataLoader(
+        trainer.train_set,
+        batch_size=args.batch_size,
+        shuffle=True,
+        drop_last=True,
+        generator=torch.Generator().manual_seed(0),
+    )
     batches = [to_device(b, trainer.device) for _, b in zip(range(args.steps + args.warmup), loader)]
     for batch in batches[: args.warmup]:
         trainer.train_step(batch)
@@ -139,8 +146,14 @@ def bench_config(name: str, args: argparse.Namespace, extra: list[str]) -> dict:
 
         graphs = counters["stats"]["unique_graphs"]
         mode = f"compiled ({graphs} graphs)" if graphs else "eager (torch.compile fell back)"
-    return {"config": name, "res": f"{cfg.data.width}x{cfg.data.height}", "s_per_step": seconds,
-            "img_per_s": args.batch_size / seconds, "mode": mode, "amp": cfg.train.amp}
+    return {
+        "config": name,
+        "res": f"{cfg.data.width}x{cfg.data.height}",
+        "s_per_step": seconds,
+        "img_per_s": args.batch_size / seconds,
+        "mode": mode,
+        "amp": cfg.train.amp,
+    }
 
 
 #: Image sources of the loader table: label -> overrides (full-size JPEGs, or the prepared cache of the size).
@@ -156,10 +169,16 @@ def loader_dataset(args: argparse.Namespace, source: str):
     from plgin_train.trainer import SeededAugmentation
 
     width, height = (int(v) for v in args.loader_size.split("x"))
-    cfg = load_config(None, [
-        f"data.path={args.loader_data}", f"data.split={Path(args.loader_data) / 'splits'}",
-        f"data.height={height}", f"data.width={width}", *LOADER_SOURCES[source],
-    ])
+    cfg = load_config(
+        None,
+        [
+            f"data.path={args.loader_data}",
+            f"data.split={Path(args.loader_data) / 'splits'}",
+            f"data.height={height}",
+            f"data.width={width}",
+            *LOADER_SOURCES[source],
+        ],
+    )
     dataset = build_dataset(cfg.data, "train", is_train=True)
     # as the trainer does, where this tree can: the jitter and the coarser scales on the device
     deferred = hasattr(dataset, "defer_pyramid")
@@ -187,8 +206,14 @@ def bench_loader_row(args: argparse.Namespace, source: str) -> dict:
     for workers in args.loader_workers:
         count = max(workers, 1) * args.loader_batches * args.batch_size
         sampler = [(0, i % len(dataset)) for i in range(count + max(workers, 1) * args.batch_size)]
-        loader = DataLoader(dataset, batch_size=args.batch_size, sampler=sampler, num_workers=workers,
-                            drop_last=True, prefetch_factor=2 if workers else None)
+        loader = DataLoader(
+            dataset,
+            batch_size=args.batch_size,
+            sampler=sampler,
+            num_workers=workers,
+            drop_last=True,
+            prefetch_factor=2 if workers else None,
+        )
         iterator = iter(loader)
         for _ in range(max(workers, 1)):
             next(iterator)  # the workers' start-up and first batch are not throughput
@@ -203,7 +228,9 @@ def bench_loader_row(args: argparse.Namespace, source: str) -> dict:
         def device_work(batch: dict) -> None:
             add_color_aug(add_pyramid(dict(batch), cfg.data.frame_ids, dataset.dataset.scales), cfg.data.frame_ids)
 
-        device = torch.device(args.device if args.device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu"))
+        device = torch.device(
+            args.device if args.device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu")
+        )
         batch = to_device(torch.utils.data.default_collate(items[: args.batch_size]), device)
         device_work(batch)  # warm-up
         if device.type == "cuda":
@@ -224,7 +251,9 @@ def prepare_loader_data(args: argparse.Namespace) -> None:
     try:
         height, width, frames = (int(v) for v in args.loader_synthetic.split("x"))
     except ValueError:
-        raise SystemExit(f"bench_train: --loader_synthetic {args.loader_synthetic!r}: expected HEIGHTxWIDTHxFRAMES")
+        raise SystemExit(
+            f"bench_train: --loader_synthetic {args.loader_synthetic!r}: expected HEIGHTxWIDTHxFRAMES"
+        ) from None
     if not (root / "splits").is_dir():
         from plgin_train.data.synthetic import generate_raw
 
@@ -232,9 +261,22 @@ def prepare_loader_data(args: argparse.Namespace) -> None:
         # every core renders (the generator's default is 2 processes)
         generate_raw(root, height=height, width=width, n_frames=frames, workers=os.cpu_count() or 2, progress=False)
     for extra in (["--jpeg"], ["--resize", args.loader_size]):
-        done = subprocess.run([sys.executable, "-m", "plgin_train.data.prepare", "--data_path", str(root),
-                               "--no-progress", "--jobs", str(os.cpu_count() or 2), *extra], capture_output=True, text=True,
-                              env={**os.environ, "PYTHONPATH": str(REPO)})
+        done = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "plgin_train.data.prepare",
+                "--data_path",
+                str(root),
+                "--no-progress",
+                "--jobs",
+                str(os.cpu_count() or 2),
+                *extra,
+            ],
+            capture_output=True,
+            text=True,
+            env={**os.environ, "PYTHONPATH": str(REPO)},
+        )
         if done.returncode != 0:
             last = (done.stderr.strip().splitlines() or ["no output"])[-1]
             raise SystemExit(f"bench_train: preparing {root} ({' '.join(extra)}) failed: {last}")
@@ -244,8 +286,10 @@ def loader_table(rows: dict[str, list[dict]], args: argparse.Namespace, step_rat
     """The loader table: per source and tree, a worker's ms per item, items/s of N workers, the device jitter."""
     workers = args.loader_workers
     consumed = f"{step_rate:.1f}" if step_rate is not None else "not measured"
-    print(f"\nData loader at {args.loader_size}, train augmentation (3 frames, 4 scales, flip, jitter); batch "
-          f"{args.batch_size}; the step consumes {consumed} images/s (first config row)\n")
+    print(
+        f"\nData loader at {args.loader_size}, train augmentation (3 frames, 4 scales, flip, jitter); batch "
+        f"{args.batch_size}; the step consumes {consumed} images/s (first config row)\n"
+    )
     header = " | ".join(f"{n} workers items / s" for n in workers)
     print(f"| source | tree | worker ms / item | {header} | device ms / item (pyramid, jitter) |")
     print("|---|---|---|" + "---|" * len(workers) + "---|")
@@ -270,9 +314,28 @@ def table_rows(args: argparse.Namespace) -> list[tuple[str, list[str]]]:
 
 def worker_command(args: argparse.Namespace, tree: Path, label: str, extra: list[str]) -> list[str]:
     """The command that times one row in a fresh process importing ``tree``'s plgin_train."""
-    command = [sys.executable, str(Path(__file__).resolve()), "--tree", str(tree), "--row", label,
-               "--steps", str(args.steps), "--warmup", str(args.warmup), "--batch_size", str(args.batch_size),
-               "--device", args.device, "--amp", args.amp, "--data", args.data, "--synthetic", args.synthetic]
+    command = [
+        sys.executable,
+        str(Path(__file__).resolve()),
+        "--tree",
+        str(tree),
+        "--row",
+        label,
+        "--steps",
+        str(args.steps),
+        "--warmup",
+        str(args.warmup),
+        "--batch_size",
+        str(args.batch_size),
+        "--device",
+        args.device,
+        "--amp",
+        args.amp,
+        "--data",
+        args.data,
+        "--synthetic",
+        args.synthetic,
+    ]
     if args.threads is not None:
         command += ["--threads", str(args.threads)]
     if args.weights:
@@ -287,8 +350,11 @@ def run_worker(command: list[str], tree: Path) -> float:
 
 def check_revision(rev: str) -> None:
     """Stop with one line unless ``rev`` names a commit of this repository."""
-    done = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}"],
-                          capture_output=True, text=True)
+    done = subprocess.run(
+        ["git", "-C", str(REPO), "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}"],
+        capture_output=True,
+        text=True,
+    )
     if done.returncode != 0:
         raise SystemExit(f"bench_train: --against {rev}: cannot check it out: not a commit of {REPO}")
 
@@ -296,8 +362,9 @@ def check_revision(rev: str) -> None:
 def checkout(rev: str, into: Path) -> Path:
     """A detached git worktree of ``rev`` of this repository under ``into``."""
     tree = into / "against"
-    done = subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(tree), rev],
-                          capture_output=True, text=True)
+    done = subprocess.run(
+        ["git", "-C", str(REPO), "worktree", "add", "--detach", str(tree), rev], capture_output=True, text=True
+    )
     if done.returncode != 0:
         message = (done.stderr.strip().splitlines() or ["git failed"])[-1]
         raise SystemExit(f"bench_train: --against {rev}: cannot check it out: {message}")
@@ -309,26 +376,30 @@ def compare_trees(args: argparse.Namespace) -> None:
     with tempfile.TemporaryDirectory(prefix="bench_against_") as tmp:
         other = checkout(args.against, Path(tmp))
         try:
-            rev = subprocess.run(["git", "-C", str(other), "rev-parse", "--short", "HEAD"], capture_output=True,
-                                 text=True).stdout.strip()
-            print(f"this tree {REPO} against {args.against} ({rev}); {args.rounds} rounds per tree, alternating; "
-                  f"torch {torch.__version__}, {args.threads or torch.get_num_threads()} threads, device "
-                  f"{args.device}, batch {args.batch_size}, load average {os.getloadavg()[0]:.2f}\n")
-            print(f"| config | this tree s / step | {args.against} s / step | speed-up ({args.against} / this) "
-                  "| rounds (this; against) |")
+            rev = subprocess.run(
+                ["git", "-C", str(other), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+            ).stdout.strip()
+            print(
+                f"this tree {REPO} against {args.against} ({rev}); {args.rounds} rounds per tree, alternating; "
+                f"torch {torch.__version__}, {args.threads or torch.get_num_threads()} threads, device "
+                f"{args.device}, batch {args.batch_size}, load average {os.getloadavg()[0]:.2f}\n"
+            )
+            print(
+                f"| config | this tree s / step | {args.against} s / step | speed-up ({args.against} / this) "
+                "| rounds (this; against) |"
+            )
             print("|---|---|---|---|---|")
             for label, extra in table_rows(args):
                 times: dict[Path, list[float]] = {REPO: [], other: []}
                 for round_ in range(args.rounds):
-                    for tree in ((REPO, other) if round_ % 2 == 0 else (other, REPO)):
+                    for tree in (REPO, other) if round_ % 2 == 0 else (other, REPO):
                         times[tree].append(run_worker(worker_command(args, tree, label, extra), tree))
                 mine, theirs = statistics.median(times[REPO]), statistics.median(times[other])
                 detail = "; ".join(", ".join(f"{t:.3f}" for t in times[tree]) for tree in (REPO, other))
                 print(f"| {label} | {mine:.3f} | {theirs:.3f} | {theirs / mine:.2f}x | {detail} |", flush=True)
             print(f"\nload average {os.getloadavg()[0]:.2f}")
         finally:
-            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(other)],
-                           capture_output=True)
+            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(other)], capture_output=True)
             shutil.rmtree(other, ignore_errors=True)
 
 
@@ -344,12 +415,31 @@ def compare_loaders(args: argparse.Namespace) -> None:
             for source in LOADER_SOURCES:
                 runs: dict[Path, list[dict]] = {REPO: [], other: []}
                 for round_ in range(args.rounds):
-                    for tree in ((REPO, other) if round_ % 2 == 0 else (other, REPO)):
-                        command = [sys.executable, str(Path(__file__).resolve()), "--tree", str(tree),
-                                   "--loader_row", source, "--loader_data", args.loader_data,
-                                   "--loader_size", args.loader_size, "--loader_synthetic", args.loader_synthetic, "--loader_items", str(args.loader_items),
-                                   "--loader_batches", str(args.loader_batches), "--batch_size", str(args.batch_size),
-                                   "--device", args.device, "--loader_workers", *map(str, args.loader_workers)]
+                    for tree in (REPO, other) if round_ % 2 == 0 else (other, REPO):
+                        command = [
+                            sys.executable,
+                            str(Path(__file__).resolve()),
+                            "--tree",
+                            str(tree),
+                            "--loader_row",
+                            source,
+                            "--loader_data",
+                            args.loader_data,
+                            "--loader_size",
+                            args.loader_size,
+                            "--loader_synthetic",
+                            args.loader_synthetic,
+                            "--loader_items",
+                            str(args.loader_items),
+                            "--loader_batches",
+                            str(args.loader_batches),
+                            "--batch_size",
+                            str(args.batch_size),
+                            "--device",
+                            args.device,
+                            "--loader_workers",
+                            *map(str, args.loader_workers),
+                        ]
                         runs[tree].append(run_worker_json(command, tree))
                 for tree, label in ((REPO, "this"), (other, args.against)):
                     ordered = sorted(runs[tree], key=lambda r: r["ms_item"])
@@ -357,12 +447,13 @@ def compare_loaders(args: argparse.Namespace) -> None:
             loader_table(rows, args, None)
             print("\n| source | worker ms / item, this | " + args.against + " | reduction |\n|---|---|---|---|")
             for mine, theirs in zip(rows["this"], rows[args.against]):
-                print(f"| {mine['source']} | {mine['ms_item']:.1f} | {theirs['ms_item']:.1f} | "
-                      f"{theirs['ms_item'] / mine['ms_item']:.2f}x |")
+                print(
+                    f"| {mine['source']} | {mine['ms_item']:.1f} | {theirs['ms_item']:.1f} | "
+                    f"{theirs['ms_item'] / mine['ms_item']:.2f}x |"
+                )
             print(f"\nload average {os.getloadavg()[0]:.2f}")
         finally:
-            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(other)],
-                           capture_output=True)
+            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(other)], capture_output=True)
             shutil.rmtree(other, ignore_errors=True)
 
 
@@ -375,15 +466,22 @@ def run_worker_json(command: list[str], tree: Path, what: str = "loader run") ->
     if done.returncode != 0 or not results:
         last = (done.stderr.strip().splitlines() or ["no output"])[-1]
         raise SystemExit(f"bench_train: the {what} in {tree} failed (exit {done.returncode}): {last}")
-    return json.loads(results[-1][len(RESULT_TAG):])
+    return json.loads(results[-1][len(RESULT_TAG) :])
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--configs", nargs="+",
-                        default=["monodepth2_416x128", "monodepth2_416x128_wcl", "monodepth2_416x128_wcl_converged"])
-    parser.add_argument("--wcl_backends", nargs="*", default=["envelope", "online"],
-                        help="extra rows for the unrolled WCL configs with losses.<i>.backend overridden")
+    parser.add_argument(
+        "--configs",
+        nargs="+",
+        default=["monodepth2_416x128", "monodepth2_416x128_wcl", "monodepth2_416x128_wcl_converged"],
+    )
+    parser.add_argument(
+        "--wcl_backends",
+        nargs="*",
+        default=["envelope", "online"],
+        help="extra rows for the unrolled WCL configs with losses.<i>.backend overridden",
+    )
     parser.add_argument("--threads", type=int, default=None, help="intra-op threads (default: torch's)")
     parser.add_argument("--steps", type=int, default=10)
     parser.add_argument("--warmup", type=int, default=2)
@@ -391,28 +489,47 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--amp", default="none")
     parser.add_argument("--data", default=str(REPO / "data" / "bench_synthetic"))
-    parser.add_argument("--synthetic", default="192x624x40",
-                        help="HEIGHTxWIDTHxFRAMES of the synthetic data generated into --data on first use")
+    parser.add_argument(
+        "--synthetic",
+        default="192x624x40",
+        help="HEIGHTxWIDTHxFRAMES of the synthetic data generated into --data on first use",
+    )
     parser.add_argument("--loader_batches", type=int, default=20)
-    parser.add_argument("--weights", default=None,
-                        help="start every config from the model weights of this training checkpoint")
+    parser.add_argument(
+        "--weights", default=None, help="start every config from the model weights of this training checkpoint"
+    )
     parser.add_argument("--overrides", nargs="*", default=[], help="extra dotted overrides for every config")
-    parser.add_argument("--against", default=None, metavar="REV",
-                        help="time this tree and git revision REV alternately in one run and print the ratio")
+    parser.add_argument(
+        "--against",
+        default=None,
+        metavar="REV",
+        help="time this tree and git revision REV alternately in one run and print the ratio",
+    )
     parser.add_argument("--rounds", type=int, default=3, help="with --against: timings per tree and row")
     parser.add_argument("--no_loader", action="store_true", help="skip the data loader table")
     parser.add_argument("--tree", default=None, help=argparse.SUPPRESS)  # worker of --against: measure this tree
     parser.add_argument("--row", default=None, help=argparse.SUPPRESS)  # worker: the row label to time
     parser.add_argument("--loader_row", default=None, help=argparse.SUPPRESS)  # worker: a loader source to time
-    parser.add_argument("--loader_data", default=str(REPO / "data" / "bench_loader"),
-                        help="full-size synthetic KITTI for the loader table (made on first use: 1242x375 PNG, "
-                             "JPEG copies, the --loader_size cache)")
+    parser.add_argument(
+        "--loader_data",
+        default=str(REPO / "data" / "bench_loader"),
+        help="full-size synthetic KITTI for the loader table (made on first use: 1242x375 PNG, "
+        "JPEG copies, the --loader_size cache)",
+    )
     parser.add_argument("--loader_size", default="640x192", help="WxH of the loader table's items")
-    parser.add_argument("--loader_synthetic", default="375x1242x16",
-                        help="HEIGHTxWIDTHxFRAMES of the full-size synthetic data made into --loader_data")
+    parser.add_argument(
+        "--loader_synthetic",
+        default="375x1242x16",
+        help="HEIGHTxWIDTHxFRAMES of the full-size synthetic data made into --loader_data",
+    )
     parser.add_argument("--loader_items", type=int, default=20, help="items a worker's ms / item is timed on")
-    parser.add_argument("--loader_workers", type=int, nargs="+", default=[2, 8],
-                        help="worker counts of the loader table's items / s columns")
+    parser.add_argument(
+        "--loader_workers",
+        type=int,
+        nargs="+",
+        default=[2, 8],
+        help="worker counts of the loader table's items / s columns",
+    )
     parser.add_argument("--loader_only", action="store_true", help="only the loader table (no training steps)")
     if WORKER:  # the other tree may predate plgin_train.errors: a failing worker's last line is reported
         run(parser.parse_args())
@@ -456,8 +573,10 @@ def run(args: argparse.Namespace) -> None:
         prepare_loader_data(args)
         loader_table({"this": [bench_loader_row(args, source) for source in LOADER_SOURCES]}, args, None)
         return
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, device {args.device}, "
-          f"batch {args.batch_size}, load average {os.getloadavg()[0]:.2f}\n")
+    print(
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads, device {args.device}, "
+        f"batch {args.batch_size}, load average {os.getloadavg()[0]:.2f}\n"
+    )
     print("| config | resolution | mode | s / step | images / s | WCL overhead |")
     print("|---|---|---|---|---|---|")
     baseline, first_rate = 0.0, None
@@ -465,8 +584,11 @@ def run(args: argparse.Namespace) -> None:
         row = bench_config(label.split(" ")[0], args, extra)
         baseline = row["s_per_step"] if i == 0 else baseline
         overhead = "-" if i == 0 else f"{100 * (row['s_per_step'] / baseline - 1):+.0f} %"
-        print(f"| {label} | {row['res']} | {row['mode']}, amp {row['amp']} | {row['s_per_step']:.3f} | "
-              f"{row['img_per_s']:.2f} | {overhead} |", flush=True)
+        print(
+            f"| {label} | {row['res']} | {row['mode']}, amp {row['amp']} | {row['s_per_step']:.3f} | "
+            f"{row['img_per_s']:.2f} | {overhead} |",
+            flush=True,
+        )
         first_rate = row["img_per_s"] if i == 0 else first_rate
     print(f"\nload average {os.getloadavg()[0]:.2f}")
     if args.no_loader:

@@ -87,10 +87,30 @@ TRUNCATED = ("online", "online-anneal", "online-memory")
 #: Estimates used until a method has a measured cell: seconds per element of the (B, n, n) cost and per
 #: iteration (forward and backward), and bytes per element at the peak; rough rates of a 2-core CPU, used only
 #: to decide whether a cell fits the time and memory limits.
-TIME_MODEL = {"unrolled": 1e-8, "envelope": 4e-9, "online": 5e-10, "online-full": 1.5e-9, "online-eager": 4e-9,
-              "online-anneal": 1e-9, "keops": 4e-8, "pot": 3e-8, "geomloss": 8e-9, "online-memory": 5e-10}
-MEMORY_MODEL = {"unrolled": 20, "envelope": 20, "online": 0, "online-full": 0, "online-eager": 0, "online-anneal": 0,
-                "keops": 0, "pot": 0, "geomloss": 24, "online-memory": 0}
+TIME_MODEL = {
+    "unrolled": 1e-8,
+    "envelope": 4e-9,
+    "online": 5e-10,
+    "online-full": 1.5e-9,
+    "online-eager": 4e-9,
+    "online-anneal": 1e-9,
+    "keops": 4e-8,
+    "pot": 3e-8,
+    "geomloss": 8e-9,
+    "online-memory": 5e-10,
+}
+MEMORY_MODEL = {
+    "unrolled": 20,
+    "envelope": 20,
+    "online": 0,
+    "online-full": 0,
+    "online-eager": 0,
+    "online-anneal": 0,
+    "keops": 0,
+    "pot": 0,
+    "geomloss": 24,
+    "online-memory": 0,
+}
 
 
 def work(method: str, batch: int, n: int) -> float:
@@ -133,10 +153,12 @@ def street_clouds(batch: int, points: int, seed: int = 0) -> tuple[torch.Tensor,
 
 
 def run_sinkhorn(x: torch.Tensor, y: torch.Tensor, method: str, iters: int) -> tuple[torch.Tensor, int]:
-    options = {"online-anneal": {"backend": "online", "anneal": True},
-               "online-full": {"backend": "online", "truncate": False},
-               "online-eager": {"backend": "online", "fuse": False, "truncate": False},
-               "online-memory": {"backend": "online"}}.get(method, {"backend": method})
+    options = {
+        "online-anneal": {"backend": "online", "anneal": True},
+        "online-full": {"backend": "online", "truncate": False},
+        "online-eager": {"backend": "online", "fuse": False, "truncate": False},
+        "online-memory": {"backend": "online"},
+    }.get(method, {"backend": method})
     n_iters = 1 if method == "online-memory" else iters
     value = sinkhorn_cost(x, y, EPS, n_iters, **options)
     value.sum().backward()
@@ -173,16 +195,16 @@ def run_geomloss(x: torch.Tensor, y: torch.Tensor, iters: int) -> tuple[torch.Te
     loss = SamplesLoss("sinkhorn", p=2, blur=blur, scaling=scaling, debias=False, backend="tensorized")
     loss(x, y).sum().backward()
     with torch.no_grad():
-        potentials = SamplesLoss("sinkhorn", p=2, blur=blur, scaling=scaling, debias=False,
-                                 backend="tensorized", potentials=True)
+        potentials = SamplesLoss(
+            "sinkhorn", p=2, blur=blur, scaling=scaling, debias=False, backend="tensorized", potentials=True
+        )
         f_half, _ = potentials(x, y)
         # GeomLoss: P = a b exp((F + G - C / 2) / (eps / 2)) -> log u = log a + 2 F / eps; the plan is formed
         # from u with exact column marginals, as the engine forms its own (plgin_train.ot.core).
         log_w = -math.log(x.shape[1])
         f = log_w + 2.0 * f_half / EPS
         log_b = torch.full(y.shape[:2], -math.log(y.shape[1]), dtype=y.dtype, device=y.device)
-        value, _, _ = softmax_moments(x.transpose(1, 2), y.transpose(1, 2), f, log_b, 1.0, 1.0 / EPS, 256,
-                                      need_y=False)
+        value, _, _ = softmax_moments(x.transpose(1, 2), y.transpose(1, 2), f, log_b, 1.0, 1.0 / EPS, 256, need_y=False)
     return value, count
 
 
@@ -248,8 +270,9 @@ def cell_worker(method: str, inputs: str, output: str, iters: int, device: str, 
         torch.cuda.synchronize(device)
     seconds = time.perf_counter() - start
     peak = peak_memory_mb(device) - baseline
-    torch.save({"value": value.double().cpu(), "grad_x": x.grad.double().cpu(), "grad_y": y.grad.double().cpu()},
-               output)
+    torch.save(
+        {"value": value.double().cpu(), "grad_x": x.grad.double().cpu(), "grad_y": y.grad.double().cpu()}, output
+    )
     results.put({"seconds": seconds, "peak_mb": peak, "iters": count})
 
 
@@ -271,9 +294,11 @@ def street_depths(batch: int, seed: int = 0) -> dict:
             transforms.setdefault((0, f), []).append(np.linalg.inv(world_T_cam[f]) @ world_T_cam[0])
             transforms.setdefault((f, 0), []).append(np.linalg.inv(world_T_cam[0]) @ world_T_cam[f])
     inv_K = np.linalg.inv(calib.K)
-    return {"depth": {f: torch.from_numpy(np.stack(d)[:, None]).float() for f, d in depths.items()},
-            "T": {k: torch.from_numpy(np.stack(v)).float() for k, v in transforms.items()},
-            "inv_K": torch.from_numpy(np.broadcast_to(inv_K, (batch, 3, 3)).copy()).float()}
+    return {
+        "depth": {f: torch.from_numpy(np.stack(d)[:, None]).float() for f, d in depths.items()},
+        "T": {k: torch.from_numpy(np.stack(v)).float() for k, v in transforms.items()},
+        "inv_K": torch.from_numpy(np.broadcast_to(inv_K, (batch, 3, 3)).copy()).float(),
+    }
 
 
 def loss_call_worker(backend: str, inputs: str, iters: int, device: str, threads: int, results) -> None:
@@ -308,15 +333,24 @@ def loss_call_worker(backend: str, inputs: str, iters: int, device: str, threads
     end = time.perf_counter()
     peak = peak_memory_mb(device) - baseline
     grad_norm = float(sum(p.grad.double().square().sum() for p in params).sqrt())
-    results.put({"forward": middle - start, "backward": end - middle, "peak_mb": peak, "value": float(value.detach()),
-                 "grad_norm": grad_norm})
+    results.put(
+        {
+            "forward": middle - start,
+            "backward": end - middle,
+            "peak_mb": peak,
+            "value": float(value.detach()),
+            "grad_norm": grad_norm,
+        }
+    )
 
 
 def loss_call_table(args: argparse.Namespace) -> None:
     batch = max(args.batches)
     backends = [b for b in args.backends if b in ("unrolled", "envelope", "online", "keops")]
-    print(f"One WCL loss call: batch {batch}, 416 x 128, frames (0, -1, 1), grid (16, 4) = 832 points per cloud, "
-          f"eps {EPS}, {args.iters} iterations (one Sinkhorn batch of {4 * batch})\n")
+    print(
+        f"One WCL loss call: batch {batch}, 416 x 128, frames (0, -1, 1), grid (16, 4) = 832 points per cloud, "
+        f"eps {EPS}, {args.iters} iterations (one Sinkhorn batch of {4 * batch})\n"
+    )
     print("| backend | gradient | forward s | backward s | total s | peak MB | loss | gradient norm |")
     print("|---|---|---|---|---|---|---|---|")
     context = multiprocessing.get_context("spawn")
@@ -329,8 +363,9 @@ def loss_call_table(args: argparse.Namespace) -> None:
                 print(f"| {backend} | - | - | - | - | - | - | skipped: {reason} |")
                 continue
             results = context.Queue()
-            process = context.Process(target=loss_call_worker,
-                                      args=(backend, inputs, args.iters, args.device, args.threads, results))
+            process = context.Process(
+                target=loss_call_worker, args=(backend, inputs, args.iters, args.device, args.threads, results)
+            )
             process.start()
             try:
                 outcome = results.get(timeout=1.5 * args.time_limit)
@@ -341,9 +376,12 @@ def loss_call_table(args: argparse.Namespace) -> None:
             finally:
                 process.join()
             grad = "unrolled" if backend == "unrolled" else "envelope"
-            print(f"| {backend} | {grad} | {outcome['forward']:.2f} | {outcome['backward']:.2f} | "
-                  f"{outcome['forward'] + outcome['backward']:.2f} | {outcome['peak_mb']:.0f} | "
-                  f"{outcome['value']:.4f} | {outcome['grad_norm']:.4g} |", flush=True)
+            print(
+                f"| {backend} | {grad} | {outcome['forward']:.2f} | {outcome['backward']:.2f} | "
+                f"{outcome['forward'] + outcome['backward']:.2f} | {outcome['peak_mb']:.0f} | "
+                f"{outcome['value']:.4f} | {outcome['grad_norm']:.4g} |",
+                flush=True,
+            )
     print(f"\nload average at the end {os.getloadavg()[0]:.2f}")
 
 
@@ -361,7 +399,7 @@ def available_memory_bytes() -> int:
 def floor_seconds(x: torch.Tensor, y: torch.Tensor, realistic: bool, device: torch.device) -> float:
     """200 half-iterations' worth of torch.logsumexp over (B, n, n), from 3 timed calls (after one untimed)."""
     if realistic:
-        argument = (squared_distances(x.float().to(device), y.float().to(device)) * (-1.0 / EPS))
+        argument = squared_distances(x.float().to(device), y.float().to(device)) * (-1.0 / EPS)
     else:
         argument = torch.randn(x.shape[0], x.shape[1], y.shape[1], device=device)
     torch.logsumexp(argument, dim=2)
@@ -390,9 +428,14 @@ def reference(x: torch.Tensor, y: torch.Tensor, iters: int, limit: float, device
     # The envelope gradient of <P, C>: 2 sum_j P_ij (x_i - y_j) and 2 sum_i P_ij (y_j - x_i).
     log_b = torch.full(yr.shape[:2], -math.log(yr.shape[1]), dtype=yr.dtype, device=yr.device)
     value, moment_x, moment_y = softmax_moments(xt, yt, result.f, log_b, 1.0, 1.0 / EPS, 256)
-    return {"items": items, "value": value.cpu(), "grad_x": 2.0 * moment_x.transpose(1, 2).cpu(),
-            "grad_y": 2.0 * moment_y.transpose(1, 2).cpu(), "error": float(result.error.max()),
-            "iterations": result.iterations}
+    return {
+        "items": items,
+        "value": value.cpu(),
+        "grad_x": 2.0 * moment_x.transpose(1, 2).cpu(),
+        "grad_y": 2.0 * moment_y.transpose(1, 2).cpu(),
+        "error": float(result.error.max()),
+        "iterations": result.iterations,
+    }
 
 
 def exact_ot(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor | None:
@@ -403,8 +446,12 @@ def exact_ot(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor | None:
         return None
 
     weights = np.full(x.shape[1], 1.0 / x.shape[1])
-    return torch.tensor([ot.emd2(weights, weights, squared_distances(x[b : b + 1], y[b : b + 1])[0].numpy(),
-                                 numItermax=10**8) for b in range(x.shape[0])])
+    return torch.tensor(
+        [
+            ot.emd2(weights, weights, squared_distances(x[b : b + 1], y[b : b + 1])[0].numpy(), numItermax=10**8)
+            for b in range(x.shape[0])
+        ]
+    )
 
 
 def method_available(method: str) -> str | None:
@@ -423,8 +470,9 @@ def run_cell(method: str, inputs: str, iters: int, args: argparse.Namespace, lim
     context = multiprocessing.get_context("spawn")
     results = context.Queue()
     output = inputs + f".{method}.out"
-    process = context.Process(target=cell_worker,
-                              args=(method, inputs, output, iters, args.device, args.threads, results))
+    process = context.Process(
+        target=cell_worker, args=(method, inputs, output, iters, args.device, args.threads, results)
+    )
     process.start()
     deadline = time.perf_counter() + limit
     outcome = None
@@ -490,8 +538,10 @@ def run(args: argparse.Namespace) -> None:
     """Print the engine table (or the loss-call table with ``--loss_call``)."""
     torch.set_num_threads(args.threads)
     if args.loss_call:
-        print(f"torch {torch.__version__}, device {args.device}, {args.threads} thread(s), "
-              f"load average {os.getloadavg()[0]:.2f}\n")
+        print(
+            f"torch {torch.__version__}, device {args.device}, {args.threads} thread(s), "
+            f"load average {os.getloadavg()[0]:.2f}\n"
+        )
         loss_call_table(args)
         return
     device = torch.device(args.device)
@@ -499,8 +549,10 @@ def run(args: argparse.Namespace) -> None:
     free = torch.cuda.mem_get_info(device)[0] if device.type == "cuda" else available_memory_bytes()
     memory_limit = min(args.memory_limit_gb * 2**30, 0.7 * free)
     rates: dict[str, float] = {}
-    print(f"torch {torch.__version__}, device {device}, {args.threads} thread(s), eps {EPS}, {args.iters} iterations, "
-          f"load average {os.getloadavg()[0]:.2f}, memory limit {memory_limit / 2**30:.1f} GB\n")
+    print(
+        f"torch {torch.__version__}, device {device}, {args.threads} thread(s), eps {EPS}, {args.iters} iterations, "
+        f"load average {os.getloadavg()[0]:.2f}, memory limit {memory_limit / 2**30:.1f} GB\n"
+    )
     print("| n | B | method | iters | fwd+bwd s | peak MB | value err | grad cos | vs EMD | note |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as folder:
@@ -517,11 +569,17 @@ def run(args: argparse.Namespace) -> None:
                     torch.save(ref, cached)
             emd = exact_ot(x_all, y_all) if n <= 3328 else None
             if ref is not None:
-                print(f"| {n} | - | reference (float64) | {ref['iterations']} | - | - | - | - | - | first "
-                      f"{ref['items']} items, marginal error {ref['error']:.1e} |", flush=True)
+                print(
+                    f"| {n} | - | reference (float64) | {ref['iterations']} | - | - | - | - | - | first "
+                    f"{ref['items']} items, marginal error {ref['error']:.1e} |",
+                    flush=True,
+                )
             else:
-                print(f"| {n} | - | reference (float64) | - | - | - | - | - | - | none: beyond --reference_limit "
-                      f"{args.reference_limit:g} s (value err / grad cos read 'no ref.') |", flush=True)
+                print(
+                    f"| {n} | - | reference (float64) | - | - | - | - | - | - | none: beyond --reference_limit "
+                    f"{args.reference_limit:g} s (value err / grad cos read 'no ref.') |",
+                    flush=True,
+                )
             for batch in sorted(args.batches):
                 x, y = x_all[:batch], y_all[:batch]
                 inputs = os.path.join(folder, f"cloud_{n}_{batch}.pt")
@@ -530,12 +588,17 @@ def run(args: argparse.Namespace) -> None:
                 for values in ("benign", "-C/eps"):
                     # The argument, its cost and one temporary of the same size.
                     if 12 * elements > memory_limit:
-                        print(f"| {n} | {batch} | floor: torch.logsumexp ({values}) | 200 half | - | - | - | - | - "
-                              f"| skipped: est. {12 * elements / 2**30:.1f} GB |")
+                        print(
+                            f"| {n} | {batch} | floor: torch.logsumexp ({values}) | 200 half | - | - | - | - | - "
+                            f"| skipped: est. {12 * elements / 2**30:.1f} GB |"
+                        )
                         continue
                     seconds = floor_seconds(x, y, values == "-C/eps", device)
-                    print(f"| {n} | {batch} | floor: torch.logsumexp ({values}) | 200 half | {seconds:.2f} | - | - "
-                          f"| - | - | |", flush=True)
+                    print(
+                        f"| {n} | {batch} | floor: torch.logsumexp ({values}) | 200 half | {seconds:.2f} | - | - "
+                        f"| - | - | |",
+                        flush=True,
+                    )
                 for method in args.backends:
                     reason = method_available(method)
                     if reason is not None:
@@ -553,12 +616,18 @@ def run(args: argparse.Namespace) -> None:
                         if attempt == "online-memory":
                             estimate += 2e-10 * work(attempt, batch, n)  # the moments of forward and backward
                         if estimate > args.time_limit:
-                            print(f"| {n} | {batch} | {label} | {count} | - | - | - | - | - | skipped: est. "
-                                  f"{estimate:.0f} s |", flush=True)
+                            print(
+                                f"| {n} | {batch} | {label} | {count} | - | - | - | - | - | skipped: est. "
+                                f"{estimate:.0f} s |",
+                                flush=True,
+                            )
                             continue
                         if need > memory_limit:
-                            print(f"| {n} | {batch} | {label} | {count} | - | - | - | - | - | skipped: est. "
-                                  f"{need / 2**30:.1f} GB |", flush=True)
+                            print(
+                                f"| {n} | {batch} | {label} | {count} | - | - | - | - | - | skipped: est. "
+                                f"{need / 2**30:.1f} GB |",
+                                flush=True,
+                            )
                             continue
                         outcome = run_cell(attempt, inputs, args.iters, args, 1.5 * max(args.time_limit, estimate))
                         if "seconds" not in outcome:
@@ -573,8 +642,11 @@ def run(args: argparse.Namespace) -> None:
                             versus = f"{ratios.mean().item():.3f} (min {ratios.min().item():.3f})"
                             note = f"{int((ratios >= 0.99).sum())} of {batch} items >= 0.99 of EMD"
                         seconds = f"{outcome['seconds']:.2f}" if attempt != "online-memory" else "(n/a)"
-                        print(f"| {n} | {batch} | {label} | {outcome['iters']} | {seconds} | "
-                              f"{outcome['peak_mb']:.0f} | {error} | {cosine} | {versus} | {note} |", flush=True)
+                        print(
+                            f"| {n} | {batch} | {label} | {outcome['iters']} | {seconds} | "
+                            f"{outcome['peak_mb']:.0f} | {error} | {cosine} | {versus} | {note} |",
+                            flush=True,
+                        )
     print(f"\nload average at the end {os.getloadavg()[0]:.2f}")
 
 

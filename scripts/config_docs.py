@@ -161,8 +161,10 @@ def _registry_section(title: str, intro: str, registry: Any, injected: tuple[str
         for key, p in params:
             annotation = p.annotation if p.annotation is not inspect.Parameter.empty else ""
             annotation = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", str(annotation))
-            out.append(f"| `{key}` | `{_cell(str(annotation))}` | {_cell(_value(p.default))} | "
-                       f"{_cell(described.get(key, ''))} |")
+            out.append(
+                f"| `{key}` | `{_cell(str(annotation))}` | {_cell(_value(p.default))} | "
+                f"{_cell(described.get(key, ''))} |"
+            )
         out.append("")
 
 
@@ -178,14 +180,25 @@ def render() -> str:
         "`model.depth` and `model.pose` are entries `{name: NAME, ...options}`; "
         f"the framework supplies {', '.join(f'`{k}`' for k in config.INJECTED_NETWORK_KEYS)}. "
         "An entry naming the default network merges into the default entry (`model.depth.num_layers=50`).",
-        NETWORKS, config.INJECTED_NETWORK_KEYS, out)
+        NETWORKS,
+        config.INJECTED_NETWORK_KEYS,
+        out,
+    )
     _registry_section(
         "Losses",
         "`losses` is a list of entries `{name: NAME, weight: W, ...options}`, summed; "
         f"the framework supplies {', '.join(f'`{k}`' for k in config.INJECTED_LOSS_KEYS)}. "
         "Options are the keyword arguments of the loss class.",
-        LOSSES, config.INJECTED_LOSS_KEYS, out)
-    out += ["## Datasets", "", "`data.dataset` is one of: " + ", ".join(f"`{n}`" for n in builtin_names(DATASETS)) + ".", ""]
+        LOSSES,
+        config.INJECTED_LOSS_KEYS,
+        out,
+    )
+    out += [
+        "## Datasets",
+        "",
+        "`data.dataset` is one of: " + ", ".join(f"`{n}`" for n in builtin_names(DATASETS)) + ".",
+        "",
+    ]
     return "\n".join(out).rstrip() + "\n"
 
 

@@ -42,6 +42,7 @@ from plgin_train.eval.depth import (  # noqa: E402
 )
 from plgin_train.eval.predict import load_checkpoint_model, predict_split_disparities, resolve_checkpoint  # noqa: E402
 
+
 def spearman(a: np.ndarray, b: np.ndarray) -> float:
     """Spearman's rank correlation of two 1-D arrays (Pearson correlation of their ranks, ties averaged)."""
 
@@ -81,8 +82,11 @@ def order_statistics(gts: list[np.ndarray], disps: np.ndarray) -> dict[str, floa
         if top.any() and bottom.any():
             pred_ratios.append(np.median(depth[top]) / np.median(depth[bottom]))
             gt_ratios.append(np.median(gt[top]) / np.median(gt[bottom]))
-    return {"spearman": float(np.mean(correlations)), "top_bottom_pred": float(np.median(pred_ratios)),
-            "top_bottom_gt": float(np.median(gt_ratios))}
+    return {
+        "spearman": float(np.mean(correlations)),
+        "top_bottom_pred": float(np.median(pred_ratios)),
+        "top_bottom_gt": float(np.median(gt_ratios)),
+    }
 
 
 def diagnose(checkpoint: str, device: str, data_path: str | None, split: str | None) -> dict[str, float | str]:
@@ -90,8 +94,9 @@ def diagnose(checkpoint: str, device: str, data_path: str | None, split: str | N
     path = resolve_checkpoint(checkpoint)
     model, cfg = load_checkpoint_model(path, device)
     split = split or cfg.eval.split or cfg.data.split
-    disps, gts = predict_split_disparities(model, cfg, split, device, progress=False, data_path=data_path,
-                                           load_depth=True)
+    disps, gts = predict_split_disparities(
+        model, cfg, split, device, progress=False, data_path=data_path, load_depth=True
+    )
     net = model.depth_net
     min_depth, max_depth = depth_bounds(net)
     depths = 1.0 / disps
@@ -113,15 +118,18 @@ def format_row(row: dict) -> str:
     def number(key: str, digits: int = 3) -> str:
         return f"{row[key]:.{digits}f}" if key in row else "-"
 
-    return (f"| {row['checkpoint']} | {number('abs_rel')} / {number('a1')} | {number('raw_abs_rel')} / "
-            f"{number('raw_a1')} | {row['at_min_depth']:.1%} / {row['at_max_depth']:.1%} | "
-            f"{number('median_over_max')} | {number('spearman')} | {number('top_bottom_pred', 2)} "
-            f"(GT {number('top_bottom_gt', 2)}) |")
+    return (
+        f"| {row['checkpoint']} | {number('abs_rel')} / {number('a1')} | {number('raw_abs_rel')} / "
+        f"{number('raw_a1')} | {row['at_min_depth']:.1%} / {row['at_max_depth']:.1%} | "
+        f"{number('median_over_max')} | {number('spearman')} | {number('top_bottom_pred', 2)} "
+        f"(GT {number('top_bottom_gt', 2)}) |"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--checkpoint", nargs="+", required=True, help="run folders or checkpoint files")
     parser.add_argument("--data_path", default=None, help="data root (default: each checkpoint's config)")
     parser.add_argument("--split", default=None, help="split folder with test_files.txt (default: the config's)")
@@ -129,8 +137,10 @@ def main(argv: list[str] | None = None) -> int:
     add_debug_flag(parser)
     args = parser.parse_args(argv)
     with one_line_errors(args.debug):
-        print("| checkpoint | Abs Rel / a1 | Abs Rel / a1 with 1 / sigmoid | at min / max depth | "
-              "median depth / max_depth | Spearman | top / bottom depth |")
+        print(
+            "| checkpoint | Abs Rel / a1 | Abs Rel / a1 with 1 / sigmoid | at min / max depth | "
+            "median depth / max_depth | Spearman | top / bottom depth |"
+        )
         print("|---|---|---|---|---|---|---|")
         for checkpoint in args.checkpoint:
             print(format_row(diagnose(checkpoint, args.device, args.data_path, args.split)), flush=True)

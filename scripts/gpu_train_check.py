@@ -53,23 +53,51 @@ def prepare_data(args: argparse.Namespace) -> None:
 
         # every core renders (the generator's default is 2 processes)
         generate_raw(root, height=height, width=width, n_frames=frames, workers=os.cpu_count() or 2, progress=False)
-    done = subprocess.run([sys.executable, "-m", "plgin_train.data.prepare", "--data_path", args.data, "--resize",
-                           args.size, "--jobs", str(max(1, args.workers)), "--no-progress"],
-                          capture_output=True, text=True, cwd=REPO)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "plgin_train.data.prepare",
+            "--data_path",
+            args.data,
+            "--resize",
+            args.size,
+            "--jobs",
+            str(max(1, args.workers)),
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+    )
     if done.returncode != 0:
-        raise SystemExit(f"gpu_train_check: prepare --resize {args.size} failed: "
-                         f"{(done.stderr.strip().splitlines() or ['no output'])[-1]}")
+        raise SystemExit(
+            f"gpu_train_check: prepare --resize {args.size} failed: "
+            f"{(done.stderr.strip().splitlines() or ['no output'])[-1]}"
+        )
 
 
 def measure(config: str, amp: str, args: argparse.Namespace, out: Path) -> dict:
     width, height = (int(v) for v in args.size.split("x"))
     overrides = [
-        f"data.path={args.data}", f"data.split={Path(args.data) / 'splits'}", f"data.height={height}",
-        f"data.width={width}", f"train.batch_size={args.batch_size}", f"train.num_workers={args.workers}",
-        f"train.max_steps={args.steps}", f"train.device={args.device}", f"train.amp={amp}",
-        f"val.every={args.steps}", f"val.max_batches={args.val_batches}", f"output.checkpoint_every={args.steps}",
-        "output.tensorboard=false", "output.image_every=0", f"output.log_every={args.log_every}",
-        "eval.after_training=false", f"output.dir={out}", *args.overrides,
+        f"data.path={args.data}",
+        f"data.split={Path(args.data) / 'splits'}",
+        f"data.height={height}",
+        f"data.width={width}",
+        f"train.batch_size={args.batch_size}",
+        f"train.num_workers={args.workers}",
+        f"train.max_steps={args.steps}",
+        f"train.device={args.device}",
+        f"train.amp={amp}",
+        f"val.every={args.steps}",
+        f"val.max_batches={args.val_batches}",
+        f"output.checkpoint_every={args.steps}",
+        "output.tensorboard=false",
+        "output.image_every=0",
+        f"output.log_every={args.log_every}",
+        "eval.after_training=false",
+        f"output.dir={out}",
+        *args.overrides,
     ]
     cfg = load_config(REPO / "configs" / f"{config}.yaml", overrides)
     run_start = time.perf_counter()
@@ -105,21 +133,33 @@ def measure(config: str, amp: str, args: argparse.Namespace, out: Path) -> dict:
     if cuda:
         torch.cuda.synchronize(trainer.device)
     run_seconds = time.perf_counter() - run_start
-    measured = records[args.skip:] if len(records) > args.skip else records
+    measured = records[args.skip :] if len(records) > args.skip else records
     wall = measured[-1][1] - measured[0][0]
     # The step-to-step interval includes waiting for the loader; its median leaves out the epoch ends (a
     # checkpoint per epoch on a small synthetic split).
     intervals = [b[0] - a[0] for a, b in zip(measured, measured[1:])] or [measured[0][1] - measured[0][0]]
-    row = {"config": config, "amp": amp, "steps": result["step"], "skipped": result["nonfinite_steps"],
-           "img_s": args.batch_size / statistics.median(intervals), "mean_img_s": len(measured) * args.batch_size / wall,
-           "run_s": run_seconds,
-           "checkpoint": newest_checkpoint(out) is not None, "validated": bool(result["val"]),
-           "util": "n/a", "syncs": "n/a", "peak": "n/a"}
+    row = {
+        "config": config,
+        "amp": amp,
+        "steps": result["step"],
+        "skipped": result["nonfinite_steps"],
+        "img_s": args.batch_size / statistics.median(intervals),
+        "mean_img_s": len(measured) * args.batch_size / wall,
+        "run_s": run_seconds,
+        "checkpoint": newest_checkpoint(out) is not None,
+        "validated": bool(result["val"]),
+        "util": "n/a",
+        "syncs": "n/a",
+        "peak": "n/a",
+    }
     if cuda:
         busy = sum(s.elapsed_time(e) for _, _, s, e, _ in measured) / 1000
         counts = [r[4] for r in measured]
-        row.update(util=f"{100 * busy / wall:.0f} %", syncs=f"{statistics.median(counts):g} (max {max(counts)})",
-                   peak=f"{torch.cuda.max_memory_allocated(trainer.device) / 2**30:.2f} GiB")
+        row.update(
+            util=f"{100 * busy / wall:.0f} %",
+            syncs=f"{statistics.median(counts):g} (max {max(counts)})",
+            peak=f"{torch.cuda.max_memory_allocated(trainer.device) / 2**30:.2f} GiB",
+        )
     return row
 
 
@@ -144,19 +184,27 @@ def main() -> None:
         args.device, args.size, args.synthetic, args.batch_size = "cpu", "96x64", "64x192x8", 2
         args.steps, args.skip, args.workers, args.val_batches, args.log_every = 2, 0, 1, 1, 100
     prepare_data(args)
-    print(f"torch {torch.__version__}, device {args.device}"
-          f"{' ' + torch.cuda.get_device_name() if args.device.startswith('cuda') else ''}, {args.size}, batch "
-          f"{args.batch_size}, {args.workers} workers, {args.steps} steps (rates from step {args.skip + 1})\n")
-    print("| config | amp | steps (skipped) | images / s (median step; mean) | GPU utilisation | host syncs / step "
-          "| peak GPU memory | run s (set-up, validation, checkpoint) |")
+    print(
+        f"torch {torch.__version__}, device {args.device}"
+        f"{' ' + torch.cuda.get_device_name() if args.device.startswith('cuda') else ''}, {args.size}, batch "
+        f"{args.batch_size}, {args.workers} workers, {args.steps} steps (rates from step {args.skip + 1})\n"
+    )
+    print(
+        "| config | amp | steps (skipped) | images / s (median step; mean) | GPU utilisation | host syncs / step "
+        "| peak GPU memory | run s (set-up, validation, checkpoint) |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory(prefix="gpu_train_check_") as tmp:
         for config in args.configs:
             for amp in args.amp:
                 row = measure(config, amp, args, Path(tmp) / f"{config}_{amp}")
                 extras = ", ".join(k for k in ("validated", "checkpoint") if row[k]) or "no validation, no checkpoint"
-                print(f"| {config} | {amp} | {row['steps']} ({row['skipped']}) | {row['img_s']:.1f}; {row['mean_img_s']:.1f} | {row['util']} "
-                      f"| {row['syncs']} | {row['peak']} | {row['run_s']:.0f} ({extras}) |", flush=True)
+                print(
+                    f"| {config} | {amp} | {row['steps']} ({row['skipped']}) | {row['img_s']:.1f}; "
+                    f"{row['mean_img_s']:.1f} | {row['util']} "
+                    f"| {row['syncs']} | {row['peak']} | {row['run_s']:.0f} ({extras}) |",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ from plgin_train.data.synthetic.scene import drive_world
 from plgin_train.geometry.camera import backproject
 from plgin_train.geometry.pose import axis_angle_to_matrix, make_transform
 from plgin_train.losses.common import sample_grid
-from plgin_train.losses.icp import icp_consistency, icp, vid2depth_transform_vector
+from plgin_train.losses.icp import icp, icp_consistency, vid2depth_transform_vector
 
 HEIGHT, WIDTH = 128, 416
 SKY_DEPTH_M = 80.0
@@ -54,8 +54,11 @@ def main() -> None:
         torch.tensor([[0.05, 0.0, 0.0]], dtype=torch.float64),
     )
     ego = error @ true
-    print("| scale | points (every pixel / grid) | mean abs T' every pixel | mean abs T' grid (16 offsets: mean, min-max) "
-          "| rel. diff of T' (mean) | residual term every pixel / grid | s per ICP call every pixel / grid |")
+    print(
+        "| scale | points (every pixel / grid) | mean abs T' every pixel "
+        "| mean abs T' grid (16 offsets: mean, min-max) "
+        "| rel. diff of T' (mean) | residual term every pixel / grid | s per ICP call every pixel / grid |"
+    )
     print("|---|---|---|---|---|---|---|")
     for scale in range(4):
         depth_0, inv_K = render_depth(scene, world_T_0, scale)
@@ -80,9 +83,13 @@ def main() -> None:
                 residuals.append(terms[1].item())
                 diffs.append(((xi - dense_xi).norm() / dense_xi.norm()).item())
         points = f"{cloud_0[0, 0].numel()} / {sample_grid(cloud_0, args.grid, args.grid, 0, 0).shape[-1]}"
-        print(f"| {scale} | {points} | {dense_terms[0].item():.2e} | {np.mean(sizes):.2e} ({min(sizes):.2e}-{max(sizes):.2e}) "
-              f"| {np.mean(diffs):.0%} | {dense_terms[1].item():.3f} / {np.mean(residuals):.3f} "
-              f"| {dense_time:.2f} / {np.mean(times):.3f} |", flush=True)
+        print(
+            f"| {scale} | {points} | {dense_terms[0].item():.2e} "
+            f"| {np.mean(sizes):.2e} ({min(sizes):.2e}-{max(sizes):.2e}) "
+            f"| {np.mean(diffs):.0%} | {dense_terms[1].item():.3f} / {np.mean(residuals):.3f} "
+            f"| {dense_time:.2f} / {np.mean(times):.3f} |",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -47,11 +47,15 @@ NORMALISED_K = ((0.58, 0.0, 0.5), (0.0, 1.92, 0.5))
 def project_model() -> tuple[torch.nn.Module, list, set]:
     """The ``monodepth2.yaml`` model at 64 x 192 in float64 (seeded) and its loss entries."""
     # from the seeded initialisation the fixture was recorded with (not the config's ImageNet weights)
-    cfg = load_config("monodepth2", [f"data.height={HEIGHT}", f"data.width={WIDTH}", "model.depth.pretrained=null",
-                                     "model.pose.pretrained=null"])
+    cfg = load_config(
+        "monodepth2",
+        [f"data.height={HEIGHT}", f"data.width={WIDTH}", "model.depth.pretrained=null", "model.pose.pretrained=null"],
+    )
     torch.manual_seed(SEED)
     model = build_model(cfg).double()
-    losses = [build_loss(entry, f"losses.{i}", frame_ids=cfg.data.frame_ids).double() for i, entry in enumerate(cfg.losses)]
+    losses = [
+        build_loss(entry, f"losses.{i}", frame_ids=cfg.data.frame_ids).double() for i, entry in enumerate(cfg.losses)
+    ]
     needs = set().union(*(loss.needs for loss in losses))
     return model, losses, needs
 
@@ -77,7 +81,9 @@ def fixed_batch() -> dict:
     return batch
 
 
-def checksums(networks: dict[str, list[torch.Tensor]], initial: dict[str, list[torch.Tensor]]) -> dict[str, list[float]]:
+def checksums(
+    networks: dict[str, list[torch.Tensor]], initial: dict[str, list[torch.Tensor]]
+) -> dict[str, list[float]]:
     """Per network: ``[sum of the parameters, sum of |parameter - initial|]``."""
     return {
         name: [
@@ -187,9 +193,21 @@ def run_monodepth2(path: Path, steps: int = STEPS) -> list[dict]:
     _copy(model.pose_net.decoder, [pose_dec])
 
     opt = types.SimpleNamespace(
-        frame_ids=list(FRAME_IDS), scales=list(SCALES), height=HEIGHT, width=WIDTH, min_depth=0.1, max_depth=100.0,
-        v1_multiscale=False, pose_model_type="separate_resnet", disable_automasking=False, predictive_mask=False,
-        avg_reprojection=False, no_ssim=False, disparity_smoothness=1e-3, batch_size=BATCH, use_stereo=False,
+        frame_ids=list(FRAME_IDS),
+        scales=list(SCALES),
+        height=HEIGHT,
+        width=WIDTH,
+        min_depth=0.1,
+        max_depth=100.0,
+        v1_multiscale=False,
+        pose_model_type="separate_resnet",
+        disable_automasking=False,
+        predictive_mask=False,
+        avg_reprojection=False,
+        no_ssim=False,
+        disparity_smoothness=1e-3,
+        batch_size=BATCH,
+        use_stereo=False,
     )
     methods = ("process_batch", "predict_poses", "generate_images_pred", "compute_reprojection_loss", "compute_losses")
     Harness = type("Harness", (), {name: getattr(trainer.Trainer, name) for name in methods})
@@ -261,7 +279,10 @@ def main() -> None:
     theirs = run_monodepth2(args.monodepth2, args.steps)
     mine = run_project(args.steps)
     for step, (a, b) in enumerate(zip(theirs, mine)):
-        print(f"step {step}: monodepth2 {a['loss']:.15e} project {b['loss']:.15e} rel {abs(a['loss'] - b['loss']) / a['loss']:.2e}")
+        print(
+            f"step {step}: monodepth2 {a['loss']:.15e} project {b['loss']:.15e} "
+            f"rel {abs(a['loss'] - b['loss']) / a['loss']:.2e}"
+        )
         for name in a["checksums"]:
             print(f"  {name}: {a['checksums'][name]} / {b['checksums'][name]}")
     if args.out is not None:

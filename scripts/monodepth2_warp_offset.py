@@ -21,7 +21,6 @@ from contextlib import contextmanager
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from plgin_train.data import synthetic
 from plgin_train.data.synthetic.scene import drive_world

@@ -89,8 +89,10 @@ def main() -> None:
         axis_angle_to_matrix(torch.tensor([[0.0, np.deg2rad(0.5), 0.0]], dtype=torch.float64)),
         torch.tensor([[0.05, 0.0, 0.0]], dtype=torch.float64),
     )
-    print("| scale | size | band pixels (share) | value: here / port, rel. diff | pose gradient rel. diff "
-          "| mask-gradient cosine with the TF original: mid_grey / exclude |")
+    print(
+        "| scale | size | band pixels (share) | value: here / port, rel. diff | pose gradient rel. diff "
+        "| mask-gradient cosine with the TF original: mid_grey / exclude |"
+    )
     print("|---|---|---|---|---|---|")
     for scale in range(4):
         images, depths, K = {}, {}, None
@@ -119,7 +121,8 @@ def main() -> None:
             f"| {scale} | {HEIGHT >> scale} x {WIDTH >> scale} | {100 * band:.2f} % (1 in {1 / band:.0f}) "
             f"| {values['exclude']:.4f} / {values['port']:.4f}, {100 * relative_value:+.2f} % "
             f"| {100 * relative_grad:.1f} % "
-            f"| {cosine(errors['mid_grey'], errors['original']):.4f} / {cosine(errors['exclude'], errors['original']):.4f} |"
+            f"| {cosine(errors['mid_grey'], errors['original']):.4f} "
+            f"/ {cosine(errors['exclude'], errors['original']):.4f} |"
         )
 
 

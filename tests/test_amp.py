@@ -123,9 +123,15 @@ def test_fp16_on_cpu_is_refused_with_the_key(synthetic_raw_root, tmp_path):
 
 def _bf16_run(root, out, steps: int, nan_at: int, extra: tuple[str, ...] = ()) -> Trainer:
     overrides = tiny_overrides(
-        root, out, "data.width=64", "train.device=cpu", "train.amp=bf16", f"train.max_steps={steps}",
+        root,
+        out,
+        "data.width=64",
+        "train.device=cpu",
+        "train.amp=bf16",
+        f"train.max_steps={steps}",
         "train.max_nonfinite_steps=2",
-        f"losses=[{{name: test_amp_probe, nan_at: {nan_at}}}, {{name: monodepth2_photometric}}]", *extra,
+        f"losses=[{{name: test_amp_probe, nan_at: {nan_at}}}, {{name: monodepth2_photometric}}]",
+        *extra,
     )
     trainer = Trainer(load_config(None, overrides), progress=False)
     trainer.train()

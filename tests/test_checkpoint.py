@@ -1,4 +1,4 @@
-"""Checkpoint files: RNG states as plain data, weights_only loading, clear errors, stale temporaries (issue 14, items 6, 10)."""
+"""Checkpoint files: RNG states as plain data, weights_only loading, clear errors, stale temporaries."""
 
 from __future__ import annotations
 
@@ -25,8 +25,14 @@ from plgin_train.checkpoint import (
 
 def draws() -> tuple:
     """One draw of each generator; numpy's gauss twice so that its cached second variate is exercised."""
-    return (torch.rand(3).tolist(), np.random.rand(2).tolist(), np.random.randn(), np.random.randn(),
-            random.random(), random.gauss(0, 1))
+    return (
+        torch.rand(3).tolist(),
+        np.random.rand(2).tolist(),
+        np.random.randn(),
+        np.random.randn(),
+        random.random(),
+        random.gauss(0, 1),
+    )
 
 
 def test_rng_state_round_trip_through_a_weights_only_file(tmp_path):
@@ -58,7 +64,9 @@ def test_cuda_rng_states_restored_on_fewer_devices(monkeypatch, visible, restore
             warnings.simplefilter("error")
             restore_cuda_rng_states(states)
     else:
-        with pytest.warns(UserWarning, match=f"3 device\\(s\\), {visible} visible.*devices {visible}..2 were not restored"):
+        with pytest.warns(
+            UserWarning, match=f"3 device\\(s\\), {visible} visible.*devices {visible}..2 were not restored"
+        ):
             restore_cuda_rng_states(states)
     assert calls == [(i, i) for i in restored]
 
@@ -69,7 +77,9 @@ def test_read_checkpoint_errors(tmp_path):
 
     truncated = tmp_path / "truncated.pt"
     truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
-    with pytest.raises(CheckpointError, match=r"truncated.pt is not a plgin-train checkpoint: not a readable torch.save file"):
+    with pytest.raises(
+        CheckpointError, match=r"truncated.pt is not a plgin-train checkpoint: not a readable torch.save file"
+    ):
         read_checkpoint(truncated)
 
     # A format-1 checkpoint: the numpy RNG state pickled as numpy objects.
@@ -80,7 +90,10 @@ def test_read_checkpoint_errors(tmp_path):
 
     foreign = tmp_path / "resnet18.pth"
     torch.save({"conv1.weight": torch.zeros(1)}, foreign)
-    with pytest.raises(CheckpointError, match=r"resnet18.pth is not a plgin-train checkpoint \(missing 'model', 'config'; found: conv1.weight\)"):
+    with pytest.raises(
+        CheckpointError,
+        match=r"resnet18.pth is not a plgin-train checkpoint \(missing 'model', 'config'; found: conv1.weight\)",
+    ):
         read_checkpoint(foreign)
 
     newer = tmp_path / "newer.pt"

@@ -7,7 +7,15 @@ from pathlib import Path
 import pytest
 import yaml
 
-from plgin_train.config import Config, ConfigError, config_from_dict, config_to_dict, dump_config, load_config, save_config
+from plgin_train.config import (
+    Config,
+    ConfigError,
+    config_from_dict,
+    config_to_dict,
+    dump_config,
+    load_config,
+    save_config,
+)
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
@@ -78,7 +86,9 @@ def test_override_errors(override, message):
 
 def test_unknown_key_in_yaml_names_dotted_path(tmp_path):
     write(tmp_path / "x.yaml", {"data": {"synthetic": {"drivez": 2}}})
-    with pytest.raises(ConfigError, match=r"unknown key 'data.synthetic.drivez'; did you mean 'data.synthetic.drives'\?"):
+    with pytest.raises(
+        ConfigError, match=r"unknown key 'data.synthetic.drivez'; did you mean 'data.synthetic.drives'\?"
+    ):
         load_config(tmp_path / "x.yaml", check_registries=False)
 
 
@@ -95,15 +105,22 @@ def test_file_errors(tmp_path):
 
 
 def test_registry_names_and_parameters_are_checked():
-    with pytest.raises(ConfigError, match=r"losses.0.name: unknown loss 'wcll'; did you mean 'wcl'\? Registered losses: .*monodepth2_photometric"):
+    with pytest.raises(
+        ConfigError,
+        match=r"losses.0.name: unknown loss 'wcll'; did you mean 'wcl'\? Registered losses: .*monodepth2_photometric",
+    ):
         load_config(None, ["losses.0.name=wcll"])
     with pytest.raises(ConfigError, match=r"unknown key 'losses.0.ssim_wieght'; did you mean 'losses.0.ssim_weight'\?"):
         load_config(None, ["losses.0.ssim_wieght=0.5"])
     with pytest.raises(ConfigError, match=r"'losses.0.weight': expected float, got 'heavy'"):
         load_config(None, ["losses.0.weight=heavy"])
-    with pytest.raises(ConfigError, match=r"model.depth.name: unknown network 'resnet_dpth'; did you mean 'resnet_depth'\?"):
+    with pytest.raises(
+        ConfigError, match=r"model.depth.name: unknown network 'resnet_dpth'; did you mean 'resnet_depth'\?"
+    ):
         load_config(None, ["model.depth.name=resnet_dpth"])
-    with pytest.raises(ConfigError, match=r"unknown key 'model.depth.num_layer'; did you mean 'model.depth.num_layers'\?"):
+    with pytest.raises(
+        ConfigError, match=r"unknown key 'model.depth.num_layer'; did you mean 'model.depth.num_layers'\?"
+    ):
         load_config(None, ["model.depth.num_layer=18"])
     with pytest.raises(ConfigError, match=r"data.dataset: unknown dataset 'kitti'.*kitti_odom, kitti_raw"):
         load_config(None, ["data.dataset=kitti"])
@@ -111,7 +128,9 @@ def test_registry_names_and_parameters_are_checked():
         load_config(None, ["train.device=tpu"])
     with pytest.raises(ConfigError, match=r"'data.scale_crop_draw': expected one of 'batch', 'sample', got 'epoch'"):
         load_config(None, ["data.scale_crop_draw=epoch"])
-    with pytest.raises(ConfigError, match=r"'train.grad_clip_mode': expected one of 'global', 'per_parameter', got 'layer'"):
+    with pytest.raises(
+        ConfigError, match=r"'train.grad_clip_mode': expected one of 'global', 'per_parameter', got 'layer'"
+    ):
         load_config(None, ["train.grad_clip_mode=layer"])
     with pytest.raises(ConfigError, match=r"'data.frame_ids': must start with 0"):
         load_config(None, ["data.frame_ids=[-1,0,1]"])

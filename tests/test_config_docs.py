@@ -40,11 +40,18 @@ def test_every_config_key_and_registered_name_is_documented() -> None:
     text = (REPO / "docs" / "configs.md").read_text()
     missing = [key for key in _keys(Config) if f"| `{key}` |" not in text]
     assert not missing, f"keys missing from docs/configs.md: {missing}"
-    names = [name for registry in (LOSSES, NETWORKS) for name in _generator().builtin_names(registry)
-             if f"### `{name}`" not in text]
+    names = [
+        name
+        for registry in (LOSSES, NETWORKS)
+        for name in _generator().builtin_names(registry)
+        if f"### `{name}`" not in text
+    ]
     assert not names, f"registered names missing from docs/configs.md: {names}"
 
 
 def test_args_section_parser() -> None:
-    doc = "Summary.\n\nArgs:\n    weight: the multiplier\n        of the term.\n    eps: regularisation.\n\nReturns:\n    x\n"
+    doc = (
+        "Summary.\n\nArgs:\n    weight: the multiplier\n        of the term.\n    eps: regularisation.\n\n"
+        "Returns:\n    x\n"
+    )
     assert _generator()._args_section(doc) == {"weight": "the multiplier of the term.", "eps": "regularisation."}

@@ -68,10 +68,28 @@ def fake_batch(frame_ids: list[int], batch_size: int = 1) -> dict:
 
 def test_every_table_row_has_a_config():
     names = {config_name(p) for p in ALL_CONFIGS}
-    table1 = {"zhou", "zhou_wcl", "vid2depth", "vid2depth_noicp", "vid2depth_wcl", "gordon", "gordon_nodc",
-              "gordon_wcl", "monodepth2_416x128", "monodepth2_416x128_wcl", "monodepth2", "monodepth2_wcl"}
-    table2 = {"zhou_odom", "zhou_odom_wcl", "monodepth2_odom_416x128", "monodepth2_odom_416x128_wcl",
-              "monodepth2_odom", "monodepth2_odom_wcl"}
+    table1 = {
+        "zhou",
+        "zhou_wcl",
+        "vid2depth",
+        "vid2depth_noicp",
+        "vid2depth_wcl",
+        "gordon",
+        "gordon_nodc",
+        "gordon_wcl",
+        "monodepth2_416x128",
+        "monodepth2_416x128_wcl",
+        "monodepth2",
+        "monodepth2_wcl",
+    }
+    table2 = {
+        "zhou_odom",
+        "zhou_odom_wcl",
+        "monodepth2_odom_416x128",
+        "monodepth2_odom_416x128_wcl",
+        "monodepth2_odom",
+        "monodepth2_odom_wcl",
+    }
     table3 = {f"ablation/wcl_lambda{x}" for x in ("0.1", "0.3", "0.5", "0.7", "1.0", "2.0")}
     grids = ((64, 16), (32, 16), (64, 8), (32, 8), (16, 8), (32, 4), (16, 4))
     table3 |= {f"ablation/wcl_nc{c}_nr{r}" for c, r in grids}
@@ -161,8 +179,17 @@ def test_ablation_rows_differ_from_the_416x128_wcl_row_only_in_wcl():
         assert tree == reference, path.name
 
 
-SMOKE = ["zhou", "zhou_wcl", "vid2depth", "vid2depth_wcl", "gordon", "gordon_wcl", "monodepth2_416x128",
-         "monodepth2_416x128_wcl", "zhou_odom_wcl"]
+SMOKE = [
+    "zhou",
+    "zhou_wcl",
+    "vid2depth",
+    "vid2depth_wcl",
+    "gordon",
+    "gordon_wcl",
+    "monodepth2_416x128",
+    "monodepth2_416x128_wcl",
+    "zhou_odom_wcl",
+]
 
 
 def parameters(module: torch.nn.Module) -> torch.Tensor:
@@ -176,9 +203,18 @@ def test_two_training_steps_on_synthetic_data(name: str, request: pytest.Fixture
     fixture = "synthetic_odom_root" if "odom" in name else "synthetic_raw_root"
     root: Path = request.getfixturevalue(fixture)
     overrides = [
-        f"data.path={root}", f"data.split={root / 'splits'}", "data.png=true", f"data.height={HEIGHT}",
-        f"data.width={WIDTH}", "train.batch_size=2", "train.num_workers=0", "train.max_steps=2",
-        "output.tensorboard=false", "output.image_every=0", "output.log_every=1000", "val.max_batches=1",
+        f"data.path={root}",
+        f"data.split={root / 'splits'}",
+        "data.png=true",
+        f"data.height={HEIGHT}",
+        f"data.width={WIDTH}",
+        "train.batch_size=2",
+        "train.num_workers=0",
+        "train.max_steps=2",
+        "output.tensorboard=false",
+        "output.image_every=0",
+        "output.log_every=1000",
+        "val.max_batches=1",
         f"output.dir={tmp_path}",
     ]
     trainer = Trainer(load_config(CONFIGS / f"{name}.yaml", overrides), progress=False)
@@ -211,9 +247,15 @@ def test_a_few_steps_on_one_synthetic_batch_reduce_the_loss(name: str, synthetic
     """Eight optimiser steps on one fixed batch must lower that batch's total loss (a working gradient path
     from every loss term through the networks; not a convergence claim)."""
     overrides = [
-        f"data.path={synthetic_raw_root}", f"data.split={synthetic_raw_root / 'splits'}", "data.png=true",
-        f"data.height={HEIGHT}", f"data.width={WIDTH}", "train.batch_size=2", "train.num_workers=0",
-        "output.tensorboard=false", f"output.dir={tmp_path}",
+        f"data.path={synthetic_raw_root}",
+        f"data.split={synthetic_raw_root / 'splits'}",
+        "data.png=true",
+        f"data.height={HEIGHT}",
+        f"data.width={WIDTH}",
+        "train.batch_size=2",
+        "train.num_workers=0",
+        "output.tensorboard=false",
+        f"output.dir={tmp_path}",
     ]
     trainer = Trainer(load_config(CONFIGS / f"{name}.yaml", overrides), progress=False)
     batch = to_device(next(iter(trainer.train_loader)), trainer.device)

@@ -52,7 +52,10 @@ class _Parsed(Exception):
 
 def _parse_only(monkeypatch: pytest.MonkeyPatch) -> None:
     """Make every ArgumentParser stop with ``_Parsed`` right after it parsed its arguments."""
-    original_parse, original_intermixed = argparse.ArgumentParser.parse_args, argparse.ArgumentParser.parse_intermixed_args
+    original_parse, original_intermixed = (
+        argparse.ArgumentParser.parse_args,
+        argparse.ArgumentParser.parse_intermixed_args,
+    )
 
     def parse_args(self, args=None, namespace=None):
         raise _Parsed(original_parse(self, args, namespace))
@@ -147,7 +150,9 @@ def check_command(command: str, monkeypatch: pytest.MonkeyPatch) -> bool:
 
 
 def _doc_commands() -> list[tuple[str, str]]:
-    return [(path.relative_to(REPO).as_posix(), command) for path in DOCS for command in bash_commands(path.read_text())]
+    return [
+        (path.relative_to(REPO).as_posix(), command) for path in DOCS for command in bash_commands(path.read_text())
+    ]
 
 
 def test_the_docs_have_commands() -> None:
@@ -156,7 +161,9 @@ def test_the_docs_have_commands() -> None:
     assert any(c.startswith("plgin-train evaluate_depth") for _, c in commands), commands
 
 
-@pytest.mark.parametrize("where,command", _doc_commands(), ids=lambda value: value[:80] if isinstance(value, str) else "")
+@pytest.mark.parametrize(
+    "where,command", _doc_commands(), ids=lambda value: value[:80] if isinstance(value, str) else ""
+)
 def test_doc_command_parses(where: str, command: str, monkeypatch: pytest.MonkeyPatch) -> None:
     try:
         check_command(command, monkeypatch)
@@ -167,9 +174,11 @@ def test_doc_command_parses(where: str, command: str, monkeypatch: pytest.Monkey
 
 
 def test_the_extractor_and_checks_catch_a_bad_flag(monkeypatch: pytest.MonkeyPatch) -> None:
-    text = ("Intro.\n\n```bash\n# a comment\nplgin-train evaluate_depth --data_path /data/kitti_raw --split eigen \\\n"
-            "    --checkpoint RUN_DIR --no_such_flag\nplgin-train --config quickstart train.lr_rate=1e-4\n"
-            "pip install -e .\n```\n\n```python\nplgin-train --bogus\n```\n")
+    text = (
+        "Intro.\n\n```bash\n# a comment\nplgin-train evaluate_depth --data_path /data/kitti_raw --split eigen \\\n"
+        "    --checkpoint RUN_DIR --no_such_flag\nplgin-train --config quickstart train.lr_rate=1e-4\n"
+        "pip install -e .\n```\n\n```python\nplgin-train --bogus\n```\n"
+    )
     commands = bash_commands(text)
     assert commands == [
         "plgin-train evaluate_depth --data_path /data/kitti_raw --split eigen --checkpoint RUN_DIR --no_such_flag",

@@ -27,7 +27,9 @@ def _inputs(root: Path) -> dict[str, list[str]]:
     """Write the bad inputs under ``root``; returns each case's command line."""
     split = root / "split"
     split.mkdir()
-    (split / "test_files.txt").write_text("2011_09_26/2011_09_26_drive_0001_sync 1 l\n2011_09_26/2011_09_26_drive_0001_sync x l\n")
+    (split / "test_files.txt").write_text(
+        "2011_09_26/2011_09_26_drive_0001_sync 1 l\n2011_09_26/2011_09_26_drive_0001_sync x l\n"
+    )
     good_split = root / "good_split"
     good_split.mkdir()
     (good_split / "test_files.txt").write_text("2011_09_26/2011_09_26_drive_0001_sync 1 l\n")
@@ -52,19 +54,78 @@ def _inputs(root: Path) -> dict[str, list[str]]:
         "train_batch_size": [python, "-m", "plgin_train", "--config", str(config), "train.batch_size=0"],
         "train_cuda": [python, "-m", "plgin_train", "--config", str(config), "train.device=cuda"],
         "train_debug": [python, "-m", "plgin_train", "--config", str(config), "--debug", "train.batch_size=0"],
-        "evaluate_depth_truncated_gt": [python, str(SCRIPTS / "evaluate_depth.py"), "--split", str(good_split),
-                                        "--pred_disps", str(root / "disps.npy"), "--gt", str(root / "truncated.npz")],
-        "evaluate_depth_npy_gt": [python, str(SCRIPTS / "evaluate_depth.py"), "--split", str(good_split),
-                                  "--pred_disps", str(root / "disps.npy"), "--gt", str(root / "disps.npy")],
-        "evaluate_pose": [python, str(SCRIPTS / "evaluate_pose.py"), "--data_path", str(root / "odom"), "--sequence",
-                          "09", "--pred_poses", str(root / "poses.npz")],
-        "predict": [python, str(SCRIPTS / "predict.py"), "--checkpoint", str(root / "old.pt"), "--input",
-                    str(root / "images"), "--out", str(root / "predictions"), "--device", "cpu"],
-        "export_gt_depth": [python, str(SCRIPTS / "export_gt_depth.py"), "--data_path", str(root), "--split", str(split)],
-        "reproduce": [python, str(SCRIPTS / "reproduce.py"), "--rows", "monodepth2_416x128", "--kitti_raw", str(root),
-                      "--steps", "1", "--out", str(root / "out"), "--device", "cpu"],
-        "bench_train": [python, str(SCRIPTS / "bench_train.py"), "--data", str(root / "bench_data"), "--configs",
-                        "no_such_config"],
+        "evaluate_depth_truncated_gt": [
+            python,
+            str(SCRIPTS / "evaluate_depth.py"),
+            "--split",
+            str(good_split),
+            "--pred_disps",
+            str(root / "disps.npy"),
+            "--gt",
+            str(root / "truncated.npz"),
+        ],
+        "evaluate_depth_npy_gt": [
+            python,
+            str(SCRIPTS / "evaluate_depth.py"),
+            "--split",
+            str(good_split),
+            "--pred_disps",
+            str(root / "disps.npy"),
+            "--gt",
+            str(root / "disps.npy"),
+        ],
+        "evaluate_pose": [
+            python,
+            str(SCRIPTS / "evaluate_pose.py"),
+            "--data_path",
+            str(root / "odom"),
+            "--sequence",
+            "09",
+            "--pred_poses",
+            str(root / "poses.npz"),
+        ],
+        "predict": [
+            python,
+            str(SCRIPTS / "predict.py"),
+            "--checkpoint",
+            str(root / "old.pt"),
+            "--input",
+            str(root / "images"),
+            "--out",
+            str(root / "predictions"),
+            "--device",
+            "cpu",
+        ],
+        "export_gt_depth": [
+            python,
+            str(SCRIPTS / "export_gt_depth.py"),
+            "--data_path",
+            str(root),
+            "--split",
+            str(split),
+        ],
+        "reproduce": [
+            python,
+            str(SCRIPTS / "reproduce.py"),
+            "--rows",
+            "monodepth2_416x128",
+            "--kitti_raw",
+            str(root),
+            "--steps",
+            "1",
+            "--out",
+            str(root / "out"),
+            "--device",
+            "cpu",
+        ],
+        "bench_train": [
+            python,
+            str(SCRIPTS / "bench_train.py"),
+            "--data",
+            str(root / "bench_data"),
+            "--configs",
+            "no_such_config",
+        ],
         "bench_wcl": [python, str(SCRIPTS / "bench_wcl.py"), "--device", "no_such_device"],
         "synthetic": [python, "-m", "plgin_train.data.synthetic", "raw", "--out", str(root / "a_file" / "data")],
     }
@@ -93,9 +154,18 @@ def finished(runs: dict[str, subprocess.Popen], name: str) -> tuple[int, str]:
 # (case, exit status, the one line on stderr as a regex)
 CASES = [
     ("train_batch_size", 2, r"config error: 'train\.batch_size': must be at least 1, got 0"),
-    ("evaluate_depth_truncated_gt", 1, r"error: .*truncated\.npz is not a readable ground-truth \.npz \(truncated or corrupt"),
+    (
+        "evaluate_depth_truncated_gt",
+        1,
+        r"error: .*truncated\.npz is not a readable ground-truth \.npz \(truncated or corrupt",
+    ),
     ("evaluate_depth_npy_gt", 1, r"error: .*disps\.npy holds one array of shape \(1, 4, 8\), not a ground-truth \.npz"),
-    ("evaluate_pose", 1, r"error: --pred_poses .*poses\.npz: expected an \.npy of \(N-1, 4, 4\) relative poses .*found an \.npz archive \(keys: poses\)"),
+    (
+        "evaluate_pose",
+        1,
+        r"error: --pred_poses .*poses\.npz: expected an \.npy of \(N-1, 4, 4\) relative poses "
+        r".*found an \.npz archive \(keys: poses\)",
+    ),
     ("predict", 1, r"error: .*old\.pt holds pickled Python objects \(numpy\..*\), so it is not opened"),
     ("export_gt_depth", 1, r"error: .*test_files\.txt line 2: '.* x l': the frame must be an integer, got 'x'"),
     ("reproduce", 1, r"error: .*step_00000001\.pt is not a plgin-train checkpoint: not a readable torch\.save file"),
@@ -124,7 +194,11 @@ def test_argparse_rejects_a_bad_device(runs) -> None:
     """bench_wcl checks --device while parsing: argparse's usage line, then the error, status 2."""
     code, err = finished(runs, "bench_wcl")
     assert code == 2 and "Traceback" not in err
-    assert err.strip().splitlines()[-1].endswith("argument --device: not a device name: 'no_such_device' (cpu, cuda or cuda:N)")
+    assert (
+        err.strip()
+        .splitlines()[-1]
+        .endswith("argument --device: not a device name: 'no_such_device' (cpu, cuda or cuda:N)")
+    )
 
 
 def test_debug_shows_the_traceback(runs) -> None:

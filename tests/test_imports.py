@@ -116,8 +116,11 @@ def test_layers() -> None:
     assert {"plgin_train.experiments.reproduce", "plgin_train.experiments.compare"} <= experiments
     upward = {name: targets & experiments for name, targets in graph.items() if name not in experiments}
     assert not any(upward.values()), {name: targets for name, targets in upward.items() if targets}
-    eval_to_trainer = [name for name, targets in graph.items()
-                       if name.startswith("plgin_train.eval") and "plgin_train.trainer" in targets]
+    eval_to_trainer = [
+        name
+        for name, targets in graph.items()
+        if name.startswith("plgin_train.eval") and "plgin_train.trainer" in targets
+    ]
     assert not eval_to_trainer, eval_to_trainer
 
 

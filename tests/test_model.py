@@ -7,7 +7,7 @@ the shapes for 3- and 5-frame snippets and that its reverse pass is its forward 
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import pytest
 import torch
@@ -137,8 +137,6 @@ def test_reverse_pass_trains_the_pose_network() -> None:
     torch.manual_seed(1)
     net = PoseExpNet(explainability=False, frame_ids=THREE)
     batch = {("color_aug", f, 0): torch.rand(1, 3, 64, 192) for f in THREE}
-    outputs = DepthPoseModel(ConstantDepth(), net, THREE, reverse_pose="network")(
-        batch, {schema.POSE_BOTH_DIRECTIONS}
-    )
+    outputs = DepthPoseModel(ConstantDepth(), net, THREE, reverse_pose="network")(batch, {schema.POSE_BOTH_DIRECTIONS})
     outputs[("T", 1, 0)][:, :3, 3].sum().backward()
     assert net.pose_pred.weight.grad.abs().sum() > 0

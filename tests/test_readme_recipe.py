@@ -35,8 +35,17 @@ DRIVE_NAMES = {
     "2011_09_28/2011_09_28_drive_0004_sync": "2011_09_28/2011_09_28_drive_0002_sync",
 }
 #: Overrides that make a training run tiny (the size and length; the rest is the config's).
-TINY_RUN = ["data.height=64", "data.width=192", "train.batch_size=2", "train.max_steps=2", "train.num_workers=0",
-            "val.max_batches=1", "train.device=cpu", "output.image_every=0", "eval.batch_size=4"]
+TINY_RUN = [
+    "data.height=64",
+    "data.width=192",
+    "train.batch_size=2",
+    "train.max_steps=2",
+    "train.num_workers=0",
+    "val.max_batches=1",
+    "train.device=cpu",
+    "output.image_every=0",
+    "eval.batch_size=4",
+]
 
 
 def readme_recipe() -> list[str]:
@@ -50,8 +59,18 @@ def readme_recipe() -> list[str]:
 
 def build_twin(root: Path) -> tuple[Path, Path, dict[str, bytes]]:
     """The raw and odometry twins under ``root`` and the archives serving them (URL path -> zip bytes)."""
-    raw = generate_raw(root / "gen_raw", height=64, width=192, n_drives=4, n_frames=9, n_dates=2, n_test_drives=2,
-                       seed=3, workers=2, progress=False)
+    raw = generate_raw(
+        root / "gen_raw",
+        height=64,
+        width=192,
+        n_drives=4,
+        n_frames=9,
+        n_dates=2,
+        n_test_drives=2,
+        seed=3,
+        workers=2,
+        progress=False,
+    )
     for old, new in DRIVE_NAMES.items():
         if old != new:
             (raw / old).rename(raw / new)
@@ -66,13 +85,15 @@ def build_twin(root: Path) -> tuple[Path, Path, dict[str, bytes]]:
         for drive_dir in sorted(date_dir.glob("*_sync")):
             drive = drive_dir.name.removesuffix("_sync")
             files[f"raw_data/{drive}/{drive_dir.name}.zip"] = zip_tree(raw, files_under(drive_dir))
-    odom = generate_odom(root / "gen_odom", height=64, width=192, n_sequences=2, n_frames=8, seed=4, workers=2,
-                         progress=False)
+    odom = generate_odom(
+        root / "gen_odom", height=64, width=192, n_sequences=2, n_frames=8, seed=4, workers=2, progress=False
+    )
     (odom / "sequences" / "01").rename(odom / "sequences" / "09")
     (odom / "poses" / "01.txt").rename(odom / "poses" / "09.txt")
     sequences = odom / "sequences"
-    files["data_odometry_color.zip"] = zip_tree(odom, [p for p in files_under(sequences) if p.name != "calib.txt"],
-                                                "dataset/")
+    files["data_odometry_color.zip"] = zip_tree(
+        odom, [p for p in files_under(sequences) if p.name != "calib.txt"], "dataset/"
+    )
     files["data_odometry_calib.zip"] = zip_tree(odom, sorted(sequences.glob("*/calib.txt")), "dataset/")
     files["data_odometry_poses.zip"] = zip_tree(odom, files_under(odom / "poses"), "dataset/")
     return raw, odom, files
@@ -80,8 +101,9 @@ def build_twin(root: Path) -> tuple[Path, Path, dict[str, bytes]]:
 
 def substitute(command: str, raw: Path, odom: Path, url: str) -> list[str]:
     """The README's command with the twin's paths, sizes and run length (module docstring)."""
-    argv = shlex.split(command.replace("/data/kitti_raw", str(raw)).replace("/data/kitti_odom", str(odom))
-                       .replace("640x192", "192x64"))
+    argv = shlex.split(
+        command.replace("/data/kitti_raw", str(raw)).replace("/data/kitti_odom", str(odom)).replace("640x192", "192x64")
+    )
     assert argv[0] == "plgin-train", command
     argv = argv[1:]
     if argv[0] == "download":
@@ -116,8 +138,19 @@ def test_the_readme_recipe_runs_as_written(tmp_path: Path, monkeypatch: pytest.M
     raw, odom = tmp_path / "kitti_raw", tmp_path / "kitti_odom"
     commands = readme_recipe()
     tools = [substitute(c, raw, odom, "http://unused/")[0] for c in commands]
-    assert tools == ["download", "download", "prepare", "prepare", "check", "check", "--config", "export_gt_depth",
-                     "evaluate_depth", "evaluate_pose", "reproduce"], tools
+    assert tools == [
+        "download",
+        "download",
+        "prepare",
+        "prepare",
+        "check",
+        "check",
+        "--config",
+        "export_gt_depth",
+        "evaluate_depth",
+        "evaluate_pose",
+        "reproduce",
+    ], tools
     with Server(files) as server:
         for command in commands:
             argv = substitute(command, raw, odom, server.url)

@@ -39,12 +39,16 @@ def test_duplicate_registration_fails():
 
 
 def test_unknown_name_lists_registered():
-    with pytest.raises(ConfigError, match=r"parts.0: unknown widget 'gaer'; did you mean 'gear'\? Registered widgets: gear, spring"):
+    with pytest.raises(
+        ConfigError, match=r"parts.0: unknown widget 'gaer'; did you mean 'gear'\? Registered widgets: gear, spring"
+    ):
         make_registry().build("gaer", {}, where="parts.0")
 
 
 def test_unknown_parameter_names_dotted_path():
-    with pytest.raises(ConfigError, match=r"unknown key 'parts.0.teth'; did you mean 'parts.0.teeth'\? \(widget 'gear'\)"):
+    with pytest.raises(
+        ConfigError, match=r"unknown key 'parts.0.teth'; did you mean 'parts.0.teeth'\? \(widget 'gear'\)"
+    ):
         make_registry().build("gear", {"teth": 3}, where="parts.0")
 
 

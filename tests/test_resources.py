@@ -31,7 +31,9 @@ def test_bare_names_and_repository_paths(tmp_path, monkeypatch):
 
 
 def test_unknown_name_lists_the_configs():
-    with pytest.raises(ConfigError, match=r"config file not found: monodepth3 \(not a file, nor a config name .*quickstart_wcl"):
+    with pytest.raises(
+        ConfigError, match=r"config file not found: monodepth3 \(not a file, nor a config name .*quickstart_wcl"
+    ):
         config_file("monodepth3")
 
 

@@ -13,16 +13,16 @@ reproduces them).
 from __future__ import annotations
 
 import sys
+from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Iterator
 
 import pytest
 import torch
 
 import plgin_train.geometry.camera as camera
 import plgin_train.ot.online as online
-from plgin_train.data import augment
 from plgin_train.config import load_config
+from plgin_train.data import augment
 from plgin_train.geometry.pose import make_transform
 from plgin_train.losses import LOSSES, Loss
 from plgin_train.ot.sinkhorn import CHECK_EVERY, sinkhorn_cost
@@ -76,15 +76,21 @@ def _accelerator_mode(monkeypatch) -> None:
     """The code paths taken off the CPU: ``warp_image`` flags NaN grids on the device, and the colour jitter of
     the network inputs runs batched."""
     check = camera.check_grid
-    monkeypatch.setattr(camera, "check_grid", lambda grid, where, inputs, raise_error=None: check(grid, where, inputs, False))
+    monkeypatch.setattr(
+        camera, "check_grid", lambda grid, where, inputs, raise_error=None: check(grid, where, inputs, False)
+    )
     jitter = augment.jitter_color_aug
     monkeypatch.setattr(augment, "jitter_color_aug", lambda *args, batched=None: jitter(*args, batched=True))
 
 
-@pytest.mark.parametrize("losses", [
-    "[{name: monodepth2_photometric}, {name: edge_aware_smoothness, weight: 0.001}]",
-    "[{name: monodepth2_photometric}, {name: wcl, weight: 0.5}]",
-], ids=["monodepth2", "monodepth2_wcl"])
+@pytest.mark.parametrize(
+    "losses",
+    [
+        "[{name: monodepth2_photometric}, {name: edge_aware_smoothness, weight: 0.001}]",
+        "[{name: monodepth2_photometric}, {name: wcl, weight: 0.5}]",
+    ],
+    ids=["monodepth2", "monodepth2_wcl"],
+)
 def test_a_training_step_reads_the_host_once(synthetic_raw_root, tmp_path, monkeypatch, losses):
     """In the accelerator code paths, one monodepth2 step (colour jitter of the inputs included; with and without
     WCL, the paper's fixed 100 Sinkhorn iterations) reads exactly one value on the host, the skip decision in
@@ -168,8 +174,10 @@ def test_unused_parameters_are_found_by_a_dry_step(synthetic_raw_root, tmp_path)
     assert all(torch.equal(v, trainer.model.state_dict()[k]) for k, v in state.items())
     assert all(p.grad is None for p in trainer.model.parameters())
 
-    finest = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "b",
-                                                      "losses=[{name: test_finest_disparity}]")), progress=False)
+    finest = Trainer(
+        load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "b", "losses=[{name: test_finest_disparity}]")),
+        progress=False,
+    )
     unused = unused_parameters(finest.model, finest.compute_losses, batch, finest.needs)
     assert unused and all(name.startswith(("depth_net.decoder", "pose_net")) for name in unused), unused
     assert any(name.startswith("pose_net") for name in unused)

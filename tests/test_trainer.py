@@ -13,10 +13,10 @@ import pytest
 import torch
 import torch.multiprocessing as mp
 
+from plgin_train.checkpoint import CheckpointError
 from plgin_train.cli import main
 from plgin_train.config import load_config
 from plgin_train.losses import LOSSES, Loss
-from plgin_train.checkpoint import CheckpointError
 from plgin_train.trainer import NonFiniteLossError, ResumableSampler, Trainer
 
 REPO = Path(__file__).resolve().parents[1]
@@ -97,13 +97,21 @@ def test_resume_equals_straight_run(synthetic_raw_root, tmp_path):
     tie-break noise), because every random stream is either seeded per sample (the scale-crop per batch) or
     saved in the checkpoint. With the per-batch scale-crop and per-parameter clipping on, so both are covered."""
     extra = ("data.scale_crop=0.15", "train.grad_clip=1.0", "train.grad_clip_mode=per_parameter")
-    straight = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "a", "train.max_steps=10", *extra)), progress=False)
+    straight = Trainer(
+        load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "a", "train.max_steps=10", *extra)),
+        progress=False,
+    )
     straight.train()
-    first = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "b", "train.max_steps=5", *extra)), progress=False)
+    first = Trainer(
+        load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "b", "train.max_steps=5", *extra)),
+        progress=False,
+    )
     first.train()
     assert first.step == 5 and (tmp_path / "b" / "checkpoints" / "step_00000005.pt").is_file()
     resumed = Trainer(
-        load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "b", "train.max_steps=10", "train.resume=auto", *extra)),
+        load_config(
+            None, tiny_overrides(synthetic_raw_root, tmp_path / "b", "train.max_steps=10", "train.resume=auto", *extra)
+        ),
         progress=False,
     )
     resumed.train()
@@ -111,7 +119,10 @@ def test_resume_equals_straight_run(synthetic_raw_root, tmp_path):
     torch.testing.assert_close(parameters(resumed), parameters(straight), rtol=1e-5, atol=1e-6)
     # every checkpoint opens without unpickling objects (issue 14, item 6)
     # (steps 5 and 10 by the two runs, 8 at the end of the first epoch of 8 batches)
-    steps = [torch.load(p, map_location="cpu", weights_only=True)["step"] for p in sorted((tmp_path / "b" / "checkpoints").glob("step_*.pt"))]
+    steps = [
+        torch.load(p, map_location="cpu", weights_only=True)["step"]
+        for p in sorted((tmp_path / "b" / "checkpoints").glob("step_*.pt"))
+    ]
     assert steps == [5, 8, 10]
     # and the run actually moved the weights (the comparison is not between two untouched models)
     assert not torch.allclose(parameters(first), parameters(straight))
@@ -130,9 +141,18 @@ def test_test_evaluation_records_scale_statistics(synthetic_raw_root, tmp_path):
     from plgin_train.data.build import build_dataset
 
     out = tmp_path / "run"
-    cfg = load_config(None, tiny_overrides(synthetic_raw_root, out, "train.max_steps=1", "eval.after_training=true",
-                                           "output.tensorboard=true", "model.depth.min_depth=0.01",
-                                           "model.depth.max_depth=10.0"))
+    cfg = load_config(
+        None,
+        tiny_overrides(
+            synthetic_raw_root,
+            out,
+            "train.max_steps=1",
+            "eval.after_training=true",
+            "output.tensorboard=true",
+            "model.depth.min_depth=0.01",
+            "model.depth.max_depth=10.0",
+        ),
+    )
     trainer = Trainer(cfg, progress=False)
     trainer.train()
     test = json.loads((out / "metrics.json").read_text())["test"]
@@ -171,7 +191,10 @@ def test_depths_on_a_bound_are_logged_and_a_saturated_map_warns_once(synthetic_r
 
 def test_nonfinite_steps_are_skipped_then_stop_names_the_term(synthetic_raw_root, tmp_path):
     overrides = tiny_overrides(
-        synthetic_raw_root, tmp_path / "nan", "train.max_steps=20", "train.max_nonfinite_steps=3",
+        synthetic_raw_root,
+        tmp_path / "nan",
+        "train.max_steps=20",
+        "train.max_nonfinite_steps=3",
         "losses=[{name: test_nan_after, start: 2}]",
     )
     trainer = Trainer(load_config(None, overrides), progress=False)
@@ -185,7 +208,10 @@ def test_resume_auto_falls_back_past_a_corrupt_checkpoint(synthetic_raw_root, tm
     mid-write): resume=auto says so, resumes from step 1 and deletes the temporary; resume=FILE on the damaged
     file is an error naming it, reported by the CLI as one line with exit status 1."""
     out = tmp_path / "run"
-    first = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, out, "train.max_steps=2", "output.checkpoint_every=1")), progress=False)
+    first = Trainer(
+        load_config(None, tiny_overrides(synthetic_raw_root, out, "train.max_steps=2", "output.checkpoint_every=1")),
+        progress=False,
+    )
     first.train()
     checkpoints = out / "checkpoints"
     newest = checkpoints / "step_00000002.pt"
@@ -195,7 +221,10 @@ def test_resume_auto_falls_back_past_a_corrupt_checkpoint(synthetic_raw_root, tm
     stale = checkpoints / "step_00000003.pt.tmp"
     stale.write_bytes(b"half of a checkpoint")
     capsys.readouterr()
-    resumed = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, out, "train.max_steps=3", "train.resume=auto")), progress=False)
+    resumed = Trainer(
+        load_config(None, tiny_overrides(synthetic_raw_root, out, "train.max_steps=3", "train.resume=auto")),
+        progress=False,
+    )
     resumed.train()
     printed = capsys.readouterr().out
     assert f"removed {stale}" in printed and not stale.exists()
@@ -205,10 +234,14 @@ def test_resume_auto_falls_back_past_a_corrupt_checkpoint(synthetic_raw_root, tm
     assert resumed.step == 3
 
     with pytest.raises(CheckpointError, match=f"{damaged} is not a plgin-train checkpoint"):
-        Trainer(load_config(None, tiny_overrides(synthetic_raw_root, out, f"train.resume={damaged}")), progress=False).train()
+        Trainer(
+            load_config(None, tiny_overrides(synthetic_raw_root, out, f"train.resume={damaged}")), progress=False
+        ).train()
     config = tmp_path / "tiny.yaml"
     config.write_text("{}\n")
-    status = main(["--config", str(config), "--no-progress", *tiny_overrides(synthetic_raw_root, out, f"train.resume={damaged}")])
+    status = main(
+        ["--config", str(config), "--no-progress", *tiny_overrides(synthetic_raw_root, out, f"train.resume={damaged}")]
+    )
     err = capsys.readouterr().err
     assert status == 1 and err.startswith(f"error: {damaged} is not a plgin-train checkpoint") and err.count("\n") == 1
 
@@ -218,7 +251,10 @@ def test_nan_pose_is_a_skipped_step_not_a_crash(synthetic_raw_root, tmp_path):
     end the process with a segmentation fault in backward; now that step is skipped, reported naming the warp
     input, counted, and training goes on (in a subprocess, so that a crash fails this test, not the session)."""
     overrides = tiny_overrides(
-        synthetic_raw_root, tmp_path / "nan_pose", "train.max_steps=4", "train.max_nonfinite_steps=2",
+        synthetic_raw_root,
+        tmp_path / "nan_pose",
+        "train.max_steps=4",
+        "train.max_nonfinite_steps=2",
         "losses=[{name: test_nan_pose, at: 2}, {name: monodepth2_photometric}]",
     )
     code = (
@@ -230,11 +266,18 @@ def test_nan_pose_is_a_skipped_step_not_a_crash(synthetic_raw_root, tmp_path):
         "print('RESULT', json.dumps({'step': result['step'], 'nonfinite': result['nonfinite_steps']}))\n"
     )
     run = subprocess.run(
-        [sys.executable, "-c", code, json.dumps(overrides)], cwd=REPO, capture_output=True, text=True, timeout=300,
+        [sys.executable, "-c", code, json.dumps(overrides)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=300,
         env={**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"},
     )
     assert run.returncode == 0, run.stderr[-2000:]
-    assert "step 1: monodepth2_photometric: warp_image: NaN in the sampling grid, from non-finite T_target_to_source" in run.stdout
+    assert (
+        "step 1: monodepth2_photometric: warp_image: NaN in the sampling grid, from non-finite T_target_to_source"
+        in run.stdout
+    )
     assert "step skipped (1 in a row, 1 in total)" in run.stdout
     result = json.loads(run.stdout.split("RESULT", 1)[1])
     assert result == {"step": 4, "nonfinite": 1}
@@ -242,12 +285,18 @@ def test_nan_pose_is_a_skipped_step_not_a_crash(synthetic_raw_root, tmp_path):
 
 def test_nan_gradient_with_finite_loss_names_the_parameters(synthetic_raw_root, tmp_path):
     overrides = tiny_overrides(
-        synthetic_raw_root, tmp_path / "nan_grad", "train.max_steps=3", "train.max_nonfinite_steps=1",
+        synthetic_raw_root,
+        tmp_path / "nan_grad",
+        "train.max_steps=3",
+        "train.max_nonfinite_steps=1",
         "losses=[{name: test_nan_grad}]",
     )
     trainer = Trainer(load_config(None, overrides), progress=False)
     # Every parameter the loss reaches (the depth network's, less the unused coarse-scale heads) has a bad gradient.
-    expected = r"1 consecutive non-finite steps at step 0; the last: non-finite gradients with a finite loss in (\d+) of \1 parameters \(depth_net\.encoder\.conv1\.weight, "
+    expected = (
+        r"1 consecutive non-finite steps at step 0; the last: non-finite gradients with a finite loss in (\d+) of "
+        r"\1 parameters \(depth_net\.encoder\.conv1\.weight, "
+    )
     with pytest.raises(NonFiniteLossError, match=expected):
         trainer.train()
 
@@ -263,8 +312,10 @@ def test_train_compile_compiles_both_networks_in_place(synthetic_raw_root, tmp_p
     monkeypatch.setattr(torch._dynamo.config, "suppress_errors", False)
     Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "eager")), progress=False)
     assert compiled == [] and torch._dynamo.config.suppress_errors is False
-    trainer = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "compiled", "train.compile=true")),
-                      progress=False)
+    trainer = Trainer(
+        load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "compiled", "train.compile=true")),
+        progress=False,
+    )
     assert compiled == [type(trainer.model.depth_net).__name__, type(trainer.model.pose_net).__name__]
     assert torch._dynamo.config.suppress_errors is True
     assert all(not key.startswith("_orig_mod") for key in trainer.model.state_dict())
@@ -330,7 +381,9 @@ def test_scale_crop_is_drawn_once_per_batch(per_batch: bool):
 
 
 def _ddp_worker(rank: int, world: int, port: int, overrides: list[str], out: str) -> None:
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), WORLD_SIZE=str(world), RANK=str(rank), LOCAL_RANK=str(rank))
+    os.environ.update(
+        MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), WORLD_SIZE=str(world), RANK=str(rank), LOCAL_RANK=str(rank)
+    )
     torch.set_num_threads(1)
     trainer = Trainer(load_config(None, overrides), progress=False)
     trainer.train()
@@ -359,15 +412,24 @@ def test_cli_print_config_and_errors(capsys):
 
 def test_cli_overrides_may_follow_flags(capsys):
     """``--config X --no-progress a=1 b=2``: overrides before and after the flags are all applied."""
-    argv = ["train.lr=3e-4", "--config", str(REPO / "configs" / "zhou.yaml"), "--no-progress", "train.max_steps=7",
-            "--print-config", "losses.2.weight=0.05"]
+    argv = [
+        "train.lr=3e-4",
+        "--config",
+        str(REPO / "configs" / "zhou.yaml"),
+        "--no-progress",
+        "train.max_steps=7",
+        "--print-config",
+        "losses.2.weight=0.05",
+    ]
     assert main(argv) == 0
     printed = capsys.readouterr().out
     assert "lr: 0.0003" in printed and "max_steps: 7" in printed and "weight: 0.05" in printed
 
 
 def test_help_explains_overrides():
-    out = subprocess.run([sys.executable, "-m", "plgin_train", "--help"], capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-m", "plgin_train", "--help"], capture_output=True, text=True, check=True
+    ).stdout
     assert "dotted.key=value" in out and "losses.0.weight=0.5" in out
 
 
@@ -377,8 +439,13 @@ def test_trainer_loader_shares_the_scale_crop_within_a_batch(synthetic_raw_root,
     scale-crop alone sets each sample's K. data.scale_crop_draw batch: one K in the batch; sample: one per
     sample."""
     overrides = tiny_overrides(
-        synthetic_raw_root, tmp_path / draw, "train.batch_size=3", "data.scale_crop=0.15", "data.flip=false",
-        "data.color_jitter=false", f"data.scale_crop_draw={draw}",
+        synthetic_raw_root,
+        tmp_path / draw,
+        "train.batch_size=3",
+        "data.scale_crop=0.15",
+        "data.flip=false",
+        "data.color_jitter=false",
+        f"data.scale_crop_draw={draw}",
     )
     trainer = Trainer(load_config(None, overrides), progress=False)
     K = next(iter(trainer.train_loader))[("K", 0)]
@@ -425,13 +492,16 @@ def test_progress_bar_counts_steps_against_max_steps(synthetic_raw_root, tmp_pat
             super().__init__(*args, **kwargs)
 
     monkeypatch.setattr(trainer_module, "tqdm", RecordingBar)
-    trainer = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "a", "train.max_steps=2")),
-                      progress=False)
+    trainer = Trainer(
+        load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "a", "train.max_steps=2")), progress=False
+    )
     assert trainer.bounded_by_max_steps()
     trainer.train()
     assert [(b["total"], b["initial"], b["desc"], b["unit"]) for b in bars] == [(2, 0, "steps (epoch 1)", "step")]
-    by_epochs = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "b", "train.epochs=1",
-                                                         "train.max_steps=100")), progress=False)
+    by_epochs = Trainer(
+        load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "b", "train.epochs=1", "train.max_steps=100")),
+        progress=False,
+    )
     assert not by_epochs.bounded_by_max_steps()
     bar = by_epochs.progress_bar(by_epochs.total_steps())
     assert (bar.total, bar.n) == (by_epochs.sampler.batches_per_epoch(), 0) and bars[-1]["desc"] == "epoch 1/1"

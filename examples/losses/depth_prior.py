@@ -14,7 +14,7 @@ docs/extending.md explains each part and tests/losses/test_example_loss.py train
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 from torch import Tensor
@@ -51,6 +51,7 @@ class LogDepthGradient(Loss):
 
     def forward(self, batch: dict, outputs: dict) -> dict[str, Tensor]:
         """Returns ``{"log_depth_gradient": weighted scalar}``."""
-        terms = [log_depth_gradient(fetch(outputs, ("depth", 0, s), "outputs", "log_depth_gradient"))
-                 for s in self.scales]
+        terms = [
+            log_depth_gradient(fetch(outputs, ("depth", 0, s), "outputs", "log_depth_gradient")) for s in self.scales
+        ]
         return {"log_depth_gradient": self.weight * torch.stack(terms).mean()}

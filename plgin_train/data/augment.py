@@ -44,7 +44,7 @@ Cropping shifts the principal point by the crop offset in both conventions.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Literal, Union
+from typing import Literal
 
 import torch
 import torch.nn.functional as F
@@ -89,9 +89,7 @@ def check_convention(convention: str) -> None:
 # --------------------------------------------------------------------------------------------------- intrinsics
 
 
-def scale_intrinsics(
-    K: torch.Tensor, scale_x: float, scale_y: float, convention: IntrinsicsConvention
-) -> torch.Tensor:
+def scale_intrinsics(K: torch.Tensor, scale_x: float, scale_y: float, convention: IntrinsicsConvention) -> torch.Tensor:
     """Intrinsics of an image resized by ``scale_x`` horizontally and ``scale_y`` vertically.
 
     Args:
@@ -256,7 +254,7 @@ def color_jitter_tensors(params: ColorJitterParams | None) -> dict[str, torch.Te
 
 def _grey(image: torch.Tensor) -> torch.Tensor:
     """ITU-R 601 luma ``0.2989 R + 0.587 G + 0.114 B`` of (..., 3, H, W) RGB, as (..., 1, H, W)."""
-    return (0.2989 * image[..., 0:1, :, :] + 0.587 * image[..., 1:2, :, :] + 0.114 * image[..., 2:3, :, :])
+    return 0.2989 * image[..., 0:1, :, :] + 0.587 * image[..., 1:2, :, :] + 0.114 * image[..., 2:3, :, :]
 
 
 def _rotate_hue(image: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
@@ -273,7 +271,9 @@ def _rotate_hue(image: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
     grey = chroma == 0
     safe = torch.where(grey, torch.ones_like(chroma), chroma)
     sixths = torch.where(
-        value == r, torch.remainder((g - b) / safe, 6.0), torch.where(value == g, 2.0 + (b - r) / safe, 4.0 + (r - g) / safe)
+        value == r,
+        torch.remainder((g - b) / safe, 6.0),
+        torch.where(value == g, 2.0 + (b - r) / safe, 4.0 + (r - g) / safe),
     )
     sixths = torch.where(grey, torch.zeros_like(sixths), sixths)
     saturation = chroma / torch.where(value == 0, torch.ones_like(value), value)
@@ -285,8 +285,9 @@ def _rotate_hue(image: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
     return torch.cat(channels, dim=-3)
 
 
-def jitter_color_aug(images: torch.Tensor, factors: torch.Tensor, order: torch.Tensor, applied: torch.Tensor,
-                     batched: bool | None = None) -> torch.Tensor:
+def jitter_color_aug(
+    images: torch.Tensor, factors: torch.Tensor, order: torch.Tensor, applied: torch.Tensor, batched: bool | None = None
+) -> torch.Tensor:
     """monodepth2's colour jitter of a batch, each sample with its own draw, on the images' device.
 
     The operations of ``apply_color_jitter`` with ``ColorJitterParams`` (torchvision's ``ColorJitter``):
@@ -437,7 +438,7 @@ def _apply_gordon_color(image: torch.Tensor, params: GordonColorParams) -> torch
     return image.clamp(0.0, 1.0)
 
 
-JitterParams = Union[ColorJitterParams, Vid2DepthColorParams, GordonColorParams]
+JitterParams = ColorJitterParams | Vid2DepthColorParams | GordonColorParams
 
 
 def apply_color_jitter(image: torch.Tensor, params: JitterParams) -> torch.Tensor:
@@ -475,9 +476,7 @@ class ScaleCrop:
     width: int
 
 
-def sample_scale_crop(
-    height: int, width: int, max_extra: float, generator: torch.Generator | None = None
-) -> ScaleCrop:
+def sample_scale_crop(height: int, width: int, max_extra: float, generator: torch.Generator | None = None) -> ScaleCrop:
     """Draw Zhou et al.'s scale-crop: factors ``f_x`` then ``f_y``, each uniform in [1, 1 + max_extra] and
     independent (both references draw the two axes separately), then a uniform crop offset (row, column).
 

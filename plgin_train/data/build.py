@@ -7,8 +7,8 @@ as keyword arguments (see ``KittiRawDataset``).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import yaml
 from torch.utils.data import Dataset, default_collate
@@ -16,7 +16,6 @@ from torch.utils.data import Dataset, default_collate
 from plgin_train.config import DataConfig
 from plgin_train.data.splits import SplitLineError, read_split_lines, resolve_split, split_file
 from plgin_train.registry import DATASETS, ConfigError
-
 
 #: Batch keys whose per-item tensors differ in size between KITTI's dates; they are collated as lists.
 PER_IMAGE_KEYS = ("depth_gt",)
@@ -64,9 +63,18 @@ def ensure_synthetic(cfg: DataConfig, progress: bool = True) -> None:
     if not syn.kind:
         return
     root = Path(cfg.path).expanduser()
-    wanted = {"kind": syn.kind, "height": syn.height, "width": syn.width, "drives": syn.drives,
-              "frames": syn.frames, "seed": syn.seed, "dates": syn.dates, "test_drives": syn.test_drives,
-              "moving_cars": syn.moving_cars, "exposure": float(syn.exposure)}
+    wanted = {
+        "kind": syn.kind,
+        "height": syn.height,
+        "width": syn.width,
+        "drives": syn.drives,
+        "frames": syn.frames,
+        "seed": syn.seed,
+        "dates": syn.dates,
+        "test_drives": syn.test_drives,
+        "moving_cars": syn.moving_cars,
+        "exposure": float(syn.exposure),
+    }
     record = root / "synthetic.yaml"
     if root.exists() and any(root.iterdir()):
         if not record.is_file():
@@ -85,9 +93,19 @@ def ensure_synthetic(cfg: DataConfig, progress: bool = True) -> None:
     print(f"generating synthetic KITTI-format {syn.kind} data into {root} ...", flush=True)
     generate = synthetic.generate_raw if syn.kind == "raw" else synthetic.generate_odom
     count_key = "n_drives" if syn.kind == "raw" else "n_sequences"
-    generate(root, height=syn.height, width=syn.width, n_frames=syn.frames, seed=syn.seed, progress=progress,
-             n_dates=syn.dates, n_test_drives=syn.test_drives, moving_cars=syn.moving_cars,
-             exposure=float(syn.exposure), **{count_key: syn.drives})
+    generate(
+        root,
+        height=syn.height,
+        width=syn.width,
+        n_frames=syn.frames,
+        seed=syn.seed,
+        progress=progress,
+        n_dates=syn.dates,
+        n_test_drives=syn.test_drives,
+        moving_cars=syn.moving_cars,
+        exposure=float(syn.exposure),
+        **{count_key: syn.drives},
+    )
     record.write_text(yaml.safe_dump(wanted))
 
 

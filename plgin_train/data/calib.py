@@ -45,7 +45,7 @@ class CalibrationData(dict):
 
 
 def read_calib_file(path: str | Path) -> CalibrationData:
-    """Parse a KITTI calibration text file into ``{key: float64 array}`` (non-numeric lines: see ``CalibrationData``)."""
+    """Parse a KITTI calibration text file into ``{key: float64 array}`` (non-numeric lines: ``CalibrationData``)."""
     path = Path(path)
     if not path.is_file():
         raise CalibrationError(f"calibration file not found: {path}")
@@ -113,7 +113,9 @@ def check_pinhole(K: np.ndarray, where: str) -> None:
     if not (fx > 0 and fy > 0):
         raise CalibrationError(f"{where}: not a camera matrix: fx = {fx:g}, fy = {fy:g} (both must be > 0)")
     if not np.allclose(K[2], (0.0, 0.0, 1.0), rtol=0.0, atol=1e-9):
-        raise CalibrationError(f"{where}: not a pinhole projection: the last row of K is {K[2].tolist()}, expected [0, 0, 1]")
+        raise CalibrationError(
+            f"{where}: not a pinhole projection: the last row of K is {K[2].tolist()}, expected [0, 0, 1]"
+        )
 
 
 def raw_projection(calib_dir: str | Path, cam: int = 2) -> tuple[np.ndarray, tuple[int, int]]:

@@ -8,8 +8,9 @@ and each line classified; a line may have several problems and is counted once u
 * ``missing target image``: the line's own frame;
 * ``missing neighbour frames``: a source frame of the frame ids (``--frame_ids``, or the config's) of a train
   or val line (test lines need only their target frame: the Eigen test split has frame-0 lines);
-* ``missing or bad calibration``: the intrinsics file cannot be read or holds a bad value (raw: ``<date>/calib_cam_to_cam.txt``;
-  odometry: ``sequences/NN/calib.txt``), or for raw test lines ``<date>/calib_velo_to_cam.txt`` is absent;
+* ``missing or bad calibration``: the intrinsics file cannot be read or holds a bad value (raw:
+  ``<date>/calib_cam_to_cam.txt``; odometry: ``sequences/NN/calib.txt``), or for raw test lines
+  ``<date>/calib_velo_to_cam.txt`` is absent;
 * ``missing Velodyne scan``: raw test lines only (the ground truth of the evaluation);
 * ``unreadable image``: an existing image that does not decode: by default the first target image of every
   drive / sequence and camera is decoded (a sample that catches a wrong conversion), with ``--full`` every
@@ -218,17 +219,28 @@ def check_data(
             continue
         # the evaluations read a test line's own frame only (odometry snippets are runs of consecutive lines)
         ids = [0] if mode.startswith("test") else list(frame_ids)
-        probe = cls(root=str(Path(data_path).expanduser()), filenames=lines, height=height, width=width,
-                    frame_ids=ids, scales=[0], png=png, use_resized=use_resized, check_files=False)
+        probe = cls(
+            root=str(Path(data_path).expanduser()),
+            filenames=lines,
+            height=height,
+            width=width,
+            frame_ids=ids,
+            scales=[0],
+            png=png,
+            use_resized=use_resized,
+            check_files=False,
+        )
         reports.append(check_split_file(probe, f"{mode}.txt", lines, full, mode.startswith("test")))
     images = getattr(probe, "image_root", data_path) if probe is not None else data_path
-    header = (f"data check of {data_path} (images from {images}), split {split} ({folder}): {dataset}, "
-              f"frame ids {list(frame_ids)}, {'.png' if png else '.jpg'}, "
-              f"{'every image decoded' if full else 'one image per drive and camera decoded'}")
+    header = (
+        f"data check of {data_path} (images from {images}), split {split} ({folder}): {dataset}, "
+        f"frame ids {list(frame_ids)}, {'.png' if png else '.jpg'}, "
+        f"{'every image decoded' if full else 'one image per drive and camera decoded'}"
+    )
     return DataReport(header, reports)
 
 
-def check_config(cfg: "Config", full: bool = False) -> DataReport:
+def check_config(cfg: Config, full: bool = False) -> DataReport:
     """The start-up check of a training run: the train and val split files (and the test file of the
     evaluation after training), with the config's data settings.
 
@@ -238,12 +250,32 @@ def check_config(cfg: "Config", full: bool = False) -> DataReport:
     data = cfg.data
     folder = resolve_split_folder(data.split, data.path)
     modes = [m for m in ("train_files", "val_files") if (folder / f"{m}.txt").is_file()]
-    report = check_data(data.path, data.split, data.dataset, data.frame_ids, data.png, data.height, data.width,
-                        data.use_resized, modes, full)
+    report = check_data(
+        data.path,
+        data.split,
+        data.dataset,
+        data.frame_ids,
+        data.png,
+        data.height,
+        data.width,
+        data.use_resized,
+        modes,
+        full,
+    )
     if cfg.eval.after_training and data.dataset == "kitti_raw":
         split = cfg.eval.split or data.split
-        test = check_data(data.path, split, data.dataset, [0], data.png, data.height, data.width,
-                          data.use_resized, ["test_files"], full)
+        test = check_data(
+            data.path,
+            split,
+            data.dataset,
+            [0],
+            data.png,
+            data.height,
+            data.width,
+            data.use_resized,
+            ["test_files"],
+            full,
+        )
         report.splits += test.splits
     if not report.ok:
         raise DataCheckError(report.format())
@@ -272,8 +304,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     dataset = "kitti_odom" if args.odom else ("kitti_raw" if args.config is None else data.dataset)
     try:
         report = check_data(
-            args.data_path, args.split or data.split, dataset, args.frame_ids or data.frame_ids,
-            data.png if args.png is None else args.png, data.height, data.width, data.use_resized, full=args.full,
+            args.data_path,
+            args.split or data.split,
+            dataset,
+            args.frame_ids or data.frame_ids,
+            data.png if args.png is None else args.png,
+            data.height,
+            data.width,
+            data.use_resized,
+            full=args.full,
         )
     except (FileNotFoundError, ValueError, OSError) as error:
         print(f"error: {error}", file=sys.stderr)

@@ -110,7 +110,7 @@ def read_archive_list(path: str | Path = RAW_ARCHIVE_LIST) -> list[Archive]:
             continue
         if not line.startswith(PUBLIC_BASE_URL):
             raise DownloadError(f"{path}:{number}: expected a URL under {PUBLIC_BASE_URL}, got {line!r}")
-        archives.append(Archive(line[len(PUBLIC_BASE_URL):]))
+        archives.append(Archive(line[len(PUBLIC_BASE_URL) :]))
     return archives
 
 
@@ -146,8 +146,10 @@ def raw_archives_for_split(split: str, archives: Sequence[Archive]) -> list[Arch
     wanted = {f"{drive}.zip" for _, drive in drives} | {f"{date}_calib.zip" for date, _ in drives}
     absent = sorted(wanted - set(by_name))
     if absent:
-        raise DownloadError(f"split {split} needs archives that the archive list lacks: {', '.join(absent[:5])}"
-                            + (f" (+{len(absent) - 5} more)" if len(absent) > 5 else ""))
+        raise DownloadError(
+            f"split {split} needs archives that the archive list lacks: {', '.join(absent[:5])}"
+            + (f" (+{len(absent) - 5} more)" if len(absent) > 5 else "")
+        )
     return [a for a in archives if a.name in wanted]
 
 
@@ -185,8 +187,9 @@ def remote_size(url: str, retry: Retry) -> int | None:
     return _with_retries(head, url, retry)  # type: ignore[return-value]
 
 
-def fetch(url: str, part: Path, size: int | None, retry: Retry, bar: tqdm | None = None,
-          total_bar: tqdm | None = None) -> None:
+def fetch(
+    url: str, part: Path, size: int | None, retry: Retry, bar: tqdm | None = None, total_bar: tqdm | None = None
+) -> None:
     """Download ``url`` into ``part``, continuing from the bytes already in it (HTTP Range).
 
     Each attempt asks for ``bytes=<len(part)>-``; a 206 answer is appended, a 200 (the server ignored the range)
@@ -254,7 +257,9 @@ def extract_atomically(path: Path, out: Path, strip: str, work: Path) -> None:
         needed = sum(info.file_size for info in archive.infolist())
         free = shutil.disk_usage(out).free
         if needed > free:
-            raise DownloadError(f"extracting {path.name} needs {format_bytes(needed)}, {out} has {format_bytes(free)} free")
+            raise DownloadError(
+                f"extracting {path.name} needs {format_bytes(needed)}, {out} has {format_bytes(free)} free"
+            )
         archive.extractall(work)
     source = work / strip if strip else work
     if not source.is_dir():
@@ -341,8 +346,10 @@ class Downloader:
             needed += max(size - self.bytes_on_disk(archive), 0) + size
         free = shutil.disk_usage(self.out).free
         if needed > free:
-            raise DownloadError(f"{len(pending)} archives need {format_bytes(needed)} (downloads + extracted "
-                                f"contents), {self.out} has {format_bytes(free)} free")
+            raise DownloadError(
+                f"{len(pending)} archives need {format_bytes(needed)} (downloads + extracted "
+                f"contents), {self.out} has {format_bytes(free)} free"
+            )
 
     def run(self, archives: Sequence[Archive]) -> list[str]:
         """Fetch, verify and extract every archive not done yet; returns the names handled in this run."""
@@ -355,8 +362,15 @@ class Downloader:
         self.check_space(pending, sizes)
         known = sum(s or 0 for s in sizes.values())
         on_disk = sum(self.bytes_on_disk(a) for a in pending)
-        total_bar = tqdm(total=known, initial=on_disk, unit="B", unit_scale=True, desc=f"{len(pending)} archives",
-                         disable=not self.progress, position=0)
+        total_bar = tqdm(
+            total=known,
+            initial=on_disk,
+            unit="B",
+            unit_scale=True,
+            desc=f"{len(pending)} archives",
+            disable=not self.progress,
+            position=0,
+        )
         slots = list(range(1, self.jobs + 1))
         lock = threading.Lock()
 
@@ -364,8 +378,15 @@ class Downloader:
             with lock:
                 slot = slots.pop(0)
             try:
-                with tqdm(total=sizes[archive.name], unit="B", unit_scale=True, desc=archive.name, leave=False,
-                          disable=not self.progress, position=slot) as bar:
+                with tqdm(
+                    total=sizes[archive.name],
+                    unit="B",
+                    unit_scale=True,
+                    desc=archive.name,
+                    leave=False,
+                    disable=not self.progress,
+                    position=slot,
+                ) as bar:
                     self.fetch_one(archive, sizes[archive.name], bar, total_bar)
             finally:
                 with lock:
@@ -378,14 +399,15 @@ class Downloader:
         finally:
             total_bar.close()
 
-    def fetch_one(self, archive: Archive, size: int | None, bar: tqdm | None = None,
-                  total_bar: tqdm | None = None) -> None:
+    def fetch_one(
+        self, archive: Archive, size: int | None, bar: tqdm | None = None, total_bar: tqdm | None = None
+    ) -> None:
         """Download (resuming), verify (refetching a corrupt archive up to ``retry.attempts`` times), extract."""
         url = archive.url(self.base_url)
         self.state.mkdir(parents=True, exist_ok=True)
         part = self.state / f"{archive.name}.part"
         zipped = self.state / archive.name
-        for attempt in range(self.retry.attempts):
+        for _attempt in range(self.retry.attempts):
             if not zipped.exists():
                 fetch(url, part, size, self.retry, bar, total_bar)
                 os.replace(part, zipped)
@@ -401,8 +423,9 @@ class Downloader:
         (self.state / f"{archive.name}.done").write_text(f"{url}\n")
 
 
-def describe(label: str, archives: Sequence[Archive], sizes: dict[str, int | None], raw: bool,
-             unreachable: str = "") -> str:
+def describe(
+    label: str, archives: Sequence[Archive], sizes: dict[str, int | None], raw: bool, unreachable: str = ""
+) -> str:
     """One dry-run line: count (raw: drives and calibration archives) and total size, with how many sizes are
     unknown and, when the server was unreachable, why."""
     calib = sum(a.name.endswith("_calib.zip") for a in archives) if raw else 0
@@ -422,12 +445,20 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="plgin-train download", description=__doc__.split("\n")[0])
     parser.add_argument("dataset", choices=("kitti_raw", "kitti_odom"))
     parser.add_argument("--out", required=True, type=Path, help="dataset root to fill")
-    parser.add_argument("--split", nargs="+", default=["all"],
-                        help="kitti_raw: splits whose drives to fetch (names under splits/ or folders), or all")
+    parser.add_argument(
+        "--split",
+        nargs="+",
+        default=["all"],
+        help="kitti_raw: splits whose drives to fetch (names under splits/ or folders), or all",
+    )
     parser.add_argument("--jobs", type=int, default=4, help="parallel downloads")
     parser.add_argument("--base_url", default=PUBLIC_BASE_URL, help="mirror to fetch from (default: the public one)")
-    parser.add_argument("--archive_list", type=Path, default=RAW_ARCHIVE_LIST,
-                        help="kitti_raw: URL list (default: splits/kitti_archives_to_download.txt)")
+    parser.add_argument(
+        "--archive_list",
+        type=Path,
+        default=RAW_ARCHIVE_LIST,
+        help="kitti_raw: URL list (default: splits/kitti_archives_to_download.txt)",
+    )
     parser.add_argument("--dry-run", action="store_true", help="print what would be fetched and its size")
     parser.add_argument("--keep_zips", action="store_true", help="keep the archives after extraction")
     parser.add_argument("--retries", type=int, default=6, help="attempts per request")
@@ -468,8 +499,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (DownloadError, FileNotFoundError, OSError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
-    print(f"{len(handled)} archives fetched and extracted, {len(union) - len(handled)} were already there; "
-          f"data in {args.out}")
+    print(
+        f"{len(handled)} archives fetched and extracted, {len(union) - len(handled)} were already there; "
+        f"data in {args.out}"
+    )
     return 0
 
 

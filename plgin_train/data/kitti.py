@@ -39,8 +39,9 @@ from __future__ import annotations
 import abc
 import json
 import os
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -76,6 +77,8 @@ def resized_cache(root: str | Path, height: int, width: int) -> tuple[Path, dict
     except (OSError, ValueError):
         return None
     return (folder, manifest) if manifest.get("complete") else None
+
+
 _DEPTH_SOURCES = ("camera_z", "lidar_x")
 _ROUNDINGS = ("round", "monodepth2")
 
@@ -479,7 +482,9 @@ class KittiOdomDataset(_KittiDataset):
         return f"{sequence:02d}"
 
     def image_path(self, folder: str, frame: int, side: str) -> str:
-        return os.path.join(self.image_root, "sequences", folder, f"image_{_SIDE_TO_CAM[side]}", f"{frame:06d}{self.ext}")
+        return os.path.join(
+            self.image_root, "sequences", folder, f"image_{_SIDE_TO_CAM[side]}", f"{frame:06d}{self.ext}"
+        )
 
     def calib_path(self, folder: str) -> Path:
         """Path of the calibration file of sequence ``folder``."""

@@ -154,8 +154,10 @@ def prepare(
         raise PrepareError(f"--quality {quality}: expected 1..100")
     folders = find_image_folders(root)
     if not folders:
-        raise PrepareError(f"no KITTI image folders under {root} (expected <date>/<drive>_sync/image_02/data/ "
-                           "or sequences/NN/image_2/)")
+        raise PrepareError(
+            f"no KITTI image folders under {root} (expected <date>/<drive>_sync/image_02/data/ "
+            "or sequences/NN/image_2/)"
+        )
     ext = ".jpg" if jpeg else ".png"
     cache = root / RESIZED_DIR / f"{resize[0]}x{resize[1]}" if resize is not None else None
     tasks: list[Task] = []
@@ -173,8 +175,10 @@ def prepare(
         _check_manifest(cache, ext)
         _write_manifest(cache, resize, ext, original_sizes, complete=False)
     written = skipped = 0
-    with ThreadPoolExecutor(max_workers=jobs) as pool, tqdm(total=len(tasks), unit="img", disable=not progress,
-                                                             desc="prepare") as bar:
+    with (
+        ThreadPoolExecutor(max_workers=jobs) as pool,
+        tqdm(total=len(tasks), unit="img", disable=not progress, desc="prepare") as bar,
+    ):
         for fresh in pool.map(lambda task: write_image(task, quality), tasks):
             written += fresh
             skipped += not fresh
@@ -190,11 +194,14 @@ def _check_manifest(cache: Path, ext: str) -> None:
     if manifest.is_file():
         found = json.loads(manifest.read_text()).get("ext")
         if found != ext:
-            raise PrepareError(f"{cache} holds a {found} cache; delete it, or pass {'--jpeg' if found == '.jpg' else 'no --jpeg'}")
+            raise PrepareError(
+                f"{cache} holds a {found} cache; delete it, or pass {'--jpeg' if found == '.jpg' else 'no --jpeg'}"
+            )
 
 
-def _write_manifest(cache: Path, size: tuple[int, int], ext: str, original_sizes: dict[str, list[int]],
-                    complete: bool) -> None:
+def _write_manifest(
+    cache: Path, size: tuple[int, int], ext: str, original_sizes: dict[str, list[int]], complete: bool
+) -> None:
     cache.mkdir(parents=True, exist_ok=True)
     data = {"width": size[0], "height": size[1], "ext": ext, "complete": complete, "original_sizes": original_sizes}
     temporary = cache / f"{RESIZED_MANIFEST}.tmp"
@@ -215,14 +222,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         size = parse_size(args.resize) if args.resize else None
-        counts = prepare(args.data_path, args.jpeg, size, args.quality, args.delete_png, max(args.jobs, 1),
-                         not args.no_progress)
+        counts = prepare(
+            args.data_path, args.jpeg, size, args.quality, args.delete_png, max(args.jobs, 1), not args.no_progress
+        )
     except (PrepareError, OSError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     where = f"{args.data_path / RESIZED_DIR / args.resize}" if size else "next to the PNGs"
-    print(f"{counts['images']} images: {counts['written']} written, {counts['skipped']} already there, "
-          f"{counts['deleted']} PNGs deleted; output {where}")
+    print(
+        f"{counts['images']} images: {counts['written']} written, {counts['skipped']} already there, "
+        f"{counts['deleted']} PNGs deleted; output {where}"
+    )
     return 0
 
 

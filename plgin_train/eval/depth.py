@@ -133,9 +133,9 @@ def evaluate_depth_maps(
         ``ratios / median_scale``; 0 without median scaling). With ``regions``, ``regions[name]``: the seven
         metrics and ``log_bias`` (the mean of ``ln(scaled prediction / gt)``: above 0 where the region is
         predicted too far relative to the rest of its image) averaged over the images with at least one
-        scored pixel in the region, ``n_images`` (those images) and ``n_pixels`` (their scored pixels in it). With ``per_image``, ``per_image``
-        (``{metric: N values}``) and, with ``regions``, ``regions_per_image`` (``{name: {metric: N values}}``,
-        NaN for an image without a scored pixel in the region).
+        scored pixel in the region, ``n_images`` (those images) and ``n_pixels`` (their scored pixels in it).
+        With ``per_image``, ``per_image`` (``{metric: N values}``) and, with ``regions``, ``regions_per_image``
+        (``{name: {metric: N values}}``, NaN for an image without a scored pixel in the region).
 
     Raises:
         ValueError: on a length mismatch, a non-2-D map, a NaN/inf or non-positive disparity, or an image
@@ -195,8 +195,13 @@ def evaluate_depth_maps(
                 region_errors[name].append(None)
                 continue
             gt_region, pred_region = gt_valid[inside], pred_valid[inside]
-            region_errors[name].append(dict(compute_depth_errors(gt_region, pred_region), n_pixels=int(inside.sum()),
-                                            log_bias=float(np.mean(np.log(pred_region / gt_region)))))
+            region_errors[name].append(
+                dict(
+                    compute_depth_errors(gt_region, pred_region),
+                    n_pixels=int(inside.sum()),
+                    log_bias=float(np.mean(np.log(pred_region / gt_region))),
+                )
+            )
     result: dict[str, Any] = {name: float(np.mean([m[name] for m in errors])) for name in METRIC_NAMES}
     result["n_images"] = len(errors)
     if regions:
@@ -221,8 +226,10 @@ def evaluate_depth_maps(
 def _region_means(rows: Sequence[dict[str, float] | None]) -> dict[str, float]:
     """The mean metrics over the images that have pixels in a region (NaN when none has), their count and pixels."""
     present = [row for row in rows if row is not None]
-    means = {name: float(np.mean([row[name] for row in present])) if present else float("nan")
-             for name in (*METRIC_NAMES, "log_bias")}
+    means = {
+        name: float(np.mean([row[name] for row in present])) if present else float("nan")
+        for name in (*METRIC_NAMES, "log_bias")
+    }
     return {**means, "n_images": len(present), "n_pixels": int(sum(row["n_pixels"] for row in present))}
 
 
@@ -232,8 +239,10 @@ def depth_bin_regions(gt_depths: Sequence[np.ndarray], edges: Sequence[float]) -
     edges = [float(e) for e in edges]
     if len(edges) < 2 or any(b <= a for a, b in zip(edges, edges[1:])):
         raise ValueError(f"depth bin edges must be at least two increasing values, got {edges}")
-    return {f"{lo:g}-{hi:g} m": [(np.asarray(g) >= lo) & (np.asarray(g) < hi) for g in gt_depths]
-            for lo, hi in zip(edges, edges[1:])}
+    return {
+        f"{lo:g}-{hi:g} m": [(np.asarray(g) >= lo) & (np.asarray(g) < hi) for g in gt_depths]
+        for lo, hi in zip(edges, edges[1:])
+    }
 
 
 #: The region of :func:`load_region_masks` and its complement in the scored pixels.
@@ -279,7 +288,10 @@ RANGE_TOLERANCE = 0.01
 
 
 def depth_range_fractions(
-    pred_depths: np.ndarray | Sequence[np.ndarray], min_depth: float, max_depth: float, tolerance: float = RANGE_TOLERANCE
+    pred_depths: np.ndarray | Sequence[np.ndarray],
+    min_depth: float,
+    max_depth: float,
+    tolerance: float = RANGE_TOLERANCE,
 ) -> dict[str, float]:
     """Fractions of predicted pixels at the ends of the network's depth range: the clipping signals.
 
@@ -369,8 +381,9 @@ def depth_metrics_batch(
     gts = list(gt)
     if pred_depth.dim() != 4 or pred_depth.shape[1] != 1 or any(g.dim() != 3 or g.shape[0] != 1 for g in gts):
         shapes = sorted({tuple(g.shape) for g in gts})
-        raise ValueError(f"gt must be (1, H, W) per image and pred_depth (B, 1, H, W), got {shapes} and "
-                         f"{tuple(pred_depth.shape)}")
+        raise ValueError(
+            f"gt must be (1, H, W) per image and pred_depth (B, 1, H, W), got {shapes} and {tuple(pred_depth.shape)}"
+        )
     if len(gts) != pred_depth.shape[0]:
         raise ValueError(f"batch sizes differ: gt has {len(gts)} images, pred_depth {pred_depth.shape[0]}")
     dtype = torch.promote_types(pred_depth.dtype, torch.float32)
@@ -384,8 +397,9 @@ def depth_metrics_batch(
     for index, gt_image in enumerate(gts):
         gt_image = gt_image.detach().to(device=pred_depth.device, dtype=dtype)[0]
         height, width = gt_image.shape
-        disp = F.interpolate(1.0 / pred_depth[index : index + 1], size=(height, width), mode="bilinear",
-                             align_corners=False)
+        disp = F.interpolate(
+            1.0 / pred_depth[index : index + 1], size=(height, width), mode="bilinear", align_corners=False
+        )
         mask = (gt_image > min_depth) & (gt_image < max_depth)
         if garg_crop:
             if (height, width) not in crops:
@@ -458,8 +472,9 @@ def evaluate_model_depth(
     from plgin_train.eval.predict import predict_split_disparities  # the model code, only when models are run
 
     protocol = dict(protocol or {})
-    disps, loaded = predict_split_disparities(model, cfg, split, device, batch_size, progress=progress,
-                                              load_depth=gt_depths is None)
+    disps, loaded = predict_split_disparities(
+        model, cfg, split, device, batch_size, progress=progress, load_depth=gt_depths is None
+    )
     gts = list(loaded if gt_depths is None else gt_depths)
     metrics: dict[str, Any] = evaluate_depth_maps(gts, disps, **protocol, regions=regions, per_image=per_image)
     try:
@@ -487,12 +502,20 @@ def build_parser() -> argparse.ArgumentParser:
     source.add_argument("--checkpoint", help="run folder or checkpoint file to predict with")
     source.add_argument("--pred_disps", type=Path, help=".npy (N, h, w) disparities (1 / depth), one per test line")
     parser.add_argument("--gt", type=Path, help="ground-truth .npz (default: the export location of the split)")
-    parser.add_argument("--depth_source", choices=("lidar_x", "camera_z", "annotated"), default=None,
-                        help="GT source (exported on the fly if missing) and so the protocol: lidar_x (default; "
-                             "published Eigen numbers), camera_z, or annotated (depth PNGs, value / 256, every "
-                             "gt > 0 without the Garg crop; the default for eigen_benchmark)")
-    parser.add_argument("--rounding", choices=("monodepth2", "round"), default="monodepth2",
-                        help="GT pixel rounding when exporting on the fly")
+    parser.add_argument(
+        "--depth_source",
+        choices=("lidar_x", "camera_z", "annotated"),
+        default=None,
+        help="GT source (exported on the fly if missing) and so the protocol: lidar_x (default; "
+        "published Eigen numbers), camera_z, or annotated (depth PNGs, value / 256, every "
+        "gt > 0 without the Garg crop; the default for eigen_benchmark)",
+    )
+    parser.add_argument(
+        "--rounding",
+        choices=("monodepth2", "round"),
+        default="monodepth2",
+        help="GT pixel rounding when exporting on the fly",
+    )
     parser.add_argument("--json", type=Path, help="write the metrics to this JSON file")
     parser.add_argument("--post_process", action="store_true", help="average with flipped predictions (--checkpoint)")
     parser.add_argument("--save_pred", type=Path, help="save the evaluated disparities (1 / depth) to this .npy")
@@ -500,15 +523,25 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--scale_factor", type=float, default=1.0, help="fixed scale with --no_median_scaling")
     parser.add_argument("--device", default="auto", help=DEVICE_CHOICES)
     parser.add_argument("--batch_size", type=int, default=16)
-    parser.add_argument("--regions", action="store_true",
-                        help="also score the pixels inside and outside each test image's mask "
-                             "(MASK_ROOT/<folder>/<mask_name>_0{2,3}/<frame>.png), e.g. the synthetic data's "
-                             "moving cars")
-    parser.add_argument("--mask_root", type=Path,
-                        help="folder of the --regions masks (default: DATA_PATH/synthetic_gt)")
-    parser.add_argument("--mask_name", default=MOVING_REGION, help="mask folder prefix and region name (default moving)")
-    parser.add_argument("--depth_bins", type=lambda t: [float(v) for v in t.split(",")], metavar="EDGES",
-                        help="also score the pixels of each ground-truth depth bin, e.g. 0,10,20,40,80 (metres)")
+    parser.add_argument(
+        "--regions",
+        action="store_true",
+        help="also score the pixels inside and outside each test image's mask "
+        "(MASK_ROOT/<folder>/<mask_name>_0{2,3}/<frame>.png), e.g. the synthetic data's "
+        "moving cars",
+    )
+    parser.add_argument(
+        "--mask_root", type=Path, help="folder of the --regions masks (default: DATA_PATH/synthetic_gt)"
+    )
+    parser.add_argument(
+        "--mask_name", default=MOVING_REGION, help="mask folder prefix and region name (default moving)"
+    )
+    parser.add_argument(
+        "--depth_bins",
+        type=lambda t: [float(v) for v in t.split(",")],
+        metavar="EDGES",
+        help="also score the pixels of each ground-truth depth bin, e.g. 0,10,20,40,80 (metres)",
+    )
     add_debug_flag(parser)
     return parser
 
@@ -544,8 +577,10 @@ def run_depth_evaluation(args: argparse.Namespace) -> dict:
     if not gt_path.is_file():
         if args.data_path is None:
             raise ValueError(f"ground truth {gt_path} does not exist; pass --data_path to export it")
-        print(f"ground truth {gt_path} not found: exporting it from {args.data_path} "
-              f"(depth_source={depth_source}, rounding={args.rounding})")
+        print(
+            f"ground truth {gt_path} not found: exporting it from {args.data_path} "
+            f"(depth_source={depth_source}, rounding={args.rounding})"
+        )
         export_gt_depths(args.data_path, args.split, gt_path, depth_source, args.rounding)
     gt_depths = load_gt_depths(gt_path)
     if len(gt_depths) != n_lines:
@@ -573,8 +608,12 @@ def run_depth_evaluation(args: argparse.Namespace) -> dict:
         np.save(args.save_pred, np.asarray(disps, dtype=np.float32))
 
     metrics = evaluate_depth_maps(
-        gt_depths, disps, median_scaling=not args.no_median_scaling, scale_factor=args.scale_factor,
-        **evaluation_protocol(depth_source), regions=regions,
+        gt_depths,
+        disps,
+        median_scaling=not args.no_median_scaling,
+        scale_factor=args.scale_factor,
+        **evaluation_protocol(depth_source),
+        regions=regions,
     )
     return {
         "metrics": metrics,

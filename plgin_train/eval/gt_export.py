@@ -71,9 +71,7 @@ def evaluation_protocol(depth_source: GtSource) -> dict[str, bool]:
     return {"garg_crop": not annotated, "cap_gt": not annotated}
 
 
-def default_gt_path(
-    split: str | Path, depth_source: GtSource | None = None, rounding: Rounding = "monodepth2"
-) -> Path:
+def default_gt_path(split: str | Path, depth_source: GtSource | None = None, rounding: Rounding = "monodepth2") -> Path:
     """``<split folder>/gt_depths.npz`` for the legacy Velodyne choice, ``gt_depths_annotated.npz`` for the
     depth-annotated PNGs, else ``gt_depths_<source>_<rounding>.npz``.
 
@@ -152,7 +150,9 @@ def export_gt_depths(
     samples = []
     for index, line in enumerate(read_split(split, "test")):
         folder, frame, side = parse_line(line)
-        source = annotated_path(data_path, folder, frame, side) if annotated else velodyne_path(data_path, folder, frame)
+        source = (
+            annotated_path(data_path, folder, frame, side) if annotated else velodyne_path(data_path, folder, frame)
+        )
         if not source.is_file():
             what = "depth-annotated PNG" if annotated else "Velodyne scan"
             raise FileNotFoundError(f"{what} of test line {index} ({line!r}) not found: {source}")
@@ -216,13 +216,20 @@ def main(argv: Sequence[str] | None = None) -> Path:
     parser.add_argument("--data_path", type=Path, required=True, help="KITTI raw root")
     parser.add_argument("--split", default="eigen", help="split name under splits/ or a split folder")
     parser.add_argument("--out", type=Path, help="output .npz (default: next to the split's test_files.txt)")
-    parser.add_argument("--depth_source", choices=("lidar_x", "camera_z", "annotated"), default=None,
-                        help="lidar_x: Velodyne forward coordinate (legacy, published numbers; the default); "
-                             "camera_z: depth along the camera's optical axis; annotated: KITTI's depth PNGs "
-                             "(value / 256; the default for eigen_benchmark)")
-    parser.add_argument("--rounding", choices=("monodepth2", "round"), default="monodepth2",
-                        help="Velodyne sources: monodepth2: the reference's round(u) - 1 pixel shift; "
-                             "round: nearest pixel")
+    parser.add_argument(
+        "--depth_source",
+        choices=("lidar_x", "camera_z", "annotated"),
+        default=None,
+        help="lidar_x: Velodyne forward coordinate (legacy, published numbers; the default); "
+        "camera_z: depth along the camera's optical axis; annotated: KITTI's depth PNGs "
+        "(value / 256; the default for eigen_benchmark)",
+    )
+    parser.add_argument(
+        "--rounding",
+        choices=("monodepth2", "round"),
+        default="monodepth2",
+        help="Velodyne sources: monodepth2: the reference's round(u) - 1 pixel shift; round: nearest pixel",
+    )
     add_debug_flag(parser)
     args = parser.parse_args(argv)
     with one_line_errors(args.debug):

@@ -132,6 +132,7 @@ def evaluation_disparity(model: DepthPoseModel, image: torch.Tensor, post_proces
     Returns:
         (B, 1, H, W) positive disparity, ``1 / depth``.
     """
+
     def scaled(batch: torch.Tensor) -> torch.Tensor:
         return 1.0 / model.depth_net.disp_to_depth(model.predict_depth(batch)[0])
 
@@ -202,7 +203,9 @@ def predict_split_disparities(
     data_cfg = cfg.data
     if data_path is not None:
         data_cfg = type(cfg.data)(**{**cfg.data.__dict__, "path": data_path})
-    dataset = build_dataset(data_cfg, "test", is_train=False, load_depth=load_depth, frame_ids=[0], split=split, scales=[0])
+    dataset = build_dataset(
+        data_cfg, "test", is_train=False, load_depth=load_depth, frame_ids=[0], split=split, scales=[0]
+    )
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=0, collate_fn=collate_batch)
     model.eval()
     disps, gts = [], []
@@ -577,7 +580,6 @@ def predict_snippet_poses(
     """
     model, cfg = load_checkpoint_model(checkpoint, resolve_device(device))
     return model_snippet_poses(model, cfg, data_path, sequence, device, snippet_length, **options)
-
 
 
 # ------------------------------------------------------------------------------------------ command line

@@ -126,8 +126,9 @@ def evaluate_checkpoint(checkpoint: Path, device: torch.device, batch_size: int 
     model, cfg = load_checkpoint_model(checkpoint, device)
     split = cfg.eval.split or cfg.data.split
     regions = split_region_masks(cfg, split)
-    metrics = evaluate_model_depth(model, cfg, split, device, batch_size, progress=progress, regions=regions,
-                                   per_image=True)
+    metrics = evaluate_model_depth(
+        model, cfg, split, device, batch_size, progress=progress, regions=regions, per_image=True
+    )
     constant = metrics.pop("constant_baseline")
     per_image, regions_per_image = metrics.pop("per_image"), metrics.pop("regions_per_image", None)
     result = {
@@ -245,8 +246,10 @@ def summarize(runs: dict[str, dict[int, dict]]) -> dict[str, Any]:
         pair = {"a": first, "b": second, "seeds": common, "difference": differences}
         if all("regions_per_image" in runs[label][s] for label in (first, second) for s in common):
             pair["regions"] = {
-                region: _region_differences([runs[first][s]["regions_per_image"][region] for s in common],
-                                            [runs[second][s]["regions_per_image"][region] for s in common])
+                region: _region_differences(
+                    [runs[first][s]["regions_per_image"][region] for s in common],
+                    [runs[second][s]["regions_per_image"][region] for s in common],
+                )
                 for region in runs[first][common[0]]["regions_per_image"]
             }
         pairs.append(pair)
@@ -256,8 +259,12 @@ def summarize(runs: dict[str, dict[int, dict]]) -> dict[str, Any]:
 def _region_summary(per_seed: Sequence[dict]) -> dict[str, Any]:
     """Mean / std over seeds of a region's metrics (each seed's mean over the images with pixels in it)."""
     stats = {name: seed_mean_std([entry[name] for entry in per_seed]) for name in METRIC_NAMES}
-    return {"mean": {n: v["mean"] for n, v in stats.items()}, "std": {n: v["std"] for n, v in stats.items()},
-            "n_images": per_seed[0]["n_images"], "n_pixels": per_seed[0]["n_pixels"]}
+    return {
+        "mean": {n: v["mean"] for n, v in stats.items()},
+        "std": {n: v["std"] for n, v in stats.items()},
+        "n_images": per_seed[0]["n_images"],
+        "n_pixels": per_seed[0]["n_pixels"],
+    }
 
 
 def _region_differences(a: Sequence[dict], b: Sequence[dict]) -> dict[str, dict]:
@@ -282,10 +289,19 @@ def format_markdown(summary: dict[str, Any], command: str = "") -> str:
     if command:
         lines += [f"`{command}`", ""]
     names = [*METRIC_NAMES, "constant_abs_rel", *SCALE_NAMES]
-    headers = [*(METRIC_HEADERS[m] for m in METRIC_NAMES), "const. Abs Rel", "median scale", "scale spread",
-               "at min_depth", "at max_depth"]
-    lines += ["Mean ± standard deviation over seeds (per-image median scaling; scale = GT / prediction; "
-              "'at min/max_depth': predicted pixels within 1 % of the network's depth bounds).", ""]
+    headers = [
+        *(METRIC_HEADERS[m] for m in METRIC_NAMES),
+        "const. Abs Rel",
+        "median scale",
+        "scale spread",
+        "at min_depth",
+        "at max_depth",
+    ]
+    lines += [
+        "Mean ± standard deviation over seeds (per-image median scaling; scale = GT / prediction; "
+        "'at min/max_depth': predicted pixels within 1 % of the network's depth bounds).",
+        "",
+    ]
     lines += md_header(["config", "seeds", "steps", *headers])
     for label, entry in summary["configs"].items():
         # One seed has no spread to show: its std would print as a misleading "± 0.000".
@@ -294,9 +310,13 @@ def format_markdown(summary: dict[str, Any], command: str = "") -> str:
         steps = sorted(set(entry["steps"]))
         lines.append(md_row([f"`{label}`", ",".join(map(str, entry["seeds"])), "/".join(map(str, steps)), *cells]))
     if summary["pairs"]:
-        lines += ["", f"Paired difference B - A over the common seeds, with a {INTERVAL_LEVEL:.0%} interval "
-                  "(bootstrap over seeds and test images); an interval that excludes 0 is a difference "
-                  "the seeds and images resolve.", ""]
+        lines += [
+            "",
+            f"Paired difference B - A over the common seeds, with a {INTERVAL_LEVEL:.0%} interval "
+            "(bootstrap over seeds and test images); an interval that excludes 0 is a difference "
+            "the seeds and images resolve.",
+            "",
+        ]
         lines += md_header(["A", "B", "seeds", *(METRIC_HEADERS[m] for m in METRIC_NAMES)])
         for pair in summary["pairs"]:
             cells = []
@@ -311,8 +331,12 @@ def format_markdown(summary: dict[str, Any], command: str = "") -> str:
     for label, entry in summary["configs"].items():
         values = ", ".join(
             f"seed {s}: {a:.3f} / {c:.3f} / {m:.2f}"
-            for s, a, c, m in zip(entry["seeds"], entry["per_seed"]["abs_rel"], entry["per_seed"]["constant_abs_rel"],
-                                  entry["per_seed"]["median_scale"])
+            for s, a, c, m in zip(
+                entry["seeds"],
+                entry["per_seed"]["abs_rel"],
+                entry["per_seed"]["constant_abs_rel"],
+                entry["per_seed"]["median_scale"],
+            )
         )
         per_seed.append(f"- `{label}`: {values}")
     if summary.get("missing"):
@@ -330,19 +354,28 @@ def _format_regions(summary: dict[str, Any]) -> list[str]:
     if not configs:
         return []
     headers = [METRIC_HEADERS[m] for m in REGION_METRICS]
-    lines = ["", "Per region (the test images' moving-object masks; each image keeps its whole-image median scale; "
-             "a region's metric is the mean over the images with scored pixels in it):", "",
-             *md_header(["config", "region", "images", "pixels", *headers])]
+    lines = [
+        "",
+        "Per region (the test images' moving-object masks; each image keeps its whole-image median scale; "
+        "a region's metric is the mean over the images with scored pixels in it):",
+        "",
+        *md_header(["config", "region", "images", "pixels", *headers]),
+    ]
     for label, entry in configs.items():
         spread = len(entry["seeds"]) > 1
         for region, stats in entry["regions"].items():
-            cells = [f"{stats['mean'][m]:.3f}" + (f" ± {stats['std'][m]:.3f}" if spread else "")
-                     for m in REGION_METRICS]
+            cells = [
+                f"{stats['mean'][m]:.3f}" + (f" ± {stats['std'][m]:.3f}" if spread else "") for m in REGION_METRICS
+            ]
             lines.append(md_row([f"`{label}`", region, str(stats["n_images"]), str(stats["n_pixels"]), *cells]))
     pairs = [pair for pair in summary["pairs"] if "regions" in pair]
     if pairs:
-        lines += ["", "Paired difference B - A per region (same bootstrap as above, over the images with pixels "
-                  "in the region):", "", *md_header(["A", "B", "region", *headers])]
+        lines += [
+            "",
+            "Paired difference B - A per region (same bootstrap as above, over the images with pixels in the region):",
+            "",
+            *md_header(["A", "B", "region", *headers]),
+        ]
         for pair in pairs:
             for region, differences in pair["regions"].items():
                 cells = []
@@ -394,8 +427,11 @@ def write_report(summary: dict[str, Any], runs: dict[str, dict[int, dict]], out:
     ``seeds.png`` (with matplotlib) in ``out``; returns the written paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    payload = {"command": command, **summary, "runs": {label: {str(s): r for s, r in by_seed.items()}
-                                                      for label, by_seed in runs.items()}}
+    payload = {
+        "command": command,
+        **summary,
+        "runs": {label: {str(s): r for s, r in by_seed.items()} for label, by_seed in runs.items()},
+    }
     written = [out / "results.md", out / "results.json"]
     written[0].write_text(format_markdown(summary, command))
     written[1].write_text(json.dumps(payload, indent=1) + "\n")
@@ -432,15 +468,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--configs", nargs="+", required=True, metavar="CONFIG", help="configs to compare")
     parser.add_argument("--seeds", type=parse_seeds, default=[0, 1, 2], help="train.seed values (default 0,1,2)")
-    parser.add_argument("--steps", type=int,
-                        help="train steps of every run, whatever the config's train.epochs "
-                        "(default: the config's length)")
+    parser.add_argument(
+        "--steps",
+        type=int,
+        help="train steps of every run, whatever the config's train.epochs (default: the config's length)",
+    )
     parser.add_argument("--out", type=Path, default=Path("comparison"), help="output folder")
     parser.add_argument("--device", default="auto", help=DEVICE_CHOICES)
     parser.add_argument("--eval_batch_size", type=int, default=8, help="images per evaluation batch")
     parser.add_argument("--no_progress", action="store_true", help="no progress bars")
-    parser.add_argument("--report_only", action="store_true",
-                        help="train nothing: summarise the finished runs under --out and list the missing ones")
+    parser.add_argument(
+        "--report_only",
+        action="store_true",
+        help="train nothing: summarise the finished runs under --out and list the missing ones",
+    )
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides for every run")
     return parser
 
@@ -462,8 +503,14 @@ def run_overrides(args: argparse.Namespace, own: Sequence[str], seed: int, folde
     """The overrides of one config x seed run: everyone's, the config's own, then seed, device, folder and length.
     With ``--steps`` the steps decide the length: ``train.epochs`` is lifted, else a config's epoch count (the
     quickstart's 20 epochs are 460 steps) would end the run early."""
-    overrides = [*args.overrides, *own, f"train.seed={seed}", f"train.device={args.device}", f"output.dir={folder}",
-                 "output.keep_checkpoints=1"]
+    overrides = [
+        *args.overrides,
+        *own,
+        f"train.seed={seed}",
+        f"train.device={args.device}",
+        f"output.dir={folder}",
+        "output.keep_checkpoints=1",
+    ]
     return overrides + steps_overrides(args.steps)
 
 
@@ -499,16 +546,25 @@ def main(argv: Sequence[str] | None = None) -> int:
                         print(f"[{entry.label} seed {seed}] not finished under {folder}", flush=True)
                         continue
                 else:
-                    checkpoint = train_or_resume(f"{entry.label} seed {seed}", entry.config, overrides, folder,
-                                                 args.steps, progress=not args.no_progress)
+                    checkpoint = train_or_resume(
+                        f"{entry.label} seed {seed}",
+                        entry.config,
+                        overrides,
+                        folder,
+                        args.steps,
+                        progress=not args.no_progress,
+                    )
                 result = cached_evaluation(checkpoint, device, args.eval_batch_size, progress=not args.no_progress)
                 runs[entry.label][seed] = result
                 metrics = result["metrics"]
-                print(f"[{entry.label} seed {seed}] done: {result['steps']} steps, Abs Rel {metrics['abs_rel']:.3f} "
-                      f"(constant map {result['constant_baseline']['abs_rel']:.3f}), RMSE {metrics['rmse']:.3f}, "
-                      f"a1 {metrics['a1']:.3f}, median scale {metrics['median_scale']:.2f}, "
-                      f"at min/max depth {metrics['at_min_depth']:.1%}/{metrics['at_max_depth']:.1%} "
-                      f"({time.perf_counter() - tick:.0f} s)", flush=True)
+                print(
+                    f"[{entry.label} seed {seed}] done: {result['steps']} steps, Abs Rel {metrics['abs_rel']:.3f} "
+                    f"(constant map {result['constant_baseline']['abs_rel']:.3f}), RMSE {metrics['rmse']:.3f}, "
+                    f"a1 {metrics['a1']:.3f}, median scale {metrics['median_scale']:.2f}, "
+                    f"at min/max depth {metrics['at_min_depth']:.1%}/{metrics['at_max_depth']:.1%} "
+                    f"({time.perf_counter() - tick:.0f} s)",
+                    flush=True,
+                )
     except (ConfigError, FileNotFoundError, ValueError, OSError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 1

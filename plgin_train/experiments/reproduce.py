@@ -62,8 +62,13 @@ KITTI_POSE_SEQUENCES = ("09", "10")
 #: Which paper table a row's numbers are taken from, in this order of preference.
 DEPTH_TABLES = ("table1", "table3")
 #: Training settings of ``--synthetic`` (before the user's overrides).
-SYNTHETIC_TRAINING = ("data.height=96", "data.width=320", "train.batch_size=4", "train.scheduler_step=0",
-                      "val.max_batches=2")
+SYNTHETIC_TRAINING = (
+    "data.height=96",
+    "data.width=320",
+    "train.batch_size=4",
+    "train.scheduler_step=0",
+    "val.max_batches=2",
+)
 #: Loss settings of ``--synthetic`` that differ from the paper rows' configs, by loss name (``--paper_losses``
 #: keeps the configs'). Both settings fail from scratch on the synthetic data (docs/results.md): auto-masking
 #: can lock the low-contrast synthetic road into a wrong depth, and the paper's second-order smoothness 0.5 on
@@ -172,8 +177,14 @@ class Reproduction:
         # Only the newest checkpoint is evaluated or resumed from (each holds the Adam state: ~320 MB for monodepth2).
         overrides = [f"data.path={root}", f"train.device={self.device}", "output.keep_checkpoints=1"]
         if self.synthetic:
-            overrides += [f"data.split={root / 'splits'}", f"eval.split={root / 'splits'}", "data.png=true",
-                          "data.gt_depth_source=camera_z", "data.gt_rounding=round", *SYNTHETIC_TRAINING]
+            overrides += [
+                f"data.split={root / 'splits'}",
+                f"eval.split={root / 'splits'}",
+                "data.png=true",
+                "data.gt_depth_source=camera_z",
+                "data.gt_rounding=round",
+                *SYNTHETIC_TRAINING,
+            ]
             if not self.paper_losses:
                 overrides += synthetic_loss_overrides(config_path(row, self.configs_dir))
             overrides += from_scratch_overrides(config_path(row, self.configs_dir))
@@ -197,9 +208,11 @@ class Reproduction:
 def synthetic_loss_overrides(config_file: Path) -> list[str]:
     """``losses.<i>.<key>=<value>`` for each loss of the config named in :data:`SYNTHETIC_LOSSES`."""
     losses = load_yaml_chain(config_file).get("losses") or []
-    return [f"losses.{index}.{key}={value}"
-            for index, entry in enumerate(losses)
-            for key, value in SYNTHETIC_LOSSES.get(entry.get("name"), {}).items()]
+    return [
+        f"losses.{index}.{key}={value}"
+        for index, entry in enumerate(losses)
+        for key, value in SYNTHETIC_LOSSES.get(entry.get("name"), {}).items()
+    ]
 
 
 def from_scratch_overrides(config_file: Path) -> list[str]:
@@ -211,8 +224,14 @@ def from_scratch_overrides(config_file: Path) -> list[str]:
 
 def train_row(row: str, kind: str, settings: Reproduction) -> Path:
     """Train a row (or reuse / resume its run folder, :func:`train_or_resume`); returns the newest checkpoint."""
-    return train_or_resume(row, config_path(row, settings.configs_dir), settings.row_overrides(row, kind),
-                           settings.run_dir(row), settings.steps, settings.progress)
+    return train_or_resume(
+        row,
+        config_path(row, settings.configs_dir),
+        settings.row_overrides(row, kind),
+        settings.run_dir(row),
+        settings.steps,
+        settings.progress,
+    )
 
 
 def evaluate_depth_row(
@@ -221,6 +240,7 @@ def evaluate_depth_row(
     """Eigen-protocol metrics of a depth row (module docstring), with the constant depth map's on the same
     ground truth as ``constant_baseline`` (:func:`plgin_train.eval.depth.evaluate_model_depth`): the floor a
     trained model must beat, what short synthetic runs should be read against."""
+    from plgin_train.eval.depth import evaluate_model_depth
     from plgin_train.eval.gt_export import (
         default_depth_source,
         default_gt_path,
@@ -228,13 +248,19 @@ def evaluate_depth_row(
         export_gt_depths,
         load_gt_depths,
     )
-    from plgin_train.eval.depth import evaluate_model_depth
 
     root = settings.data_root("depth")
     if settings.synthetic:
         cfg = replace(cfg, data=replace(cfg.data, path=str(root), gt_depth_source="camera_z", gt_rounding="round"))
-        return evaluate_model_depth(model, cfg, str(root / "splits"), device, settings.eval_batch_size,
-                                    progress=settings.progress, protocol=evaluation_protocol("camera_z"))
+        return evaluate_model_depth(
+            model,
+            cfg,
+            str(root / "splits"),
+            device,
+            settings.eval_batch_size,
+            progress=settings.progress,
+            protocol=evaluation_protocol("camera_z"),
+        )
     cfg = replace(cfg, data=replace(cfg.data, path=str(root)))
     split = cfg.eval.split or "eigen"
     depth_source = default_depth_source(split)
@@ -242,8 +268,16 @@ def evaluate_depth_row(
     if not gt_path.is_file():
         print(f"exporting the {depth_source} ground truth of split '{split}' to {gt_path}", flush=True)
         export_gt_depths(root, split, gt_path, depth_source, progress=settings.progress)
-    return evaluate_model_depth(model, cfg, split, device, settings.eval_batch_size, progress=settings.progress,
-                                gt_depths=load_gt_depths(gt_path), protocol=evaluation_protocol(depth_source))
+    return evaluate_model_depth(
+        model,
+        cfg,
+        split,
+        device,
+        settings.eval_batch_size,
+        progress=settings.progress,
+        gt_depths=load_gt_depths(gt_path),
+        protocol=evaluation_protocol(depth_source),
+    )
 
 
 def pose_sequences(settings: Reproduction) -> list[str]:
@@ -266,8 +300,9 @@ def evaluate_pose_row(
     root = settings.data_root("pose")
     results = {}
     for sequence in pose_sequences(settings):
-        snippets = model_snippet_poses(model, cfg, root, sequence, device, batch_size=settings.eval_batch_size,
-                                       progress=settings.progress)
+        snippets = model_snippet_poses(
+            model, cfg, root, sequence, device, batch_size=settings.eval_batch_size, progress=settings.progress
+        )
         results[sequence] = evaluate_pose_snippets(load_gt_poses(root, sequence), snippets)
     return results
 
@@ -321,23 +356,41 @@ def format_results_markdown(results: Sequence[dict], paper: dict, synthetic: boo
     """
     lines = ["# PLG-IN reproduction", ""]
     if synthetic:
-        lines += ["**Synthetic data** (`plgin_train.data.synthetic`), small scale on the CPU: these numbers show "
-                  "the pipeline end to end and are **not comparable** with the paper's KITTI numbers.", ""]
+        lines += [
+            "**Synthetic data** (`plgin_train.data.synthetic`), small scale on the CPU: these numbers show "
+            "the pipeline end to end and are **not comparable** with the paper's KITTI numbers.",
+            "",
+        ]
     else:
-        lines += ["KITTI: depth on the Eigen test split against the legacy LiDAR ground truth, pose on odometry "
-                  "sequences 09 and 10.", ""]
+        lines += [
+            "KITTI: depth on the Eigen test split against the legacy LiDAR ground truth, pose on odometry "
+            "sequences 09 and 10.",
+            "",
+        ]
     depth = [r for r in results if r["kind"] == "depth"]
     pose = [r for r in results if r["kind"] == "pose"]
     if depth:
         lines += ["## Depth (Eigen protocol, median scaling, depth < 80 m)", ""]
-        lines += md_header(["row", "method", "size", "WCL", "source", "steps",
-                            *(METRIC_HEADERS[m] for m in METRIC_NAMES)])
+        lines += md_header(
+            ["row", "method", "size", "WCL", "source", "steps", *(METRIC_HEADERS[m] for m in METRIC_NAMES)]
+        )
         for result in depth:
             found = paper_row(paper, result["row"], "depth")
             entry = found[1] if found else None
             ours = [f"{result['metrics'][m]:.3f}" for m in METRIC_NAMES]
-            lines.append(md_row([result["row"], method_label(entry) if entry else "", result["resolution"],
-                                  _wcl_mark(entry), "ours", str(result["steps"]), *ours]))
+            lines.append(
+                md_row(
+                    [
+                        result["row"],
+                        method_label(entry) if entry else "",
+                        result["resolution"],
+                        _wcl_mark(entry),
+                        "ours",
+                        str(result["steps"]),
+                        *ours,
+                    ]
+                )
+            )
             if found:
                 theirs = [f"{found[1]['metrics'][m]:.3f}" for m in METRIC_NAMES]
                 source = f"paper ({_table_label(found[0])})"
@@ -357,8 +410,19 @@ def format_results_markdown(results: Sequence[dict], paper: dict, synthetic: boo
             found = paper_row(paper, result["row"], "pose")
             entry = found[1] if found else None
             ours = [_ate_cell(result["metrics"].get(s), "ate_mean", "ate_std") for s in sequences]
-            lines.append(md_row([result["row"], entry["method"] if entry else "", result["resolution"],
-                                  _wcl_mark(entry), "ours", str(result["steps"]), *ours]))
+            lines.append(
+                md_row(
+                    [
+                        result["row"],
+                        entry["method"] if entry else "",
+                        result["resolution"],
+                        _wcl_mark(entry),
+                        "ours",
+                        str(result["steps"]),
+                        *ours,
+                    ]
+                )
+            )
             if entry:
                 theirs = [_ate_cell(entry["ate"].get(s), "mean", "std") for s in sequences]
                 lines.append(md_row(["", "", entry["resolution"], "", "paper (Table 2)", "", *theirs]))
@@ -414,8 +478,12 @@ def plot_figure1(results: Sequence[dict], paper: dict, path: str | Path, synthet
             baseline = entry.get("baseline")
             if baseline in points:
                 start = points[baseline]
-                axes.annotate("", xy=point, xytext=(start["sq_rel"], start["rmse_log"]),
-                              arrowprops={"arrowstyle": "->", "color": "tab:red", "alpha": 0.6})
+                axes.annotate(
+                    "",
+                    xy=point,
+                    xytext=(start["sq_rel"], start["rmse_log"]),
+                    arrowprops={"arrowstyle": "->", "color": "tab:red", "alpha": 0.6},
+                )
         axes.set_xlabel("Sq Rel (lower is better)")
         axes.set_ylabel("RMSE log (lower is better)")
         axes.set_title(f"{title} (red: + WCL, grey: baseline)")
@@ -467,15 +535,19 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--list", action="store_true", help="list the rows (configs) and exit")
     parser.add_argument("--kitti_raw", type=Path, help="KITTI raw root (depth rows)")
     parser.add_argument("--kitti_odom", type=Path, help="KITTI odometry root (pose rows)")
-    parser.add_argument("--steps", type=int,
-                        help="train steps of every row, whatever its train.epochs (default: the config's schedule)")
+    parser.add_argument(
+        "--steps", type=int, help="train steps of every row, whatever its train.epochs (default: the config's schedule)"
+    )
     parser.add_argument("--out", type=Path, default=Path("reproduction"), help="output folder")
     parser.add_argument("--synthetic", action="store_true", help="small synthetic data on the CPU (not comparable)")
     parser.add_argument("--synthetic_size", type=_parse_size, default=(192, 640), help="rendered HEIGHTxWIDTH")
     parser.add_argument("--synthetic_frames", type=int, default=60, help="frames per synthetic drive / sequence")
-    parser.add_argument("--paper_losses", action="store_true",
-                        help="--synthetic: keep the configs' loss settings (default: auto-masking off, "
-                        "second-order smoothness 0.01; see SYNTHETIC_LOSSES)")
+    parser.add_argument(
+        "--paper_losses",
+        action="store_true",
+        help="--synthetic: keep the configs' loss settings (default: auto-masking off, "
+        "second-order smoothness 0.01; see SYNTHETIC_LOSSES)",
+    )
     parser.add_argument("--device", default="auto", help=DEVICE_CHOICES)
     parser.add_argument("--eval_batch_size", type=int, default=8, help="images per evaluation batch")
     parser.add_argument("--no_progress", action="store_true", help="no progress bars")
@@ -506,9 +578,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     rows = [r.strip() for r in args.rows.split(",") if r.strip()]
     height, width = args.synthetic_size
     settings = Reproduction(
-        out=args.out, kitti_raw=args.kitti_raw, kitti_odom=args.kitti_odom, steps=args.steps,
-        synthetic=args.synthetic, device=args.device, overrides=list(args.overrides),
-        eval_batch_size=args.eval_batch_size, progress=not args.no_progress,
+        out=args.out,
+        kitti_raw=args.kitti_raw,
+        kitti_odom=args.kitti_odom,
+        steps=args.steps,
+        synthetic=args.synthetic,
+        device=args.device,
+        overrides=list(args.overrides),
+        eval_batch_size=args.eval_batch_size,
+        progress=not args.no_progress,
         synthetic_data=SyntheticConfig(height=height, width=width, frames=args.synthetic_frames),
         paper_losses=args.paper_losses,
     )

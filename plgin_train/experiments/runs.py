@@ -67,8 +67,10 @@ def train_or_resume(
     done = checkpoint_step(checkpoint)
     if steps is not None and done < steps:
         # Otherwise every later call would "resume" a run that cannot get longer and report it as finished.
-        raise ValueError(f"[{label}] training ended after {done} of {steps} steps: train.epochs "
-                         f"({cfg.train.epochs}) is the limit; raise it")
+        raise ValueError(
+            f"[{label}] training ended after {done} of {steps} steps: train.epochs "
+            f"({cfg.train.epochs}) is the limit; raise it"
+        )
     return checkpoint
 
 

@@ -10,7 +10,8 @@ rigid transform, projection or warp gives the same numbers inside and outside a 
 from __future__ import annotations
 
 import functools
-from typing import Any, Callable, TypeVar
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import torch
 

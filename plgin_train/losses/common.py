@@ -15,7 +15,8 @@
 
 from __future__ import annotations
 
-from typing import Any, Hashable, Iterator, Mapping, NamedTuple, Sequence
+from collections.abc import Hashable, Iterator, Mapping, Sequence
+from typing import Any, NamedTuple
 
 import torch
 import torch.nn.functional as F

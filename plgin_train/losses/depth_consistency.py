@@ -21,7 +21,7 @@ that agree. ``align_corners`` only selects the normalisation of the sampling gri
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F

@@ -25,7 +25,7 @@ rigid-pose models of this package do not predict, so it has no counterpart here.
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 from torch import Tensor
@@ -284,9 +284,7 @@ def pose_cycle_errors(T_a_to_b: Tensor, T_b_to_a: Tensor, eps: float = CYCLE_EPS
     _check_transform(T_a_to_b, "T_a_to_b")
     _check_transform(T_b_to_a, "T_b_to_a")
     if T_a_to_b.shape[0] != T_b_to_a.shape[0]:
-        raise ValueError(
-            f"pose_cycle_consistency: batch sizes differ, {T_a_to_b.shape[0]} and {T_b_to_a.shape[0]}"
-        )
+        raise ValueError(f"pose_cycle_consistency: batch sizes differ, {T_a_to_b.shape[0]} and {T_b_to_a.shape[0]}")
     R_ab, t_ab = T_a_to_b[:, :3, :3], T_a_to_b[:, :3, 3]
     R_ba, t_ba = T_b_to_a[:, :3, :3], T_b_to_a[:, :3, 3]
     eye = torch.eye(3, dtype=R_ab.dtype, device=R_ab.device)

@@ -42,7 +42,7 @@ Remaining differences from vid2depth:
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import torch

@@ -6,7 +6,7 @@ Functional maths (``ssim``, ``photometric_error``, ``min_reprojection``) is sepa
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F

@@ -28,7 +28,7 @@ What is implemented (as research/vid2depth `model.py`; FIDELITY.md lists the dif
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F

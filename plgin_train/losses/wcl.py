@@ -38,7 +38,7 @@ invariant to a global scale and ``eps`` (and ``tau``) are relative to the square
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 from torch import Tensor

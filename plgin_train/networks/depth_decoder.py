@@ -11,7 +11,7 @@ convolution. With a ResNet18 encoder the decoder has 3,152,724 parameters.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F

@@ -24,7 +24,7 @@ Weights are Xavier-uniform, biases zero (as in that port).
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
@@ -54,9 +54,7 @@ def _conv(in_channels: int, out_channels: int, kernel: int, stride: int, batch_n
 def _upconv(in_channels: int, out_channels: int, batch_norm: bool) -> nn.Sequential:
     """3x3 transposed convolution, stride 2, output exactly twice the input size; optional norm; ReLU."""
     layers: list[nn.Module] = [
-        nn.ConvTranspose2d(
-            in_channels, out_channels, 3, stride=2, padding=1, output_padding=1, bias=not batch_norm
-        )
+        nn.ConvTranspose2d(in_channels, out_channels, 3, stride=2, padding=1, output_padding=1, bias=not batch_norm)
     ]
     if batch_norm:
         layers.append(nn.BatchNorm2d(out_channels))

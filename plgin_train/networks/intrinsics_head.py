@@ -20,7 +20,7 @@ input resolution into the schema's (B, 4, 4) ``("K", s)`` / ``("inv_K", s)`` for
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F

@@ -57,9 +57,7 @@ class RandomizedLayerNorm(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         """Normalise ``x`` (B, C, H, W); returns the same shape."""
         if x.dim() != 4 or x.shape[1] != self.weight.numel():
-            raise ValueError(
-                f"RandomizedLayerNorm expects (B, {self.weight.numel()}, H, W), got {tuple(x.shape)}"
-            )
+            raise ValueError(f"RandomizedLayerNorm expects (B, {self.weight.numel()}, H, W), got {tuple(x.shape)}")
         mean = x.mean(dim=(2, 3), keepdim=True)
         var = x.var(dim=(2, 3), keepdim=True, unbiased=False)
         if self.training and self.stddev > 0:

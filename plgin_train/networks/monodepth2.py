@@ -41,7 +41,7 @@ All networks take images in [0, 1] and normalise them with ``(x - 0.45) / 0.225`
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import torch
 from torch import Tensor, nn
@@ -276,9 +276,7 @@ class PoseCNN(PoseNet):
         """
         sources = _check_frames(frames, frame_ids, type(self).__name__)
         if len(frame_ids) != self.num_input_frames:
-            raise ValueError(
-                f"PoseCNN was built for {self.num_input_frames} frames, got frame_ids {list(frame_ids)}"
-            )
+            raise ValueError(f"PoseCNN was built for {self.num_input_frames} frames, got frame_ids {list(frame_ids)}")
         stacked = torch.cat([frames[0]] + [frames[f] for f in sources], dim=1)
         out = POSE_SCALE * self.pose_conv(self.convs(normalize_image(stacked))).mean(dim=(2, 3))
         out = out.view(-1, len(sources), 6)

@@ -9,7 +9,7 @@ With ``C = 512``, ``n = k = 1`` the decoder has 1,313,030 parameters.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 from torch import Tensor, nn

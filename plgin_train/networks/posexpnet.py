@@ -1,6 +1,7 @@
 """PoseExpNet of Zhou et al. 2017 (SfMLearner): ego-motion of N - 1 sources and explainability masks.
 
-Architecture (every convolution but the prediction heads is followed by ReLU; batch norm only with ``batch_norm``, below):
+Architecture (every convolution but the prediction heads is followed by ReLU; batch norm only with
+``batch_norm``, below):
 
 * Input: ``concat(target, sources...)``, 3N channels, sources in the order of ``frame_ids`` without 0,
   normalised as ``(x - 0.5) / 0.5``.
@@ -36,7 +37,7 @@ experiments.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 from torch import nn
@@ -81,7 +82,9 @@ class SlimBatchNorm2d(nn.Module):
         return self.norm(x) + self.beta.view(1, -1, 1, 1)
 
 
-def _conv_relu(in_channels: int, out_channels: int, kernel: int, stride: int, batch_norm: bool = False) -> nn.Sequential:
+def _conv_relu(
+    in_channels: int, out_channels: int, kernel: int, stride: int, batch_norm: bool = False
+) -> nn.Sequential:
     conv = nn.Conv2d(in_channels, out_channels, kernel, stride=stride, padding=(kernel - 1) // 2, bias=not batch_norm)
     if batch_norm:
         return nn.Sequential(conv, SlimBatchNorm2d(out_channels), nn.ReLU(inplace=True))
@@ -91,9 +94,7 @@ def _conv_relu(in_channels: int, out_channels: int, kernel: int, stride: int, ba
 def _upconv_relu(in_channels: int, out_channels: int, kernel: int) -> nn.Sequential:
     """Stride-2 transposed convolution whose output is exactly twice its input size, then ReLU."""
     return nn.Sequential(
-        nn.ConvTranspose2d(
-            in_channels, out_channels, kernel, stride=2, padding=(kernel - 1) // 2, output_padding=1
-        ),
+        nn.ConvTranspose2d(in_channels, out_channels, kernel, stride=2, padding=(kernel - 1) // 2, output_padding=1),
         nn.ReLU(inplace=True),
     )
 
@@ -198,9 +199,7 @@ class PoseExpNet(PoseNet):
 
     def _check_frame_ids(self, frame_ids: Sequence[int]) -> None:
         if sorted(frame_ids) != sorted(self.frame_ids):
-            raise ValueError(
-                f"posexpnet: built for frame_ids {self.frame_ids} but called with {tuple(frame_ids)}"
-            )
+            raise ValueError(f"posexpnet: built for frame_ids {self.frame_ids} but called with {tuple(frame_ids)}")
 
     def predict_motion(
         self, frames: dict[int, torch.Tensor], frame_ids: Sequence[int]
@@ -278,8 +277,7 @@ class PoseExpNet(PoseNet):
         ordered = sorted(self.frame_ids)
         if len(frames) != len(ordered):
             raise ValueError(
-                f"posexpnet: predict_snippet expects {len(ordered)} frames (ordered like {ordered}), "
-                f"got {len(frames)}"
+                f"posexpnet: predict_snippet expects {len(ordered)} frames (ordered like {ordered}), got {len(frames)}"
             )
         features, _ = self._trunk(dict(zip(ordered, frames)))
         transforms = self._transforms(features[-1])

@@ -95,11 +95,15 @@ def imagenet_weights_file(num_layers: int, progress: bool = True) -> Path:
     path = cache / name
     if path.is_file():
         return path
-    remedy = (f"put {name} (from {url}) into {cache} (TORCH_HOME moves that cache), or set model.depth.pretrained / "
-              "model.pose.pretrained to a local file, or to null to train from scratch")
+    remedy = (
+        f"put {name} (from {url}) into {cache} (TORCH_HOME moves that cache), or set model.depth.pretrained / "
+        "model.pose.pretrained to a local file, or to null to train from scratch"
+    )
     if os.environ.get(OFFLINE_ENV, "") not in ("", "0"):
-        raise FileNotFoundError(f"ImageNet weights for ResNet{num_layers} are not in torchvision's cache and "
-                                f"{OFFLINE_ENV} forbids downloading: {remedy}")
+        raise FileNotFoundError(
+            f"ImageNet weights for ResNet{num_layers} are not in torchvision's cache and "
+            f"{OFFLINE_ENV} forbids downloading: {remedy}"
+        )
     previous = socket.getdefaulttimeout()
     try:
         cache.mkdir(parents=True, exist_ok=True)
@@ -109,8 +113,9 @@ def imagenet_weights_file(num_layers: int, progress: bool = True) -> Path:
     except (OSError, ValueError) as error:  # URLError and socket timeouts are OSErrors
         lines = str(getattr(error, "reason", error)).strip().splitlines()
         reason = lines[0] if lines else type(error).__name__
-        raise FileNotFoundError(f"ImageNet weights for ResNet{num_layers} could not be downloaded ({reason}): "
-                                f"{remedy}") from None
+        raise FileNotFoundError(
+            f"ImageNet weights for ResNet{num_layers} could not be downloaded ({reason}): {remedy}"
+        ) from None
     finally:
         socket.setdefaulttimeout(previous)
     return path
@@ -176,8 +181,8 @@ class ResnetEncoder(nn.Module):
         if not path.is_file():
             raise FileNotFoundError(
                 f"ImageNet weights for ResNet{self.num_layers} not found at '{path}': give the path of torchvision's "
-                f"checkpoint {url.rsplit('/', 1)[-1]}, or set pretrained to 'imagenet' (torchvision's cache, downloaded "
-                "on first use) or null (from scratch)"
+                f"checkpoint {url.rsplit('/', 1)[-1]}, or set pretrained to 'imagenet' (torchvision's cache, "
+                "downloaded on first use) or null (from scratch)"
             )
         try:
             state = torch.load(path, map_location="cpu", weights_only=True)

@@ -14,7 +14,6 @@ from plgin_train.ot.core import WEIGHT_CAP, column_log_masses, exp_floor
 KEOPS_INSTALL = "pip install pykeops"
 
 
-
 def _keops_lazy_tensor() -> type:
     try:
         from pykeops.torch import LazyTensor

@@ -20,7 +20,8 @@ docs/wcl.md states the numerics, the backends and every option.
 from __future__ import annotations
 
 import math
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import torch
 from torch import Tensor
@@ -42,7 +43,6 @@ GROUP_POINTS = 2**18
 #: backend's warm-start check) are read on the host together: one wait for the device per window instead of one
 #: per half-iteration. Without such checks (the paper's fixed iteration count) the loop never waits.
 CHECK_EVERY = 10
-
 
 
 class SinkhornPotentials(NamedTuple):
@@ -181,7 +181,6 @@ def _graph_is_kept() -> bool:
     True where this PyTorch does not tell."""
     keep_graph = getattr(torch._C._autograd, "_get_current_graph_task_keep_graph", None)
     return True if keep_graph is None else bool(keep_graph())
-
 
 
 # --------------------------------------------------------------------------------------------- the loop
@@ -386,9 +385,7 @@ def sinkhorn_potentials(
     log_a, _, log_b, _ = _validated_log_weights(x, y, x_mask, y_mask, options)
     with torch.set_grad_enabled(torch.is_grad_enabled() and backend == "unrolled"):
         reductions = _reductions(backend, x, y, tile, fuse, truncate)
-        return _iterate(
-            reductions, log_a, log_b, eps, n_iters, anneal, anneal_iters, tol, tau, _squared_diameter(x, y)
-        )
+        return _iterate(reductions, log_a, log_b, eps, n_iters, anneal, anneal_iters, tol, tau, _squared_diameter(x, y))
 
 
 def sinkhorn_plan(
@@ -422,9 +419,7 @@ def sinkhorn_plan(
     options = (eps, n_iters, anneal, anneal_iters, tol, tau, None)
     log_a, _, log_b, _ = _validated_log_weights(x, y, x_mask, y_mask, options)
     reductions = DenseReductions(x, y)
-    result = _iterate(
-        reductions, log_a, log_b, eps, n_iters, anneal, anneal_iters, tol, tau, _squared_diameter(x, y)
-    )
+    result = _iterate(reductions, log_a, log_b, eps, n_iters, anneal, anneal_iters, tol, tau, _squared_diameter(x, y))
     return reductions.plan(result.f, log_b, _damping(tau, eps), 1.0 / eps)
 
 

@@ -209,8 +209,16 @@ class TruncatedReductions:
         per_pair = 2 * dims * cluster if self.fused else cluster * cluster
         return max(1, CHUNK_VALUES // per_pair)
 
-    def _reduce(self, kernel: str, rows: Clusters, cols: Clusters, h_tiles: Tensor, pairs: tuple[Tensor, Tensor],
-                shift: Tensor, inv: Tensor) -> Tensor:
+    def _reduce(
+        self,
+        kernel: str,
+        rows: Clusters,
+        cols: Clusters,
+        h_tiles: Tensor,
+        pairs: tuple[Tensor, Tensor],
+        shift: Tensor,
+        inv: Tensor,
+    ) -> Tensor:
         """Block maxima (``kernel = "max"``, combined with ``shift`` as the initial value) or sums of
         exponentials shifted by ``shift`` (``"sumexp"``) over the given (row cluster, column cluster) pairs,
         reduced per row: (B Tr, t)."""
@@ -229,8 +237,9 @@ class TruncatedReductions:
                 out.index_add_(0, rows_part, sums)
         return out
 
-    def _lse(self, side: str, rows: Clusters, cols: Clusters, distances: Tensor, h: Tensor, inv_eps: float
-             ) -> Tensor | None:
+    def _lse(
+        self, side: str, rows: Clusters, cols: Clusters, distances: Tensor, h: Tensor, inv_eps: float
+    ) -> Tensor | None:
         """(B, N_rows) ``logsumexp_j(h_j - C_ij inv_eps)`` over the active blocks, or None when most are."""
         batch, t_rows, t_cols = distances.shape
         if self.dense_calls.get(side, 0) > 0:
@@ -245,13 +254,24 @@ class TruncatedReductions:
         # every reduction reuses (a new one per half-iteration fragments the heap).
         if self._bound is None or self._bound.dtype != h.dtype:
             self._bound = h.new_empty(distances.numel())
-        bound = torch.sub(h_tiles.amax(dim=1).view(batch, 1, t_cols), distances, alpha=inv_eps,
-                          out=self._bound.view(batch, t_rows, t_cols))
+        bound = torch.sub(
+            h_tiles.amax(dim=1).view(batch, 1, t_cols),
+            distances,
+            alpha=inv_eps,
+            out=self._bound.view(batch, t_rows, t_cols),
+        )
         # Exact maxima over each row cluster's most promising column cluster: lower bounds of the row maxima.
         best = (bound.argmax(dim=2) + torch.arange(batch, device=h.device).unsqueeze(1) * t_cols).view(-1)
         every_row = torch.arange(batch * t_rows, device=h.device)
-        lower = self._reduce("max", rows, cols, h_tiles, (every_row, best), h_tiles.new_full(
-            (batch * t_rows, rows.cluster), -math.inf), inv)
+        lower = self._reduce(
+            "max",
+            rows,
+            cols,
+            h_tiles,
+            (every_row, best),
+            h_tiles.new_full((batch * t_rows, rows.cluster), -math.inf),
+            inv,
+        )
         active = bound.view(batch * t_rows, t_cols) >= (lower.amin(dim=1) - TRUNCATION_NATS).unsqueeze(1)
         count = int(active.count_nonzero())
         self.total += active.numel()

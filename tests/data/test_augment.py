@@ -11,7 +11,6 @@ import torch
 from plgin_train.data import augment
 from plgin_train.data.augment import Augmentation, GordonColorParams, Vid2DepthColorParams
 from plgin_train.data.kitti import read_image
-
 from tests.data.test_kitti import FRAME_IDS, SCALES, raw_dataset
 
 
@@ -68,14 +67,19 @@ def test_sampled_ranges_and_probabilities() -> None:
     (400 draws: 200 +- 3 sigma = 170..230), values inside their ranges."""
     generator = torch.Generator().manual_seed(3)
     for _ in range(100):
-        draw = augment.sample_augmentation(8, 8, flip=False, color_jitter=True, scale_crop=0.0,
-                                           jitter_style="vid2depth", generator=generator).jitter
+        draw = augment.sample_augmentation(
+            8, 8, flip=False, color_jitter=True, scale_crop=0.0, jitter_style="vid2depth", generator=generator
+        ).jitter
         assert isinstance(draw, Vid2DepthColorParams)
         assert 0.8 <= draw.gamma <= 1.2 and 0.5 <= draw.brightness <= 2.0
         assert all(0.8 <= c <= 1.2 for c in draw.channel)
     draws = [augment.sample_gordon_color(generator) for _ in range(400)]
-    for name, low, high in (("brightness_delta", -0.1, 0.1), ("contrast", 0.85, 1.15),
-                            ("saturation", 0.85, 1.15), ("hue_delta", -0.1, 0.1)):
+    for name, low, high in (
+        ("brightness_delta", -0.1, 0.1),
+        ("contrast", 0.85, 1.15),
+        ("saturation", 0.85, 1.15),
+        ("hue_delta", -0.1, 0.1),
+    ):
         values = [getattr(d, name) for d in draws if getattr(d, name) is not None]
         assert 170 <= len(values) <= 230, name
         assert all(low <= v <= high for v in values), name
@@ -84,16 +88,17 @@ def test_sampled_ranges_and_probabilities() -> None:
 
 
 @pytest.mark.parametrize("style", ["vid2depth", "gordon"])
-def test_reader_styles_augment_the_loss_images(
-    synthetic_raw_root: str | Path, style: str
-) -> None:
+def test_reader_styles_augment_the_loss_images(synthetic_raw_root: str | Path, style: str) -> None:
     """vid2depth and Gordon et al. augment the frames before resampling and both networks and losses read the
     result: color == color_aug, and scale 0 is the resize of the augmented original frame."""
     root = Path(synthetic_raw_root)
     line = (root / "splits" / "train_files.txt").read_text().split("\n")[3].strip()
     dataset = raw_dataset(root, [line], is_train=True, flip=False, jitter_style=style)
-    params = (Vid2DepthColorParams(gamma=1.1, brightness=1.5, channel=(0.9, 1.0, 1.1)) if style == "vid2depth"
-              else GordonColorParams(brightness_delta=0.05, contrast=1.1, saturation=0.9, hue_delta=0.02))
+    params = (
+        Vid2DepthColorParams(gamma=1.1, brightness=1.5, channel=(0.9, 1.0, 1.1))
+        if style == "vid2depth"
+        else GordonColorParams(brightness_delta=0.05, contrast=1.1, saturation=0.9, hue_delta=0.02)
+    )
     item = dataset.load_item(0, Augmentation(jitter=params))
     plain = dataset.load_item(0, Augmentation())
     folder, frame, side = dataset.samples[0]
@@ -105,4 +110,3 @@ def test_reader_styles_augment_the_loss_images(
         for s in SCALES:
             torch.testing.assert_close(item[("color_aug", f, s)], item[("color", f, s)], rtol=0, atol=0)
             assert not torch.allclose(item[("color", f, s)], plain[("color", f, s)])
-

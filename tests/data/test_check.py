@@ -79,8 +79,10 @@ def test_missing_neighbour_and_truncated_png(tree, capsys):
     assert not fast.ok
 
     full = check_data(tree, str(tree / "splits"), png=True, full=True)
-    unreadable = sum(f == other and any(s == c and abs(t - x) <= 1 for x, c in ((u, other_side), (v, last_side)))
-                     for f, t, s in train)
+    unreadable = sum(
+        f == other and any(s == c and abs(t - x) <= 1 for x, c in ((u, other_side), (v, last_side)))
+        for f, t, s in train
+    )
     assert unreadable >= 2  # lines u and v, at least
     assert counts(full, "train_files.txt")["unreadable image"] == unreadable
 
@@ -115,8 +117,17 @@ def test_training_stops_with_the_summary(tree):
 
     folder, t, side = lines_of(tree, "train")[0]
     image(tree, folder, t - 1, side).unlink()
-    cfg = load_config(None, [f"data.path={tree}", f"data.split={tree / 'splits'}", "data.png=true",
-                             "data.height=64", "data.width=192", "train.device=cpu"])
+    cfg = load_config(
+        None,
+        [
+            f"data.path={tree}",
+            f"data.split={tree / 'splits'}",
+            "data.png=true",
+            "data.height=64",
+            "data.width=192",
+            "train.device=cpu",
+        ],
+    )
     with pytest.raises(DataCheckError, match=r"(?s)train_files.txt: \d+ lines, \d+ OK, \d+ with missing neighbour"):
         Trainer(cfg, progress=False)
 
@@ -126,26 +137,46 @@ def _calib(tree: Path) -> Path:
 
 
 def _set_key(path: Path, key: str, value: str) -> None:
-    path.write_text("".join(f"{key}: {value}\n" if line.startswith(f"{key}:") else line
-                            for line in path.read_text().splitlines(keepends=True)))
+    path.write_text(
+        "".join(
+            f"{key}: {value}\n" if line.startswith(f"{key}:") else line
+            for line in path.read_text().splitlines(keepends=True)
+        )
+    )
 
 
 #: Damage done to a copy of the tree, and what the report must name (a file and the reason).
 DAMAGE = {
-    "missing image": (lambda tree, line: image(tree, line[0], line[1], line[2]).unlink(),
-                      lambda tree, line: f"missing target image: line 1 '{line[0]} {line[1]:010d} {line[2]}': "
-                                         f"{image(tree, line[0], line[1], line[2])}"),
-    "missing neighbour": (lambda tree, line: image(tree, line[0], line[1] + 1, line[2]).unlink(),
-                          lambda tree, line: f"missing neighbour frames: line 1 '{line[0]} {line[1]:010d} {line[2]}': "
-                                             f"{image(tree, line[0], line[1] + 1, line[2])}"),
-    "missing calibration": (lambda tree, line: _calib(tree).unlink(),
-                            lambda tree, line: f"calibration file not found: {_calib(tree)}"),
-    "garbled calibration": (lambda tree, line: _calib(tree).write_bytes(b"\x00\xff garbage\nP_rect_02: 1 2\n"),
-                            lambda tree, line: f"{_calib(tree)}"),
-    "NaN calibration": (lambda tree, line: _set_key(_calib(tree), "P_rect_02", "nan 0 1 0 0 1 0 0 0 0 1 0"),
-                        lambda tree, line: f"{_calib(tree)}: key 'P_rect_02' holds non-finite values"),
-    "singular calibration": (lambda tree, line: _set_key(_calib(tree), "P_rect_02", " ".join(["0"] * 12)),
-                             lambda tree, line: f"{_calib(tree)}: key 'P_rect_02': not a camera matrix"),
+    "missing image": (
+        lambda tree, line: image(tree, line[0], line[1], line[2]).unlink(),
+        lambda tree, line: (
+            f"missing target image: line 1 '{line[0]} {line[1]:010d} {line[2]}': "
+            f"{image(tree, line[0], line[1], line[2])}"
+        ),
+    ),
+    "missing neighbour": (
+        lambda tree, line: image(tree, line[0], line[1] + 1, line[2]).unlink(),
+        lambda tree, line: (
+            f"missing neighbour frames: line 1 '{line[0]} {line[1]:010d} {line[2]}': "
+            f"{image(tree, line[0], line[1] + 1, line[2])}"
+        ),
+    ),
+    "missing calibration": (
+        lambda tree, line: _calib(tree).unlink(),
+        lambda tree, line: f"calibration file not found: {_calib(tree)}",
+    ),
+    "garbled calibration": (
+        lambda tree, line: _calib(tree).write_bytes(b"\x00\xff garbage\nP_rect_02: 1 2\n"),
+        lambda tree, line: f"{_calib(tree)}",
+    ),
+    "NaN calibration": (
+        lambda tree, line: _set_key(_calib(tree), "P_rect_02", "nan 0 1 0 0 1 0 0 0 0 1 0"),
+        lambda tree, line: f"{_calib(tree)}: key 'P_rect_02' holds non-finite values",
+    ),
+    "singular calibration": (
+        lambda tree, line: _set_key(_calib(tree), "P_rect_02", " ".join(["0"] * 12)),
+        lambda tree, line: f"{_calib(tree)}: key 'P_rect_02': not a camera matrix",
+    ),
 }
 
 
@@ -164,9 +195,19 @@ def test_a_training_run_stops_with_the_whole_report(tree, damage, capsys):
     train_file.write_text("\n".join([chosen, *[x for x in text if x != chosen]]) + "\n")
     do, expected = DAMAGE[damage]
     do(tree, line)
-    status = cli_main(["--config", "quickstart", f"data.path={tree}", f"data.split={tree / 'splits'}",
-                       f"eval.split={tree / 'splits'}", "data.synthetic.kind=", "train.max_steps=1",
-                       f"output.dir={tree / 'run'}", "--no-progress"])
+    status = cli_main(
+        [
+            "--config",
+            "quickstart",
+            f"data.path={tree}",
+            f"data.split={tree / 'splits'}",
+            f"eval.split={tree / 'splits'}",
+            "data.synthetic.kind=",
+            "train.max_steps=1",
+            f"output.dir={tree / 'run'}",
+            "--no-progress",
+        ]
+    )
     err = capsys.readouterr().err
     assert status == 1
     assert err.startswith("error: data check of ") and "Traceback" not in err

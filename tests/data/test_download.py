@@ -101,7 +101,7 @@ class Server:
     def gets(self, path: str) -> list[dict]:
         return [e for e in self.log if e["method"] == "GET" and e["path"] == path]
 
-    def __enter__(self) -> "Server":
+    def __enter__(self) -> Server:
         self.thread.start()
         return self
 
@@ -116,7 +116,7 @@ def corrupt(data: bytes) -> bytes:
         info = max(archive.infolist(), key=lambda i: i.file_size)
         member = archive.read(info)
     offset = data.index(member) + len(member) // 2
-    return data[:offset] + bytes([data[offset] ^ 0xFF]) + data[offset + 1:]
+    return data[:offset] + bytes([data[offset] ^ 0xFF]) + data[offset + 1 :]
 
 
 @pytest.fixture(scope="module")
@@ -124,7 +124,9 @@ def raw_archives(synthetic_raw_root: Path) -> dict[str, bytes]:
     """URL path -> zip bytes, for the calibration of each date and each drive of the synthetic raw tree."""
     files = {}
     for date_dir in dates_of(synthetic_raw_root):
-        files[f"raw_data/{date_dir.name}_calib.zip"] = zip_tree(synthetic_raw_root, sorted(date_dir.glob("calib_*.txt")))
+        files[f"raw_data/{date_dir.name}_calib.zip"] = zip_tree(
+            synthetic_raw_root, sorted(date_dir.glob("calib_*.txt"))
+        )
         for drive_dir in sorted(date_dir.glob("*_sync")):
             drive = drive_dir.name.removesuffix("_sync")
             files[f"raw_data/{drive}/{drive_dir.name}.zip"] = zip_tree(synthetic_raw_root, files_under(drive_dir))
@@ -230,7 +232,8 @@ def test_dropped_connection_is_resumed_within_a_run(synthetic_raw_root, raw_arch
         server.faults[path] = ["cut"]
         raw_downloader(tmp_path, server.url).run([Archive(path)])
         assert [(e["range"], e["sent"]) for e in server.gets(path)] == [
-            (None, size // 2), (f"bytes={size // 2}-", size - size // 2)
+            (None, size // 2),
+            (f"bytes={size // 2}-", size - size // 2),
         ]
     assert_same_tree(synthetic_raw_root / drive, tmp_path / drive)
 
@@ -253,8 +256,20 @@ def test_404_fails_naming_the_url(raw_archives, tmp_path, capsys):
     """An archive the server does not have: exit status 1 and one line naming the URL; no retries."""
     listing = archive_list(tmp_path, [*raw_archives, "raw_data/2011_09_26_calib_missing.zip"])
     with Server(raw_archives) as server:
-        status = download.main(["kitti_raw", "--out", str(tmp_path / "kitti"), "--archive_list", str(listing),
-                                "--base_url", server.url, "--backoff", "0", "--no-progress"])
+        status = download.main(
+            [
+                "kitti_raw",
+                "--out",
+                str(tmp_path / "kitti"),
+                "--archive_list",
+                str(listing),
+                "--base_url",
+                server.url,
+                "--backoff",
+                "0",
+                "--no-progress",
+            ]
+        )
         missing = [e for e in server.log if e["path"].endswith("calib_missing.zip")]
     err = capsys.readouterr().err
     assert status == 1
@@ -277,14 +292,26 @@ def test_dry_run_prints_counts_and_sizes(synthetic_raw_root, raw_archives, tmp_p
     listing = archive_list(tmp_path, list(raw_archives))
     total = sum(len(b) for b in raw_archives.values())
     with Server(raw_archives) as server:
-        status = download.main(["kitti_raw", "--out", str(tmp_path / "kitti"), "--archive_list", str(listing),
-                                "--split", str(synthetic_raw_root / "splits"), "--base_url", server.url,
-                                "--dry-run"])
+        status = download.main(
+            [
+                "kitti_raw",
+                "--out",
+                str(tmp_path / "kitti"),
+                "--archive_list",
+                str(listing),
+                "--split",
+                str(synthetic_raw_root / "splits"),
+                "--base_url",
+                server.url,
+                "--dry-run",
+            ]
+        )
         assert not server.gets(next(iter(raw_archives)))
     lines = capsys.readouterr().out.splitlines()
     assert status == 0 and not (tmp_path / "kitti").exists()
-    assert lines[0] == (f"{synthetic_raw_root / 'splits'}: 6 archives (4 drives + 2 calibration), "
-                        f"{download.format_bytes(total)}")
+    assert lines[0] == (
+        f"{synthetic_raw_root / 'splits'}: 6 archives (4 drives + 2 calibration), {download.format_bytes(total)}"
+    )
 
 
 def test_dry_run_without_network_says_sizes_are_unknown(tmp_path, capsys):
@@ -305,8 +332,9 @@ def test_kitti_odom_drops_the_dataset_folder(synthetic_odom_root, tmp_path):
     files = {
         "data_odometry_color.zip": zip_tree(synthetic_odom_root, images, "dataset/"),
         "data_odometry_calib.zip": zip_tree(synthetic_odom_root, sorted(sequences.glob("*/calib.txt")), "dataset/"),
-        "data_odometry_poses.zip": zip_tree(synthetic_odom_root, files_under(synthetic_odom_root / "poses"),
-                                            "dataset/"),
+        "data_odometry_poses.zip": zip_tree(
+            synthetic_odom_root, files_under(synthetic_odom_root / "poses"), "dataset/"
+        ),
     }
     with Server(files) as server:
         assert download.main(["kitti_odom", "--out", str(tmp_path), "--base_url", server.url, "--no-progress"]) == 0
@@ -318,6 +346,8 @@ def test_not_enough_space_is_refused_before_fetching(raw_archives, tmp_path, mon
     """Free space below downloads + contents (2 x the zip sizes here): an error stating both, no GET."""
     monkeypatch.setattr(download.shutil, "disk_usage", lambda path: type("Usage", (), {"free": 1000})())
     with Server(raw_archives) as server:
-        with pytest.raises(DownloadError, match=r"6 archives need .* \(downloads \+ extracted contents\), .* 1.0 KB free"):
+        with pytest.raises(
+            DownloadError, match=r"6 archives need .* \(downloads \+ extracted contents\), .* 1.0 KB free"
+        ):
             raw_downloader(tmp_path, server.url).run([Archive(p) for p in raw_archives])
         assert not [e for e in server.log if e["method"] == "GET"]

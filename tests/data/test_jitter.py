@@ -54,8 +54,10 @@ def test_jitter_draws_follow_monodepth2s_distribution():
     the samples jittered (binomial sd 0.008), factor means 1 and variances 0.4^2 / 12, hue mean 0 and variance
     0.2^2 / 12 (uniform laws), every operation first in a quarter of the orders and all 24 orders present."""
     generator = torch.Generator().manual_seed(0)
-    draws = [augment.sample_augmentation(8, 8, flip=True, color_jitter=True, scale_crop=0.0, generator=generator)
-             for _ in range(4000)]
+    draws = [
+        augment.sample_augmentation(8, 8, flip=True, color_jitter=True, scale_crop=0.0, generator=generator)
+        for _ in range(4000)
+    ]
     tensors = [augment.color_jitter_tensors(d.jitter) for d in draws]
     applied = torch.stack([t[augment.JITTER_APPLIED] for t in tensors])
     assert abs(applied.float().mean().item() - 0.5) < 0.03
@@ -101,14 +103,21 @@ def test_jittered_image_statistics_match_the_hand_derived_mean():
     input mean 0.6), within 4 standard errors."""
     generator = torch.Generator().manual_seed(1)
     count = 20000
-    draws = [augment.sample_augmentation(2, 2, flip=False, color_jitter=True, scale_crop=0.0, generator=generator)
-             for _ in range(count)]
+    draws = [
+        augment.sample_augmentation(2, 2, flip=False, color_jitter=True, scale_crop=0.0, generator=generator)
+        for _ in range(count)
+    ]
     tensors = [augment.color_jitter_tensors(d.jitter) for d in draws]
     stacked = {k: torch.stack([t[k] for t in tensors]) for k in tensors[0]}
     image = torch.tensor([0.3, 0.9]).view(1, 1, 2).expand(3, 1, 2)
     images = image.expand(count, 3, 1, 2).contiguous()
-    out = augment.jitter_color_aug(images, stacked[augment.JITTER_FACTORS], stacked[augment.JITTER_ORDER],
-                                   stacked[augment.JITTER_APPLIED], batched=True).double()
+    out = augment.jitter_color_aug(
+        images,
+        stacked[augment.JITTER_FACTORS],
+        stacked[augment.JITTER_ORDER],
+        stacked[augment.JITTER_APPLIED],
+        batched=True,
+    ).double()
     per_sample = out.mean(dim=(1, 2, 3))
     expected = _expected_two_level_mean(0.3, 0.9)
     error = per_sample.std().item() / count**0.5
@@ -153,7 +162,9 @@ def test_trainer_jitters_on_the_device_what_the_worker_jittered_before(synthetic
 
 @pytest.mark.parametrize("style", ["vid2depth", "gordon"])
 def test_styles_that_jitter_the_loss_images_stay_in_the_worker(synthetic_raw_root, tmp_path, style):
-    trainer = Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / style,
-                                                      f"data.jitter_style={style}")), progress=False)
+    trainer = Trainer(
+        load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / style, f"data.jitter_style={style}")),
+        progress=False,
+    )
     assert not trainer.train_set.dataset.defer_color_jitter
     assert ("color_aug", 0, 0) in trainer.train_set[(0, 0)]

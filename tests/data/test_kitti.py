@@ -218,9 +218,7 @@ def test_raw_right_camera_reads_image_03(raw_root: Path, raw_lines: list[str]) -
 
 
 @pytest.mark.parametrize("convention", ["monodepth2", "pixel_centre"])
-def test_flip_mirrors_images_depth_and_principal_point(
-    raw_root: Path, raw_lines: list[str], convention: str
-) -> None:
+def test_flip_mirrors_images_depth_and_principal_point(raw_root: Path, raw_lines: list[str], convention: str) -> None:
     """A forced flip equals torch.flip of every image and of depth_gt; K keeps its focal lengths and cy,
     cx -> W_s - cx (monodepth2) or W_s - 1 - cx (pixel_centre) at every scale, W_s = WIDTH / 2^s."""
     dataset = raw_dataset(raw_root, raw_lines[:2], load_depth=True, intrinsics_convention=convention)

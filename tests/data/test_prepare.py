@@ -45,8 +45,12 @@ def test_jpeg_in_place_resumable_then_delete(tree, capsys):
     jpg = pngs(tree)[5].with_suffix(".jpg")
     jpg.unlink()
     jpg.with_name(jpg.stem + ".tmp.jpg").write_bytes(b"partial")  # an interrupted write
-    assert prepare(tree, jpeg=True, progress=False) == {"images": N_IMAGES, "written": 1, "skipped": N_IMAGES - 1,
-                                                        "deleted": 0}
+    assert prepare(tree, jpeg=True, progress=False) == {
+        "images": N_IMAGES,
+        "written": 1,
+        "skipped": N_IMAGES - 1,
+        "deleted": 0,
+    }
     assert prepare(tree, jpeg=True, delete_png=True, progress=False)["deleted"] == N_IMAGES
     assert not pngs(tree)
     assert check_data(tree, str(tree / "splits"), png=False).ok
@@ -96,7 +100,10 @@ def test_resized_cache_is_picked_up_at_the_training_size(tree):
     direct, cached = dataset_pair(KittiRawDataset, tree, lines, 32, 96)
     assert cached.image_root == cache and direct.image_root == tree
     for index in range(len(lines)):
-        a, b = direct.load_item(index, cached.sample_augmentation()), cached.load_item(index, cached.sample_augmentation())
+        a, b = (
+            direct.load_item(index, cached.sample_augmentation()),
+            cached.load_item(index, cached.sample_augmentation()),
+        )
         for key in (("color", 0, 0), ("color", -1, 0), ("color", 1, 1)):
             assert (a[key] - b[key]).abs().max() <= 0.5 / 255 + 1e-6
         assert torch.equal(a[("K", 0)], b[("K", 0)])
@@ -113,9 +120,14 @@ def test_resized_odometry_cache_keeps_the_original_intrinsics(synthetic_odom_roo
     prepare(root, jpeg=True, resize=(96, 32), progress=False)
     lines = ["0 3 l", "1 5 r"]
     direct, cached = dataset_pair(KittiOdomDataset, root, lines, 32, 96)
-    assert cached.ext == ".jpg" and cached.image_path("00", 3, "l").endswith("resized/96x32/sequences/00/image_2/000003.jpg")
+    assert cached.ext == ".jpg" and cached.image_path("00", 3, "l").endswith(
+        "resized/96x32/sequences/00/image_2/000003.jpg"
+    )
     for index in range(2):
-        a, b = direct.load_item(index, cached.sample_augmentation()), cached.load_item(index, cached.sample_augmentation())
+        a, b = (
+            direct.load_item(index, cached.sample_augmentation()),
+            cached.load_item(index, cached.sample_augmentation()),
+        )
         assert torch.equal(a[("K", 0)], b[("K", 0)]) and torch.equal(a[("K", 1)], b[("K", 1)])
         assert b[("color", 0, 0)].shape == (3, 32, 96)
     with Image.open(cached.image_path("00", 3, "l")) as image:

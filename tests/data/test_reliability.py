@@ -59,7 +59,9 @@ def test_non_numeric_calibration_value_names_the_line(
     number = next(i for i, line in enumerate(lines, 1) if line.startswith("P_rect_02:"))
     lines[number - 1] = lines[number - 1].replace(f"{720.0:.12e}", "7.2e+02x", 1)
     calib_path.write_text("\n".join(lines) + "\n")
-    expected = rf"{re.escape(str(calib_path))} line {number}: key 'P_rect_02' holds a value that is not a number: .*7.2e\+02x"
+    expected = (
+        rf"{re.escape(str(calib_path))} line {number}: key 'P_rect_02' holds a value that is not a number: .*7.2e\+02x"
+    )
     with pytest.raises(CalibrationError, match=expected):
         raw_dataset(root, raw_lines[:2])
 
@@ -71,12 +73,15 @@ def test_split_line_error_names_file_line_and_text(synthetic_raw_root: Path, tmp
     good = (synthetic_raw_root / "splits" / "train_files.txt").read_text().splitlines()[0]
     (split / "train_files.txt").write_text(f"{good}\n\n{good.split()[0]} 12a l\n")
     cfg = load_config(None, [f"data.path={synthetic_raw_root}", f"data.split={split}", "data.png=true"])
-    expected = rf"{re.escape(str(split / 'train_files.txt'))} line 3: '{good.split()[0]} 12a l': the frame must be an integer, got '12a'"
+    expected = (
+        rf"{re.escape(str(split / 'train_files.txt'))} line 3: '{good.split()[0]} 12a l': "
+        r"the frame must be an integer, got '12a'"
+    )
     with pytest.raises(SplitLineError, match=expected):
         build_dataset(cfg.data, "train", is_train=True)
     # A dataset-specific format error (kitti_raw wants <date>/<drive>) is located the same way.
     (split / "train_files.txt").write_text(f"{good}\n\n\n2011_09_26_drive_0001_sync 3 l\n")
-    with pytest.raises(SplitLineError, match=rf"train_files.txt line 4: malformed kitti_raw split line"):
+    with pytest.raises(SplitLineError, match=r"train_files.txt line 4: malformed kitti_raw split line"):
         build_dataset(cfg.data, "train", is_train=True)
 
 

@@ -144,6 +144,7 @@ def temporal_errors(root: Path, scale: float = 1.0, factor: int = 1) -> tuple[fl
         depth = load_dense_depth(root, DRIVE, frame, "l").astype(np.float64)
         K = intrinsics(root, 2, target)
         if factor > 1:
+
             def down(x: np.ndarray) -> np.ndarray:
                 blocks = x.reshape(x.shape[0] // factor, factor, x.shape[1] // factor, factor, *x.shape[2:])
                 return blocks.mean(axis=(1, 3))
@@ -250,8 +251,9 @@ def test_velodyne_projection_lands_on_dense_depth(synthetic_raw_root: Path, tmp_
             plain = dict(depth_source="camera_z", rounding="round")
             correct = np.median(velodyne_errors(date_dir, synthetic_raw_root, frame, folder, **plain))
             without_rect = np.median(velodyne_errors(no_rect, synthetic_raw_root, frame, folder, **plain))
-            legacy = velodyne_errors(date_dir, synthetic_raw_root, frame, folder, depth_source="lidar_x",
-                                     rounding="monodepth2")
+            legacy = velodyne_errors(
+                date_dir, synthetic_raw_root, frame, folder, depth_source="lidar_x", rounding="monodepth2"
+            )
             assert correct < 0.008, folder
             assert without_rect > 1.8 * correct, folder
             assert np.median(legacy) > 3 * correct, folder
@@ -337,16 +339,20 @@ def test_calibration_files_are_complete_and_kitti_like(synthetic_raw_root: Path,
         np.testing.assert_allclose(r_rect_0c @ r_0c, r_rect, atol=1e-9)
         np.testing.assert_allclose(r_rect_0c @ t_0c, [baseline, 0.0, 0.0], atol=1e-9)
     p2 = cam2cam["P_rect_02"].reshape(3, 4)
-    np.testing.assert_allclose(p2[:, :3], [[721.5377 * 192 / 1242, 0, 609.5593 * 192 / 1242],
-                                           [0, 721.5377 * 64 / 375, 172.854 * 64 / 375], [0, 0, 1]], atol=1e-6)
+    np.testing.assert_allclose(
+        p2[:, :3],
+        [[721.5377 * 192 / 1242, 0, 609.5593 * 192 / 1242], [0, 721.5377 * 64 / 375, 172.854 * 64 / 375], [0, 0, 1]],
+        atol=1e-6,
+    )
     # every date folder: its own size (KITTI's scaled like 1242x375 -> 192x64) and its own intrinsics
     for date in meta(synthetic_raw_root)["dates"]:
         height, width = expected_size(date, 64, 192)
         cam2cam_d = calib.read_calib_file(synthetic_raw_root / date / "calib_cam_to_cam.txt")
         for cam in range(4):
             np.testing.assert_array_equal(cam2cam_d[f"S_rect_0{cam}"], [width, height])
-            np.testing.assert_allclose(cam2cam_d[f"P_rect_0{cam}"].reshape(3, 4)[:, :3],
-                                       expected_K(date, height, width), atol=1e-6)
+            np.testing.assert_allclose(
+                cam2cam_d[f"P_rect_0{cam}"].reshape(3, 4)[:, :3], expected_K(date, height, width), atol=1e-6
+            )
     velo2cam = calib.read_calib_file(date_dir / "calib_velo_to_cam.txt")
     np.testing.assert_allclose(velo2cam["R"].reshape(3, 3), [[0, -1, 0], [0, 0, -1], [1, 0, 0]], atol=0.02)
     np.testing.assert_allclose(velo2cam["T"], [-0.004, -0.076, -0.27], atol=0.005)
@@ -366,8 +372,9 @@ def test_layout_timestamps_and_ground_truth(synthetic_raw_root: Path, synthetic_
     """Every frame has both images, a scan and both depth maps; timestamps are KITTI lines at 10 Hz; depth is
     float32 at the image size, 0 only on the sky (top rows) and positive on the road (bottom rows)."""
     drives = meta(synthetic_raw_root)["drives"]
-    assert [drive["folder"].split("/")[1] for drive in drives][:3] == [f"{d['date']}_drive_{k + 1:04d}_sync"
-                                                                       for k, d in enumerate(drives[:3])]
+    assert [drive["folder"].split("/")[1] for drive in drives][:3] == [
+        f"{d['date']}_drive_{k + 1:04d}_sync" for k, d in enumerate(drives[:3])
+    ]
     for drive in drives:
         folder = synthetic_raw_root / drive["folder"]
         for sub, ext in (("image_02", "png"), ("image_03", "png"), ("velodyne_points", "bin")):
@@ -399,7 +406,7 @@ def test_splits_frames_exist_with_neighbours(synthetic_raw_root: Path, synthetic
     frame of each test sequence with side l."""
     splits = synthetic_raw_root / "splits"
     lines = {mode: (splits / f"{mode}_files.txt").read_text().split("\n")[:-1] for mode in ("train", "val", "test")}
-    for mode, mode_lines in lines.items():
+    for mode_lines in lines.values():
         assert mode_lines
         for line in mode_lines:
             assert re.fullmatch(r"(2011_\d\d_\d\d)/\1_drive_\d{4}_sync \d{10} [lr]", line)
@@ -509,8 +516,12 @@ def test_twin_dates_have_their_own_size_and_calibration(twin_static: Path) -> No
     assert info["sizes"] == {"2011_09_26": [32, 96], "2011_09_28": [32, 95]}
     assert expected_size("2011_09_28", 32, 96) == (32, 95) and expected_size("2011_09_28", 64, 192) == (63, 189)
     folders = [drive["folder"] for drive in info["drives"]]
-    assert folders == ["2011_09_26/2011_09_26_drive_0001_sync", "2011_09_28/2011_09_28_drive_0002_sync",
-                       "2011_09_26/2011_09_26_drive_0003_sync", "2011_09_28/2011_09_28_drive_0004_sync"]
+    assert folders == [
+        "2011_09_26/2011_09_26_drive_0001_sync",
+        "2011_09_28/2011_09_28_drive_0002_sync",
+        "2011_09_26/2011_09_26_drive_0003_sync",
+        "2011_09_28/2011_09_28_drive_0004_sync",
+    ]
     assert sorted(p.name for p in twin_static.iterdir()) == ["2011_09_26", "2011_09_28", "splits", "synthetic_gt"]
     for drive in info["drives"]:
         date, folder = drive["date"], drive["folder"]
@@ -525,8 +536,9 @@ def test_twin_dates_have_their_own_size_and_calibration(twin_static: Path) -> No
             np.testing.assert_array_equal(cam2cam[f"S_rect_0{cam}"], [width, height])
             p_rect = cam2cam[f"P_rect_0{cam}"].reshape(3, 4)
             np.testing.assert_allclose(p_rect[:, :3], expected_K(date, height, width), atol=1e-9)
-            np.testing.assert_array_equal(cam2cam[f"S_0{cam}"],
-                                          [round(1392 * width / kitti_width), round(512 * height / kitti_height)])
+            np.testing.assert_array_equal(
+                cam2cam[f"S_0{cam}"], [round(1392 * width / kitti_width), round(512 * height / kitti_height)]
+            )
         p_rect, size = calib.raw_projection(twin_static / date, 2)
         assert size == (height, width)
     k26 = calib.raw_projection(twin_static / "2011_09_26", 2)[0][:, :3]
@@ -545,12 +557,17 @@ def test_twin_splits_mix_dates(twin_static: Path) -> None:
         assert dates[mode] == {"2011_09_26", "2011_09_28"}, mode
         if mode == "test":
             assert [(folder, frame) for folder, frame, _ in lines] == [
-                (folder, frame) for folder in meta(twin_static)["test_folders"] for frame in range(2, 5)]
+                (folder, frame) for folder in meta(twin_static)["test_folders"] for frame in range(2, 5)
+            ]
         else:
-            assert {folder for folder, _, _ in lines} <= {"2011_09_26/2011_09_26_drive_0001_sync",
-                                                          "2011_09_28/2011_09_28_drive_0002_sync"}
-    assert meta(twin_static)["test_folders"] == ["2011_09_26/2011_09_26_drive_0003_sync",
-                                                 "2011_09_28/2011_09_28_drive_0004_sync"]
+            assert {folder for folder, _, _ in lines} <= {
+                "2011_09_26/2011_09_26_drive_0001_sync",
+                "2011_09_28/2011_09_28_drive_0002_sync",
+            }
+    assert meta(twin_static)["test_folders"] == [
+        "2011_09_26/2011_09_26_drive_0003_sync",
+        "2011_09_28/2011_09_28_drive_0004_sync",
+    ]
 
 
 def test_twin_velodyne_matches_dense_depth_per_date(twin_moving: Path, tmp_path: Path) -> None:
@@ -593,8 +610,19 @@ def test_odometry_sequences_cycle_through_the_dates_sizes(tmp_path: Path) -> Non
     """Sequence k has the size and calib.txt of date k mod n_dates (here 3 dates at 24x80 for 2011_09_26:
     24x80, 24x79, 24x80 with different intrinsics), PNG images, poses from its own Tr; the sizes differ. The
     last two sequences have a test file each; masks and gains are written as for raw."""
-    root = generate_odom(tmp_path / "odom", height=24, width=80, n_sequences=3, n_frames=5, n_dates=3, workers=2,
-                         progress=False, n_test_drives=2, moving_cars=2, exposure=0.1)
+    root = generate_odom(
+        tmp_path / "odom",
+        height=24,
+        width=80,
+        n_sequences=3,
+        n_frames=5,
+        n_dates=3,
+        workers=2,
+        progress=False,
+        n_test_drives=2,
+        moving_cars=2,
+        exposure=0.1,
+    )
     info = meta(root)
     sizes = set()
     for k, (drive, date) in enumerate(zip(info["drives"], ["2011_09_26", "2011_09_28", "2011_09_29"])):
@@ -617,7 +645,11 @@ def test_odometry_sequences_cycle_through_the_dates_sizes(tmp_path: Path) -> Non
         np.testing.assert_allclose(poses, np.linalg.inv(world_T_cam0[0]) @ world_T_cam0, atol=1e-7)
     assert len(sizes) == 2  # 24x80 twice (2011_09_26, 2011_09_29) and 24x79
     assert sorted(p.name for p in (root / "splits").iterdir()) == [
-        "test_files_01.txt", "test_files_02.txt", "train_files.txt", "val_files.txt"]
+        "test_files_01.txt",
+        "test_files_02.txt",
+        "train_files.txt",
+        "val_files.txt",
+    ]
     train_val = [(root / "splits" / f"{mode}_files.txt").read_text().splitlines() for mode in ("train", "val")]
     assert {line.split()[0] for lines in train_val for line in lines if line} == {"0"}
     assert expected_size("2011_09_28", 24, 80) == (24, 79)
@@ -634,8 +666,11 @@ def test_one_date_is_the_single_date_layout(tmp_path: Path) -> None:
     assert meta(two)["folders"][1] == "2011_09_28/2011_09_28_drive_0002_sync"
     assert sorted(p.name for p in one.iterdir()) == [DATE, "splits", "synthetic_gt"]
     for base in (Path(DRIVE), Path("synthetic_gt") / DRIVE, Path(DATE) / "calib_cam_to_cam.txt"):
-        files = sorted(p.relative_to(one) for p in (one / base).rglob("*") if p.is_file()) if (one / base).is_dir() \
+        files = (
+            sorted(p.relative_to(one) for p in (one / base).rglob("*") if p.is_file())
+            if (one / base).is_dir()
             else [base]
+        )
         assert files
         for relative in files:
             assert (one / relative).read_bytes() == (two / relative).read_bytes(), relative
@@ -659,8 +694,9 @@ def test_moving_car_masks_are_where_a_moving_car_is_hit(twin_static: Path, twin_
                 assert np.all(moving[mask] > 0) and np.all((moving < static)[mask & (static > 0)])
                 near_car = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
                 image = Path(folder) / f"image_0{cam}" / "data" / f"{frame:010d}.png"
-                np.testing.assert_array_equal(read_rgb(twin_static / image)[~near_car],
-                                              read_rgb(twin_moving / image)[~near_car])
+                np.testing.assert_array_equal(
+                    read_rgb(twin_static / image)[~near_car], read_rgb(twin_moving / image)[~near_car]
+                )
         assert sum(load_moving_mask(twin_moving, folder, frame).sum() for frame in range(7)) > 100
 
 
@@ -690,8 +726,9 @@ def test_moving_cars_move_by_their_speed(twin_moving: Path) -> None:
         rect_T_velo[0, 3] += 0.06
         for frame in (0, 3, 6):
             now = scene.at_frame(frame)
-            np.testing.assert_allclose(now.box_min[moving] - scene.box_min[moving], frame * scene.motion[moving],
-                                       atol=1e-12)
+            np.testing.assert_allclose(
+                now.box_min[moving] - scene.box_min[moving], frame * scene.motion[moving], atol=1e-12
+            )
             np.testing.assert_array_equal(now.box_min[~moving], scene.box_min[~moving])
             mask = load_moving_mask(twin_moving, folder, frame, "l")
             depth = load_dense_depth(twin_moving, folder, frame, "l").astype(np.float64)
@@ -701,7 +738,7 @@ def test_moving_cars_move_by_their_speed(twin_moving: Path) -> None:
             assert np.allclose(poses[frame], np.linalg.inv(world_T_cam0[0] @ np.linalg.inv(rect_T_velo)) @ world_T_cam)
             world = (world_T_cam[:3, :3] @ points + world_T_cam[:3, 3:]).T
 
-            def on_a_box(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+            def on_a_box(lo: np.ndarray, hi: np.ndarray, world: np.ndarray = world) -> np.ndarray:
                 inside = np.all((world[:, None] > lo[None] - 1e-3) & (world[:, None] < hi[None] + 1e-3), axis=2)
                 return inside.any(axis=1)
 
@@ -723,7 +760,7 @@ def test_exposure_scales_the_images_only(twin_static: Path, tmp_path: Path) -> N
         assert np.all(np.abs(gains - 1.0) <= 0.15) and gains.std() > 0.005
         assert np.all(np.abs(np.diff(gains)) < 0.6 * 0.15)
         for frame, gain in enumerate(gains):
-            for cam, side in ((2, "l"), (3, "r")):
+            for cam in (2, 3):
                 image = Path(folder) / f"image_0{cam}" / "data" / f"{frame:010d}.png"
                 static, exposed = read_rgb(twin_static / image) * 255, read_rgb(root / image) * 255
                 usable = (static > 20) & (static * gain < 250)
@@ -765,9 +802,30 @@ def test_twin_arguments_are_checked(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert not (tmp_path / "x").exists()
 
     out = tmp_path / "cli"
-    args = ["raw", "--out", str(out), "--height", "16", "--width", "32", "--drives", "3", "--frames", "5",
-            "--dates", "3", "--test-drives", "2", "--moving-cars", "1", "--exposure", "0.1", "--workers", "1",
-            "--no-progress"]
+    args = [
+        "raw",
+        "--out",
+        str(out),
+        "--height",
+        "16",
+        "--width",
+        "32",
+        "--drives",
+        "3",
+        "--frames",
+        "5",
+        "--dates",
+        "3",
+        "--test-drives",
+        "2",
+        "--moving-cars",
+        "1",
+        "--exposure",
+        "0.1",
+        "--workers",
+        "1",
+        "--no-progress",
+    ]
     assert main(args) == 0
     info = meta(out)
     assert (info["n_dates"], info["n_test_drives"], info["moving_cars"], info["exposure"]) == (3, 2, 1, 0.1)
@@ -791,8 +849,18 @@ def test_ensure_synthetic_records_the_twin_settings(tmp_path: Path) -> None:
     data = DataConfig(path=str(tmp_path / "data"), synthetic=syn)
     ensure_synthetic(data, progress=False)
     record = yaml.safe_load((tmp_path / "data" / "synthetic.yaml").read_text())
-    assert record == {"kind": "raw", "height": 16, "width": 32, "drives": 3, "frames": 5, "seed": 0, "dates": 2,
-                      "test_drives": 2, "moving_cars": 1, "exposure": 0.0}
+    assert record == {
+        "kind": "raw",
+        "height": 16,
+        "width": 32,
+        "drives": 3,
+        "frames": 5,
+        "seed": 0,
+        "dates": 2,
+        "test_drives": 2,
+        "moving_cars": 1,
+        "exposure": 0.0,
+    }
     info = meta(tmp_path / "data")
     assert (info["n_dates"], info["n_test_drives"], info["moving_cars"]) == (2, 2, 1)
     ensure_synthetic(data, progress=False)  # same settings: nothing to do
@@ -805,11 +873,13 @@ def test_ensure_synthetic_records_the_twin_settings(tmp_path: Path) -> None:
     ensure_synthetic(DataConfig(path=data.path, synthetic=old), progress=False)
     with pytest.raises(ConfigError, match="'dates': 1.*asks for .*'dates': 2"):
         ensure_synthetic(DataConfig(path=data.path, synthetic=SyntheticConfig(**{**vars(old), "dates": 2})))
-    for override, message in (("data.synthetic.dates=6", "'data.synthetic.dates': must be at most 5"),
-                              ("data.synthetic.dates=0", "'data.synthetic.dates': must be at least 1"),
-                              ("data.synthetic.test_drives=3", "'data.synthetic.test_drives': must be less than"),
-                              ("data.synthetic.exposure=0.7", "'data.synthetic.exposure': must be in"),
-                              ("data.synthetic.moving_cars=-1", "'data.synthetic.moving_cars': must be")):
+    for override, message in (
+        ("data.synthetic.dates=6", "'data.synthetic.dates': must be at most 5"),
+        ("data.synthetic.dates=0", "'data.synthetic.dates': must be at least 1"),
+        ("data.synthetic.test_drives=3", "'data.synthetic.test_drives': must be less than"),
+        ("data.synthetic.exposure=0.7", "'data.synthetic.exposure': must be in"),
+        ("data.synthetic.moving_cars=-1", "'data.synthetic.moving_cars': must be"),
+    ):
         with pytest.raises(ConfigError, match=message):
             load_config(None, ["data.synthetic.kind=raw", override], check_registries=False)
     assert load_config(None, check_registries=False).data.synthetic.dates == 2

@@ -189,9 +189,7 @@ def test_torch_batch_matches_numpy(dtype: torch.dtype, rel: float) -> None:
     rng = np.random.default_rng(2)
     gts = np.stack([_sparse_gt(rng, 48, 160) for _ in range(3)])
     depth = rng.uniform(1.0, 60.0, (3, 20, 70))
-    batch = depth_metrics_batch(
-        torch.from_numpy(gts)[:, None].to(dtype), torch.from_numpy(depth)[:, None].to(dtype)
-    )
+    batch = depth_metrics_batch(torch.from_numpy(gts)[:, None].to(dtype), torch.from_numpy(depth)[:, None].to(dtype))
     reference = evaluate_depth_maps(list(gts), list(1.0 / depth))
     assert batch["n_images"] == 3
     for name in METRIC_NAMES:
@@ -320,8 +318,22 @@ def test_main_calls_the_checkpoint_hook(tmp_path, monkeypatch) -> None:
     module.predict_disparities = predict_disparities
     monkeypatch.setitem(sys.modules, "plgin_train.eval.predict", module)
     result = main(
-        ["--split", str(split), "--checkpoint", "run", "--data_path", str(tmp_path), "--device", "cpu",
-         "--batch_size", "3", "--post_process", "--no_median_scaling", "--save_pred", str(tmp_path / "p.npy")]
+        [
+            "--split",
+            str(split),
+            "--checkpoint",
+            "run",
+            "--data_path",
+            str(tmp_path),
+            "--device",
+            "cpu",
+            "--batch_size",
+            "3",
+            "--post_process",
+            "--no_median_scaling",
+            "--save_pred",
+            str(tmp_path / "p.npy"),
+        ]
     )
     assert calls == [("run", str(tmp_path), str(split), torch.device("cpu"), 3, True)]
     assert result["metrics"]["abs_rel"] == pytest.approx(0.0, abs=1e-6)

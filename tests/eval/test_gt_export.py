@@ -40,7 +40,11 @@ def exports(synthetic_raw_root: Path, tmp_path_factory: pytest.TempPathFactory) 
     out_dir = tmp_path_factory.mktemp("gt_exports")
     return {
         (source, rounding): export_gt_depths(
-            synthetic_raw_root, synthetic_raw_root / "splits", out_dir / f"{source}_{rounding}.npz", source, rounding,
+            synthetic_raw_root,
+            synthetic_raw_root / "splits",
+            out_dir / f"{source}_{rounding}.npz",
+            source,
+            rounding,
             progress=False,
         )
         for source, rounding in CHOICES
@@ -115,8 +119,9 @@ def test_default_location_and_cli_export_on_the_fly(synthetic_raw_root: Path, tm
     assert default_gt_path(split, "camera_z", "round") == split / "gt_depths_camera_z_round.npz"
     n_lines = len(read_split(split, "test"))
     np.save(tmp_path / "disps.npy", np.full((n_lines, 16, 48), 0.1, dtype=np.float32))
-    result = main(["--data_path", str(synthetic_raw_root), "--split", str(split), "--pred_disps",
-                   str(tmp_path / "disps.npy")])
+    result = main(
+        ["--data_path", str(synthetic_raw_root), "--split", str(split), "--pred_disps", str(tmp_path / "disps.npy")]
+    )
     assert "exporting it" in capsys.readouterr().out
     assert result["gt"] == str(split / "gt_depths.npz")
     assert result["metrics"]["n_images"] == n_lines
@@ -191,8 +196,17 @@ def test_annotated_png_ground_truth_and_benchmark_protocol(tmp_path: Path) -> No
 
     disps = np.stack([np.array([[1, 1, 0.5], [0.25, 1, 0.01]]), np.full((2, 3), 0.1)]).astype(np.float32)
     np.save(tmp_path / "disps.npy", disps)
-    result = main(["--data_path", str(tmp_path / "raw"), "--split", str(split), "--pred_disps",
-                   str(tmp_path / "disps.npy"), "--no_median_scaling"])
+    result = main(
+        [
+            "--data_path",
+            str(tmp_path / "raw"),
+            "--split",
+            str(split),
+            "--pred_disps",
+            str(tmp_path / "disps.npy"),
+            "--no_median_scaling",
+        ]
+    )
     assert result["depth_source"] == "annotated" and result["gt"] == str(out)
     metrics = result["metrics"]
     for name, expected in {"abs_rel": 0.025, "sq_rel": 0.5, "rmse": 5.0, "a1": 0.875, "a2": 1.0}.items():

@@ -24,10 +24,20 @@ def _steps(n: int = 6) -> np.ndarray:
 @pytest.mark.parametrize(
     ("change", "message"),
     [
-        (lambda m: m * 0.0, r"pred_relatives\[0\] is not a rigid motion: its rotation part is not orthonormal \(max \|R\^T R - I\| = 1\)"),
-        (lambda m: m @ np.diag([2.0, 1, 1, 1]), r"not orthonormal \(max \|R\^T R - I\| = 3\)"),  # (2^2 - 1) on the diagonal
+        (
+            lambda m: m * 0.0,
+            r"pred_relatives\[0\] is not a rigid motion: "
+            r"its rotation part is not orthonormal \(max \|R\^T R - I\| = 1\)",
+        ),
+        (
+            lambda m: m @ np.diag([2.0, 1, 1, 1]),
+            r"not orthonormal \(max \|R\^T R - I\| = 3\)",
+        ),  # (2^2 - 1) on the diagonal
         (lambda m: m @ np.diag([-1.0, 1, 1, 1]), r"its rotation part has determinant -1, not \+1"),  # a reflection
-        (lambda m: m + np.array([[0, 0, 0, 0]] * 3 + [[0, 0, 0.5, 0]]), r"its last row is not 0 0 0 1 \(max deviation 0\.5\)"),
+        (
+            lambda m: m + np.array([[0, 0, 0, 0]] * 3 + [[0, 0, 0.5, 0]]),
+            r"its last row is not 0 0 0 1 \(max deviation 0\.5\)",
+        ),
     ],
 )
 def test_non_rigid_predictions_are_rejected(change, message) -> None:

@@ -35,8 +35,8 @@ def _trajectory(n_frames: int, seed: int = 0) -> np.ndarray:
     poses = [np.eye(4)]
     for _ in range(n_frames - 1):
         step = np.eye(4)
-        step[:3, :3] = _rotation("x", rng.normal(0, 0.2)) @ _rotation("y", rng.normal(0, 0.3)) @ _rotation(
-            "z", rng.normal(0, 0.2)
+        step[:3, :3] = (
+            _rotation("x", rng.normal(0, 0.2)) @ _rotation("y", rng.normal(0, 0.3)) @ _rotation("z", rng.normal(0, 0.2))
         )
         step[:3, 3] = rng.normal(0, 0.5, 3) + np.array([0.0, 0.0, 1.0])
         poses.append(poses[-1] @ step)
@@ -149,15 +149,33 @@ def test_cli_on_synthetic_odometry(synthetic_odom_root, tmp_path) -> None:
     gt = load_gt_poses(synthetic_odom_root, sequence)
     np.save(tmp_path / "pred.npy", relative_poses(gt))
     out = tmp_path / "ate.json"
-    result = main(["--data_path", str(synthetic_odom_root), "--sequence", sequence,
-                   "--pred_poses", str(tmp_path / "pred.npy"), "--json", str(out)])
+    result = main(
+        [
+            "--data_path",
+            str(synthetic_odom_root),
+            "--sequence",
+            sequence,
+            "--pred_poses",
+            str(tmp_path / "pred.npy"),
+            "--json",
+            str(out),
+        ]
+    )
     assert result["metrics"]["ate_mean"] == pytest.approx(0.0, abs=1e-9)
     assert result["metrics"]["n_snippets"] == len(gt) - 4
     assert json.loads(out.read_text()) == result
     np.save(tmp_path / "short.npy", relative_poses(gt)[:-1])
     with pytest.raises(SystemExit, match=f"{len(gt) - 2} predicted relative poses for {len(gt)} ground-truth"):
-        main(["--data_path", str(synthetic_odom_root), "--sequence", sequence,
-              "--pred_poses", str(tmp_path / "short.npy")])
+        main(
+            [
+                "--data_path",
+                str(synthetic_odom_root),
+                "--sequence",
+                sequence,
+                "--pred_poses",
+                str(tmp_path / "short.npy"),
+            ]
+        )
 
 
 def test_cli_checkpoint_hook(synthetic_odom_root, monkeypatch) -> None:

@@ -74,7 +74,9 @@ def _sequence_images(odom_root: Path) -> list[torch.Tensor]:
 
 def _assert_rigid(transforms: np.ndarray) -> None:
     rotations = transforms[:, :3, :3]
-    np.testing.assert_allclose(rotations @ np.swapaxes(rotations, 1, 2), np.broadcast_to(np.eye(3), rotations.shape), atol=1e-6)
+    np.testing.assert_allclose(
+        rotations @ np.swapaxes(rotations, 1, 2), np.broadcast_to(np.eye(3), rotations.shape), atol=1e-6
+    )
     np.testing.assert_allclose(np.linalg.det(rotations), 1.0, atol=1e-6)
     np.testing.assert_array_equal(transforms[:, 3], np.broadcast_to([0.0, 0.0, 0.0, 1.0], (len(transforms), 4)))
 
@@ -164,12 +166,16 @@ def test_evaluated_depth_spans_min_and_max_depth_and_post_processes_scaled_dispa
     assert 1.0 / plain[0, 0, 0] == pytest.approx(100.0, rel=1e-6)
     assert 1.0 / plain[0, 0, -1] == pytest.approx(0.1, rel=1e-6)
     left, right, middle = x <= 0.05, x >= 0.95, (x >= 0.1) & (x <= 0.9)
-    np.testing.assert_allclose(merged[..., left], np.broadcast_to((0.01 + 9.99 * (1 - x))[left], merged[..., left].shape), rtol=1e-6)
+    np.testing.assert_allclose(
+        merged[..., left], np.broadcast_to((0.01 + 9.99 * (1 - x))[left], merged[..., left].shape), rtol=1e-6
+    )
     np.testing.assert_allclose(merged[..., right], np.broadcast_to(scaled[right], merged[..., right].shape), rtol=1e-6)
     np.testing.assert_allclose(merged[..., middle], 5.005, rtol=1e-6)
 
 
-@pytest.mark.parametrize("depth", [{"name": "resnet_depth", "num_layers": 18}, {"name": "dispnet"}], ids=["resnet", "dispnet"])
+@pytest.mark.parametrize(
+    "depth", [{"name": "resnet_depth", "num_layers": 18}, {"name": "dispnet"}], ids=["resnet", "dispnet"]
+)
 def test_test_time_and_validation_depth_agree(synthetic_raw_root, tmp_path, depth):
     """Validation scores the model's ("depth", 0, 0) (model.forward); test, reproduce and the scripts score
     1 / evaluation_disparity. On the same images, for both network families, they are the same depth."""
@@ -272,7 +278,10 @@ def test_posexpnet_snippets_and_relative_poses(synthetic_raw_root, synthetic_odo
     _assert_rigid(relatives)
     model, _ = load_checkpoint_model(checkpoint)
     with torch.no_grad():
-        T = [model.pose_net.predict_snippet([im[None] for im in images[i : i + 5]])[0].double().numpy() for i in range(n - 4)]
+        T = [
+            model.pose_net.predict_snippet([im[None] for im in images[i : i + 5]])[0].double().numpy()
+            for i in range(n - 4)
+        ]
     inv = np.linalg.inv
     for i in range(n - 4):
         to_source = {-2: T[i][0], -1: T[i][1], 0: np.eye(4), 1: T[i][2], 2: T[i][3]}
@@ -289,7 +298,9 @@ def test_posexpnet_snippets_and_relative_poses(synthetic_raw_root, synthetic_odo
 def test_posecnn_relative_poses_use_the_forward_pass(synthetic_raw_root, synthetic_odom_root, tmp_path):
     """A multi-frame network without predict_snippet (posecnn, frames [0, -1, 1]) goes through forward:
     for 1 <= t <= N-2 the pair (t, t+1) is inv(("T", 0, 1)) of the window [I_t-1, I_t, I_t+1]."""
-    checkpoint = _multi_frame_checkpoint(synthetic_raw_root, tmp_path / "posecnn.pt", {"name": "posecnn"}, [0, -1, 1], 3.0)
+    checkpoint = _multi_frame_checkpoint(
+        synthetic_raw_root, tmp_path / "posecnn.pt", {"name": "posecnn"}, [0, -1, 1], 3.0
+    )
     relatives = predict_relative_poses(checkpoint, synthetic_odom_root, SEQUENCE, progress=False)
     images = _sequence_images(synthetic_odom_root)
     model, _ = load_checkpoint_model(checkpoint)
@@ -334,7 +345,10 @@ def test_predict_images_any_size(trained_run, tmp_path):
         depth = np.load(tmp_path / "out" / f"{name}_depth.npy")
         assert depth.shape == (h, w) and depth.dtype == np.float32
         assert np.all(np.isfinite(depth)) and depth.min() > 0
-        with Image.open(tmp_path / "out" / f"{name}_disp.png") as disp, Image.open(tmp_path / "out" / f"{name}_pair.png") as pair:
+        with (
+            Image.open(tmp_path / "out" / f"{name}_disp.png") as disp,
+            Image.open(tmp_path / "out" / f"{name}_pair.png") as pair,
+        ):
             assert disp.size == (w, h) and disp.mode == "RGB"
             assert pair.size == (2 * w, h)
             left = np.asarray(pair)[:, :w]
@@ -349,7 +363,10 @@ def test_predict_images_any_size(trained_run, tmp_path):
 def test_predict_script_main_and_input_errors(trained_run, tmp_path, capsys):
     image = tmp_path / "one.png"
     _write_png(image, 40, 60, 3)
-    assert main(["--checkpoint", str(trained_run), "--input", str(image), "--out", str(tmp_path / "o"), "--device", "cpu"]) == 0
+    assert (
+        main(["--checkpoint", str(trained_run), "--input", str(image), "--out", str(tmp_path / "o"), "--device", "cpu"])
+        == 0
+    )
     assert np.load(tmp_path / "o" / "one_depth.npy").shape == (40, 60)
     assert "relative" in capsys.readouterr().out
     empty = tmp_path / "empty"

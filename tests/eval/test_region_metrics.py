@@ -1,4 +1,5 @@
-"""Per-region depth metrics (moving-object masks) on hand-made maps, the mask loader and ``evaluate_depth --regions``."""
+"""Per-region depth metrics (moving-object masks, depth bins) on hand-made maps, the mask loader and
+``evaluate_depth --regions``."""
 
 from __future__ import annotations
 
@@ -48,8 +49,9 @@ def test_region_metrics_by_hand() -> None:
     100 / 10 = 10, RMSE 10, RMSE log ln 2, a1 = a2 = a3 = 0 (the ratio 2 is above 1.25^3 = 1.953).
     Static: the other 21 pixels exact. Whole image: 3 of 24 pixels off, Abs Rel 3 / 24."""
     gts, disps, region = _maps()
-    result = evaluate_depth_maps(gts, disps, garg_crop=False, regions={"moving": [region, region],
-                                                                       "static": [~region, ~region]})
+    result = evaluate_depth_maps(
+        gts, disps, garg_crop=False, regions={"moving": [region, region], "static": [~region, ~region]}
+    )
     moving, static = result["regions"]["moving"], result["regions"]["static"]
     assert moving["n_images"] == 2 and moving["n_pixels"] == 6
     assert moving["abs_rel"] == pytest.approx(1.0)
@@ -146,9 +148,23 @@ def test_evaluate_depth_regions_from_the_command_line(tmp_path, capsys) -> None:
     np.save(tmp_path / "disps.npy", disps.astype(np.float32))
     _write_masks(tmp_path / "masks", [region, region])
     out = tmp_path / "metrics.json"
-    result = main(["--split", str(split), "--pred_disps", str(tmp_path / "disps.npy"), "--regions",
-                   "--mask_root", str(tmp_path / "masks"), "--depth_source", "camera_z", "--gt", str(split / "gt_depths.npz"),
-                   "--json", str(out)])
+    result = main(
+        [
+            "--split",
+            str(split),
+            "--pred_disps",
+            str(tmp_path / "disps.npy"),
+            "--regions",
+            "--mask_root",
+            str(tmp_path / "masks"),
+            "--depth_source",
+            "camera_z",
+            "--gt",
+            str(split / "gt_depths.npz"),
+            "--json",
+            str(out),
+        ]
+    )
     # camera_z keeps the Garg crop: of a 4 x 6 map rows 1-2 and columns 0-4, 10 pixels, one of them, (1, 2), in
     # the region; each image's scale still makes the region pixel 20 m against 10 m.
     moving, static = result["metrics"]["regions"]["moving"], result["metrics"]["regions"]["static"]
@@ -157,14 +173,35 @@ def test_evaluate_depth_regions_from_the_command_line(tmp_path, capsys) -> None:
     assert static["abs_rel"] == pytest.approx(0.0, abs=1e-6)
     assert json.loads(out.read_text())["metrics"]["regions"]["moving"]["n_pixels"] == 2
     # --depth_bins adds GT-depth bins: every GT is 10 m, so 5-20 m holds all 20 scored pixels and 0-5 m none
-    binned = main(["--split", str(split), "--pred_disps", str(tmp_path / "disps.npy"), "--depth_bins", "0,5,20",
-                   "--gt", str(split / "gt_depths.npz")])["metrics"]["regions"]
+    binned = main(
+        [
+            "--split",
+            str(split),
+            "--pred_disps",
+            str(tmp_path / "disps.npy"),
+            "--depth_bins",
+            "0,5,20",
+            "--gt",
+            str(split / "gt_depths.npz"),
+        ]
+    )["metrics"]["regions"]
     assert (binned["0-5 m"]["n_images"], binned["5-20 m"]["n_pixels"]) == (0, 20)
     assert binned["5-20 m"]["abs_rel"] == pytest.approx(result["metrics"]["abs_rel"])
     assert "region moving:" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="region mask not found: .*moving_02/0000000003.png"):
-        main(["--split", str(split), "--pred_disps", str(tmp_path / "disps.npy"), "--regions",
-              "--mask_root", str(tmp_path / "elsewhere"), "--gt", str(split / "gt_depths.npz")])
+        main(
+            [
+                "--split",
+                str(split),
+                "--pred_disps",
+                str(tmp_path / "disps.npy"),
+                "--regions",
+                "--mask_root",
+                str(tmp_path / "elsewhere"),
+                "--gt",
+                str(split / "gt_depths.npz"),
+            ]
+        )
     with pytest.raises(SystemExit, match="--regions needs --mask_root or --data_path"):
         main(["--split", str(split), "--pred_disps", str(tmp_path / "disps.npy"), "--regions"])
 
@@ -173,8 +210,19 @@ def test_evaluate_depth_regions_on_the_synthetic_twin(tmp_path) -> None:
     """On generated data with moving cars (two dates of two sizes), ``--regions`` finds the masks under
     DATA_PATH/synthetic_gt by itself; the masks have the ground truth's size, the moving cars hold scored pixels,
     and the moving and static regions split the scored pixels between them."""
-    root = generate_raw(tmp_path / "twin", height=32, width=96, n_drives=3, n_frames=7, n_dates=2, n_test_drives=2,
-                        moving_cars=3, seed=0, workers=1, progress=False)
+    root = generate_raw(
+        tmp_path / "twin",
+        height=32,
+        width=96,
+        n_drives=3,
+        n_frames=7,
+        n_dates=2,
+        n_test_drives=2,
+        moving_cars=3,
+        seed=0,
+        workers=1,
+        progress=False,
+    )
     split = root / "splits"
     lines = [line for line in (split / "test_files.txt").read_text().splitlines() if line.strip()]
     assert has_region_masks(root / "synthetic_gt", lines)
@@ -182,8 +230,21 @@ def test_evaluate_depth_regions_on_the_synthetic_twin(tmp_path) -> None:
     gts = load_gt_depths(gt_path)
     assert len({g.shape for g in gts}) == 2  # the test drives are on two dates
     np.save(tmp_path / "disps.npy", np.full((len(lines), 16, 48), 0.1, dtype=np.float32))
-    result = main(["--split", str(split), "--pred_disps", str(tmp_path / "disps.npy"), "--data_path", str(root),
-                   "--depth_source", "camera_z", "--rounding", "round", "--regions"])
+    result = main(
+        [
+            "--split",
+            str(split),
+            "--pred_disps",
+            str(tmp_path / "disps.npy"),
+            "--data_path",
+            str(root),
+            "--depth_source",
+            "camera_z",
+            "--rounding",
+            "round",
+            "--regions",
+        ]
+    )
     regions = result["metrics"]["regions"]
     scored = sum(int(((g > 1e-3) & (g < 80) & garg_crop_mask(*g.shape)).sum()) for g in gts)
     assert regions["moving"]["n_pixels"] > 0

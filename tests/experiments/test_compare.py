@@ -50,7 +50,8 @@ def test_bootstrap_over_two_seeds_by_hand():
     assert result == pytest.approx({"mean": 0.2, "low": 0.1, "high": 0.3, "seeds": 2, "images": 5})
     # b - a: swapping the configs flips the sign and the interval
     assert paired_bootstrap(b, a, replicates=4000) == pytest.approx(
-        {"mean": -0.2, "low": -0.3, "high": -0.1, "seeds": 2, "images": 5})
+        {"mean": -0.2, "low": -0.3, "high": -0.1, "seeds": 2, "images": 5}
+    )
 
 
 def test_bootstrap_over_images_matches_the_normal_interval():
@@ -77,7 +78,12 @@ def _fake_run(abs_rel_per_image: list[float], scale: float) -> dict:
     per_image = {name: list(abs_rel_per_image) for name in METRIC_NAMES}
     mean = float(np.mean(abs_rel_per_image))
     metrics = {name: mean for name in METRIC_NAMES} | {
-        "median_scale": scale, "scale_std": 0.1, "at_min_depth": 0.0, "at_max_depth": 0.01, "n_images": 3}
+        "median_scale": scale,
+        "scale_std": 0.1,
+        "at_min_depth": 0.0,
+        "at_max_depth": 0.01,
+        "n_images": 3,
+    }
     return {"steps": 5, "metrics": metrics, "per_image": per_image, "constant_baseline": {"abs_rel": 0.5}}
 
 
@@ -99,8 +105,9 @@ def test_summary_of_hand_made_runs():
     assert (pair["a"], pair["b"], pair["seeds"]) == ("A", "B", [0, 1])
     difference = pair["difference"]["abs_rel"]
     assert difference["mean"] == pytest.approx(-0.15)
-    expected = paired_bootstrap(np.array([[0.1, 0.2, 0.3], [0.3, 0.4, 0.5]]),
-                                np.array([[0.0, 0.1, 0.2], [0.1, 0.2, 0.3]]))
+    expected = paired_bootstrap(
+        np.array([[0.1, 0.2, 0.3], [0.3, 0.4, 0.5]]), np.array([[0.0, 0.1, 0.2], [0.1, 0.2, 0.3]])
+    )
     assert difference == expected
     # the per-image differences are -0.1 (seed 0) and -0.2 (seed 1) on every image: seeds-only quantiles
     assert (difference["low"], difference["high"]) == pytest.approx((-0.2, -0.1))
@@ -115,8 +122,10 @@ def _with_regions(run: dict, moving: list[float]) -> dict:
         "moving": {name: float(np.mean(kept)) for name in METRIC_NAMES} | {"n_images": len(kept), "n_pixels": 7},
         "static": {name: run["metrics"][name] for name in METRIC_NAMES} | {"n_images": 3, "n_pixels": 90},
     }
-    run["regions_per_image"] = {"moving": {name: list(moving) for name in METRIC_NAMES},
-                                "static": {name: list(run["per_image"][name]) for name in METRIC_NAMES}}
+    run["regions_per_image"] = {
+        "moving": {name: list(moving) for name in METRIC_NAMES},
+        "static": {name: list(run["per_image"][name]) for name in METRIC_NAMES},
+    }
     return run
 
 
@@ -126,14 +135,20 @@ def test_region_summary_of_hand_made_runs():
     -0.4 and -0.3 (mean -0.35), the seeds-only quantiles of a constant-per-seed difference [-0.4, -0.3]."""
     nan = float("nan")
     runs = {
-        "A": {0: _with_regions(_fake_run([0.1, 0.2, 0.3], 2.0), [0.6, nan, 0.8]),
-              1: _with_regions(_fake_run([0.3, 0.4, 0.5], 3.0), [0.4, nan, 0.6])},
-        "B": {0: _with_regions(_fake_run([0.0, 0.1, 0.2], 2.5), [0.2, nan, 0.4]),
-              1: _with_regions(_fake_run([0.1, 0.2, 0.3], 3.5), [0.1, nan, 0.3])},
+        "A": {
+            0: _with_regions(_fake_run([0.1, 0.2, 0.3], 2.0), [0.6, nan, 0.8]),
+            1: _with_regions(_fake_run([0.3, 0.4, 0.5], 3.0), [0.4, nan, 0.6]),
+        },
+        "B": {
+            0: _with_regions(_fake_run([0.0, 0.1, 0.2], 2.5), [0.2, nan, 0.4]),
+            1: _with_regions(_fake_run([0.1, 0.2, 0.3], 3.5), [0.1, nan, 0.3]),
+        },
     }
     summary = summarize(runs)
     moving = summary["configs"]["A"]["regions"]["moving"]
-    assert moving["mean"]["abs_rel"] == pytest.approx(0.6) and moving["std"]["abs_rel"] == pytest.approx(math.sqrt(0.02))
+    assert moving["mean"]["abs_rel"] == pytest.approx(0.6) and moving["std"]["abs_rel"] == pytest.approx(
+        math.sqrt(0.02)
+    )
     assert moving["n_images"] == 2
     assert summary["configs"]["B"]["regions"]["moving"]["mean"]["abs_rel"] == pytest.approx(0.25)
     (pair,) = summary["pairs"]
@@ -152,8 +167,10 @@ def test_region_summary_of_hand_made_runs():
 # ------------------------------------------------------------------------------------------- range stats
 def test_markdown_shows_a_spread_only_over_several_seeds():
     """Two seeds of A (Abs Rel 0.2, 0.4): 0.300 ± 0.141; one seed of B (0.15): 0.150, no "± 0.000"."""
-    runs = {"A": {0: _fake_run([0.1, 0.2, 0.3], 2.0), 1: _fake_run([0.3, 0.4, 0.5], 3.0)},
-            "B": {0: _fake_run([0.1, 0.15, 0.2], 2.5)}}
+    runs = {
+        "A": {0: _fake_run([0.1, 0.2, 0.3], 2.0), 1: _fake_run([0.3, 0.4, 0.5], 3.0)},
+        "B": {0: _fake_run([0.1, 0.15, 0.2], 2.5)},
+    }
     rows = {}
     for line in format_markdown(summarize(runs)).splitlines():
         if line.startswith("| `"):
@@ -174,8 +191,9 @@ def test_depth_range_fractions_by_hand():
 def test_depth_bounds_of_the_networks():
     """monodepth2's bounds are its min/max_depth; DispNet's disparity alpha sigmoid + beta lies in
     (beta, alpha + beta) = (0.01, 10.01), so its depth is in (1 / 10.01, 100)."""
-    resnet = build_network({"name": "resnet_depth", "num_layers": 18, "min_depth": 0.01, "max_depth": 10.0},
-                           "model.depth", scales=[0])
+    resnet = build_network(
+        {"name": "resnet_depth", "num_layers": 18, "min_depth": 0.01, "max_depth": 10.0}, "model.depth", scales=[0]
+    )
     assert depth_bounds(resnet) == (0.01, 10.0)
     dispnet = build_network({"name": "dispnet"}, "model.depth", scales=[0, 1, 2, 3])
     assert depth_bounds(dispnet) == pytest.approx((1 / 10.01, 100.0))
@@ -189,7 +207,8 @@ def test_entries_seeds_and_folders(tmp_path):
     assert entry.config.name == "quickstart_wcl.yaml"
     assert entry.overrides == ("losses.2.weight=0.0", "losses.2.n_iters=1")
     assert run_folder(tmp_path, entry.label, 3) == (
-        tmp_path / "runs" / "quickstart_wcl_losses.2.weight=0.0_losses.2.n_iters=1" / "seed_3")
+        tmp_path / "runs" / "quickstart_wcl_losses.2.weight=0.0_losses.2.n_iters=1" / "seed_3"
+    )
     yaml_file = tmp_path / "mine.yaml"
     yaml_file.write_text("base: quickstart.yaml\n")
     assert parse_entry(str(yaml_file)).config == yaml_file
@@ -203,8 +222,20 @@ def test_entries_seeds_and_folders(tmp_path):
 def test_overrides_anywhere_on_the_command_line():
     """Overrides after --configs, between options or at the end all apply to every run; a colon keeps one
     with its config."""
-    args = parse_arguments(["--configs", "quickstart", "quickstart_wcl:losses.2.weight=0.0", "train.lr=1e-3",
-                            "--seeds", "0,1", "train.batch_size=2", "--out", "x", "val.every=5"])
+    args = parse_arguments(
+        [
+            "--configs",
+            "quickstart",
+            "quickstart_wcl:losses.2.weight=0.0",
+            "train.lr=1e-3",
+            "--seeds",
+            "0,1",
+            "train.batch_size=2",
+            "--out",
+            "x",
+            "val.every=5",
+        ]
+    )
     assert args.configs == ["quickstart", "quickstart_wcl:losses.2.weight=0.0"]
     assert args.overrides == ["train.lr=1e-3", "train.batch_size=2", "val.every=5"]
     assert args.seeds == [0, 1] and str(args.out) == "x"
@@ -239,10 +270,22 @@ def test_a_run_that_ends_before_its_steps_is_an_error(synthetic_raw_root, tmp_pa
     """16 training samples in batches of 8 are 2 steps per epoch: one epoch cannot give 5 steps, and the run
     is reported as short instead of being reused as finished (or resumed again and again) later."""
     folder = tmp_path / "short"
-    overrides = [f"data.path={synthetic_raw_root}", f"data.split={synthetic_raw_root / 'splits'}",
-                 "data.synthetic.kind=", "data.height=64", "data.width=192", "train.batch_size=8", "train.epochs=1",
-                 "train.max_steps=5", "train.device=cpu", "train.num_workers=0", "output.tensorboard=false",
-                 "val.max_batches=1", "eval.after_training=false", f"output.dir={folder}"]
+    overrides = [
+        f"data.path={synthetic_raw_root}",
+        f"data.split={synthetic_raw_root / 'splits'}",
+        "data.synthetic.kind=",
+        "data.height=64",
+        "data.width=192",
+        "train.batch_size=8",
+        "train.epochs=1",
+        "train.max_steps=5",
+        "train.device=cpu",
+        "train.num_workers=0",
+        "output.tensorboard=false",
+        "val.max_batches=1",
+        "eval.after_training=false",
+        f"output.dir={folder}",
+    ]
     with pytest.raises(ValueError, match=r"training ended after 2 of 5 steps: train.epochs \(1\) is the limit"):
         train_or_resume("short", CONFIGS_DIR / "quickstart.yaml", overrides, folder, 5, progress=False)
 
@@ -254,10 +297,24 @@ def test_two_configs_two_seeds_end_to_end(synthetic_raw_root, tmp_path, capsys):
     its per-image values, and the pair's interval is the bootstrap of those per-image values. A second call
     reuses the finished runs; a longer one resumes them."""
     out = tmp_path / "cmp"
-    common = ["--out", str(out), "--device", "cpu", "--no_progress", f"data.path={synthetic_raw_root}",
-              f"data.split={synthetic_raw_root / 'splits'}", f"eval.split={synthetic_raw_root / 'splits'}",
-              "data.synthetic.kind=", "data.height=64", "data.width=192", "train.batch_size=2",
-              "train.num_workers=0", "output.tensorboard=false", "val.max_batches=1", "eval.after_training=false"]
+    common = [
+        "--out",
+        str(out),
+        "--device",
+        "cpu",
+        "--no_progress",
+        f"data.path={synthetic_raw_root}",
+        f"data.split={synthetic_raw_root / 'splits'}",
+        f"eval.split={synthetic_raw_root / 'splits'}",
+        "data.synthetic.kind=",
+        "data.height=64",
+        "data.width=192",
+        "train.batch_size=2",
+        "train.num_workers=0",
+        "output.tensorboard=false",
+        "val.max_batches=1",
+        "eval.after_training=false",
+    ]
     pair_args = ["--configs", "quickstart", "quickstart:train.lr=1e-3", "--seeds", "0,1", *common]
     assert main([*pair_args, "--steps", "1"]) == 0
     printed = capsys.readouterr().out
@@ -284,7 +341,9 @@ def test_two_configs_two_seeds_end_to_end(synthetic_raw_root, tmp_path, capsys):
     assert pair["difference"]["abs_rel"] == paired_bootstrap(a, b)
     assert pair["difference"]["abs_rel"]["mean"] == pytest.approx(
         np.mean(report["configs"]["quickstart:train.lr=1e-3"]["per_seed"]["abs_rel"])
-        - np.mean(report["configs"]["quickstart"]["per_seed"]["abs_rel"]), abs=1e-12)
+        - np.mean(report["configs"]["quickstart"]["per_seed"]["abs_rel"]),
+        abs=1e-12,
+    )
     markdown = (out / "results.md").read_text()
     assert markdown.startswith("# Comparison over seeds") and "| `quickstart:train.lr=1e-3` | 0,1 | 1 |" in markdown
     assert (out / "seeds.png").is_file()
@@ -301,7 +360,11 @@ def test_two_configs_two_seeds_end_to_end(synthetic_raw_root, tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "training into" not in printed and printed.count("not finished under") == 3
     partial = json.loads((out / "results.json").read_text())
-    assert partial["missing"] == ["quickstart seed 2", "quickstart:train.lr=1e-3 seed 1", "quickstart:train.lr=1e-3 seed 2"]
+    assert partial["missing"] == [
+        "quickstart seed 2",
+        "quickstart:train.lr=1e-3 seed 1",
+        "quickstart:train.lr=1e-3 seed 2",
+    ]
     assert partial["configs"]["quickstart"]["seeds"] == [0, 1]  # seed 0 now has 2 steps (>= 1): finished
     assert partial["configs"]["quickstart:train.lr=1e-3"]["seeds"] == [0]
     assert partial["runs"]["quickstart:train.lr=1e-3"]["0"] == report["runs"]["quickstart:train.lr=1e-3"]["0"]

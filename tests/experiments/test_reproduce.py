@@ -88,7 +88,9 @@ def test_ablation_rows_match_their_configs():
         if entry["lambda"] is None:
             assert not wcl and entry["n_c"] is None and entry["n_r"] is None
         else:
-            assert (wcl[0]["weight"], wcl[0]["n_c"], wcl[0]["n_r"]) == (entry["lambda"], entry["n_c"], entry["n_r"]), row
+            assert (wcl[0]["weight"], wcl[0]["n_c"], wcl[0]["n_r"]) == (entry["lambda"], entry["n_c"], entry["n_r"]), (
+                row
+            )
 
 
 def _trajectory(n_frames: int, seed: int) -> np.ndarray:
@@ -99,9 +101,11 @@ def _trajectory(n_frames: int, seed: int) -> np.ndarray:
         q = rng.normal(size=4) * np.array([1, 0.1, 0.1, 0.1]) + np.array([4, 0, 0, 0])
         w, x, y, z = q / np.linalg.norm(q)
         step = np.eye(4)
-        step[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+        step[:3, :3] = [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
         step[:3, 3] = rng.normal(0, 0.3, 3) + [0, 0, 1]
         poses.append(poses[-1] @ step)
     return np.stack(poses)
@@ -140,31 +144,51 @@ def test_snippet_ate_of_ground_truth_is_zero_and_matches_evaluate_pose():
 
 
 FAKE_RESULTS = [
-    {"row": "monodepth2_416x128", "kind": "depth", "steps": 100, "resolution": "192x64",
-     "metrics": {"abs_rel": 0.2, "sq_rel": 2.0, "rmse": 7.0, "rmse_log": 0.3, "a1": 0.6, "a2": 0.8, "a3": 0.9}},
-    {"row": "monodepth2_416x128_wcl", "kind": "depth", "steps": 100, "resolution": "192x64",
-     "metrics": {"abs_rel": 0.1875, "sq_rel": 1.5, "rmse": 6.5, "rmse_log": 0.28, "a1": 0.65, "a2": 0.85, "a3": 0.95}},
+    {
+        "row": "monodepth2_416x128",
+        "kind": "depth",
+        "steps": 100,
+        "resolution": "192x64",
+        "metrics": {"abs_rel": 0.2, "sq_rel": 2.0, "rmse": 7.0, "rmse_log": 0.3, "a1": 0.6, "a2": 0.8, "a3": 0.9},
+    },
+    {
+        "row": "monodepth2_416x128_wcl",
+        "kind": "depth",
+        "steps": 100,
+        "resolution": "192x64",
+        "metrics": {
+            "abs_rel": 0.1875,
+            "sq_rel": 1.5,
+            "rmse": 6.5,
+            "rmse_log": 0.28,
+            "a1": 0.65,
+            "a2": 0.85,
+            "a3": 0.95,
+        },
+    },
 ]
 
 
 def test_markdown_table_for_two_depth_rows():
     """Each row: our line, then the paper's Table 1 line (3 decimals; 0.1875 rounds half to even: 0.188)."""
-    expected = "\n".join([
-        "# PLG-IN reproduction",
-        "",
-        "**Synthetic data** (`plgin_train.data.synthetic`), small scale on the CPU: these numbers show the pipeline "
-        "end to end and are **not comparable** with the paper's KITTI numbers.",
-        "",
-        "## Depth (Eigen protocol, median scaling, depth < 80 m)",
-        "",
-        "| row | method | size | WCL | source | steps | Abs Rel | Sq Rel | RMSE | RMSE log | δ<1.25 | δ<1.25² | δ<1.25³ |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-        "| monodepth2_416x128 | monodepth2 | 192x64 | no | ours | 100 | 0.200 | 2.000 | 7.000 | 0.300 | 0.600 | 0.800 | 0.900 |",
-        "|  |  | 416x128 |  | paper (Table 1) |  | 0.128 | 1.087 | 5.171 | 0.204 | 0.855 | 0.953 | 0.978 |",
-        "| monodepth2_416x128_wcl | monodepth2 + WCL | 192x64 | yes | ours | 100 | 0.188 | 1.500 | 6.500 | 0.280 | 0.650 | 0.850 | 0.950 |",
-        "|  |  | 416x128 |  | paper (Table 1) |  | 0.123 | 0.920 | 4.990 | 0.201 | 0.858 | 0.953 | 0.980 |",
-        "",
-    ])
+    expected = "\n".join(
+        [
+            "# PLG-IN reproduction",
+            "",
+            "**Synthetic data** (`plgin_train.data.synthetic`), small scale on the CPU: these numbers show the pipeline "  # noqa: E501
+            "end to end and are **not comparable** with the paper's KITTI numbers.",
+            "",
+            "## Depth (Eigen protocol, median scaling, depth < 80 m)",
+            "",
+            "| row | method | size | WCL | source | steps | Abs Rel | Sq Rel | RMSE | RMSE log | δ<1.25 | δ<1.25² | δ<1.25³ |",  # noqa: E501
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "| monodepth2_416x128 | monodepth2 | 192x64 | no | ours | 100 | 0.200 | 2.000 | 7.000 | 0.300 | 0.600 | 0.800 | 0.900 |",  # noqa: E501
+            "|  |  | 416x128 |  | paper (Table 1) |  | 0.128 | 1.087 | 5.171 | 0.204 | 0.855 | 0.953 | 0.978 |",
+            "| monodepth2_416x128_wcl | monodepth2 + WCL | 192x64 | yes | ours | 100 | 0.188 | 1.500 | 6.500 | 0.280 | 0.650 | 0.850 | 0.950 |",  # noqa: E501
+            "|  |  | 416x128 |  | paper (Table 1) |  | 0.123 | 0.920 | 4.990 | 0.201 | 0.858 | 0.953 | 0.980 |",
+            "",
+        ]
+    )
     assert format_results_markdown(FAKE_RESULTS, PAPER, synthetic=True) == expected
 
 
@@ -173,16 +197,31 @@ def test_markdown_table_for_pose_and_ablation_rows():
     (only in Table 3) names lambda_w and the grid; the constant-depth floor closes the depth table."""
     floor = dict(zip(METRICS, (0.5, 5.0, 10.0, 0.6, 0.3, 0.5, 0.7)))
     results = [
-        {"row": "ablation/wcl_lambda0.1", "kind": "depth", "steps": 5, "resolution": "416x128",
-         "metrics": {**FAKE_RESULTS[0]["metrics"], "constant_baseline": floor}},
-        {"row": "zhou_odom", "kind": "pose", "steps": 7, "resolution": "416x128",
-         "metrics": {"09": {"ate_mean": 0.03125, "ate_std": 0.02, "n_snippets": 1587}}},
+        {
+            "row": "ablation/wcl_lambda0.1",
+            "kind": "depth",
+            "steps": 5,
+            "resolution": "416x128",
+            "metrics": {**FAKE_RESULTS[0]["metrics"], "constant_baseline": floor},
+        },
+        {
+            "row": "zhou_odom",
+            "kind": "pose",
+            "steps": 7,
+            "resolution": "416x128",
+            "metrics": {"09": {"ate_mean": 0.03125, "ate_std": 0.02, "n_snippets": 1587}},
+        },
     ]
     lines = format_results_markdown(results, PAPER, synthetic=False).split("\n")
     assert lines[2].startswith("KITTI: depth on the Eigen test split")
     assert "| ablation/wcl_lambda0.1 | monodepth2 + WCL (λ 0.1, n_c 16, n_r 4) | 416x128 | yes | ours | 5 |" in lines[8]
-    assert lines[9] == "|  |  | 416x128 |  | paper (Table 3) |  | 0.127 | 0.995 | 5.039 | 0.204 | 0.853 | 0.954 | 0.979 |"
-    assert lines[10] == "| constant depth | floor: the best constant map |  |  | ours |  | 0.500 | 5.000 | 10.000 | 0.600 | 0.300 | 0.500 | 0.700 |"
+    assert (
+        lines[9] == "|  |  | 416x128 |  | paper (Table 3) |  | 0.127 | 0.995 | 5.039 | 0.204 | 0.853 | 0.954 | 0.979 |"
+    )
+    assert (
+        lines[10]
+        == "| constant depth | floor: the best constant map |  |  | ours |  | 0.500 | 5.000 | 10.000 | 0.600 | 0.300 | 0.500 | 0.700 |"  # noqa: E501
+    )
     assert lines[-5:] == [
         "| row | method | size | WCL | source | steps | seq 09 | seq 10 |",
         "|---|---|---|---|---|---|---|---|",
@@ -219,17 +258,40 @@ def test_synthetic_reproduction_end_to_end(synthetic_raw_root, synthetic_odom_ro
     """One training step per row on the session's synthetic data (a depth row and Zhou's 5-frame pose row),
     then the report; a second call reuses the checkpoint instead of training."""
     out = tmp_path / "repro"
-    args = ["--rows", "monodepth2_416x128,zhou_odom", "--synthetic", "--kitti_raw", str(synthetic_raw_root),
-            "--kitti_odom", str(synthetic_odom_root), "--steps", "1", "--out", str(out), "--device", "cpu",
-            "--no_progress", "data.height=64", "data.width=192", "train.batch_size=2", "train.num_workers=0",
-            "output.tensorboard=false", "val.max_batches=1"]
+    args = [
+        "--rows",
+        "monodepth2_416x128,zhou_odom",
+        "--synthetic",
+        "--kitti_raw",
+        str(synthetic_raw_root),
+        "--kitti_odom",
+        str(synthetic_odom_root),
+        "--steps",
+        "1",
+        "--out",
+        str(out),
+        "--device",
+        "cpu",
+        "--no_progress",
+        "data.height=64",
+        "data.width=192",
+        "train.batch_size=2",
+        "train.num_workers=0",
+        "output.tensorboard=false",
+        "val.max_batches=1",
+    ]
     assert main(args) == 0
     printed = capsys.readouterr().out
     assert "**Synthetic data**" in printed and "| zhou_odom | Zhou et al. | 192x64 | no | ours | 1 |" in printed
     report = json.loads((out / "results.json").read_text())
     assert report["synthetic"] is True
     depth, pose = report["rows"]
-    assert (depth["row"], depth["kind"], depth["steps"], depth["resolution"]) == ("monodepth2_416x128", "depth", 1, "192x64")
+    assert (depth["row"], depth["kind"], depth["steps"], depth["resolution"]) == (
+        "monodepth2_416x128",
+        "depth",
+        1,
+        "192x64",
+    )
     assert depth["metrics"]["n_images"] == 20 and all(math.isfinite(depth["metrics"][m]) for m in METRICS)
     assert depth["metrics"]["constant_baseline"]["n_images"] == 20  # 2 test drives of two dates x 10 lines
     assert list(pose["metrics"]) == ["02", "03"]  # both test sequences, each 14 frames: 10 5-frame snippets
@@ -258,8 +320,9 @@ def test_synthetic_mode_turns_off_the_losses_that_fail_from_scratch(tmp_path):
         trained = _trained_losses(row, synthetic)
         assert [e["weight"] for e in trained if e["name"] == "second_order_smoothness"] == [0.01]
         # nothing else moves
-        assert [e for e in trained if e["name"] != "second_order_smoothness"] == \
-            [e for e in paper if e["name"] != "second_order_smoothness"]
+        assert [e for e in trained if e["name"] != "second_order_smoothness"] == [
+            e for e in paper if e["name"] != "second_order_smoothness"
+        ]
     assert _trained_losses("vid2depth", synthetic) == load_yaml_chain(CONFIGS_DIR / "vid2depth.yaml")["losses"]
     paper_losses = Reproduction(out=tmp_path, synthetic=True, paper_losses=True, **roots)
     for kept in (paper_losses, Reproduction(out=tmp_path, **roots)):
@@ -293,16 +356,29 @@ def test_kitti_mode_evaluation(synthetic_raw_root, synthetic_odom_root, tmp_path
         (odom / "poses").mkdir(exist_ok=True)
         (odom / "sequences" / name).symlink_to(synthetic_odom_root / "sequences" / "02")
         shutil.copy(synthetic_odom_root / "poses" / "02.txt", odom / "poses" / f"{name}.txt")
-    cfg = load_config(None, [f"data.path={synthetic_raw_root}", f"data.split={split}", f"eval.split={split}",
-                             "data.png=true", "data.height=64", "data.width=192"])
+    cfg = load_config(
+        None,
+        [
+            f"data.path={synthetic_raw_root}",
+            f"data.split={split}",
+            f"eval.split={split}",
+            "data.png=true",
+            "data.height=64",
+            "data.width=192",
+        ],
+    )
     torch.manual_seed(0)
     model = build_model(cfg).eval()
     settings = Reproduction(out=tmp_path, kitti_raw=synthetic_raw_root, kitti_odom=odom, progress=False)
     metrics = evaluate_depth_row(model, cfg, settings, torch.device("cpu"))
     legacy = load_gt_depths(split / "gt_depths.npz")
     assert len(legacy) == metrics["n_images"] == 20
-    synthetic = evaluate_depth_row(model, cfg, Reproduction(out=tmp_path, kitti_raw=synthetic_raw_root, synthetic=True,
-                                                            progress=False), torch.device("cpu"))
+    synthetic = evaluate_depth_row(
+        model,
+        cfg,
+        Reproduction(out=tmp_path, kitti_raw=synthetic_raw_root, synthetic=True, progress=False),
+        torch.device("cpu"),
+    )
     assert metrics["abs_rel"] != pytest.approx(synthetic["abs_rel"], rel=1e-3)
     pose = evaluate_pose_row(model, cfg, settings, torch.device("cpu"))
     assert sorted(pose) == ["09", "10"] and pose["09"] == pose["10"]

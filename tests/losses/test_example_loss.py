@@ -32,9 +32,19 @@ def restore_registry():
 
 def two_step_overrides(root: Path, out: Path) -> list[str]:
     return [
-        f"data.path={root}", f"data.split={root / 'splits'}", "data.png=true", "data.height=64", "data.width=192",
-        "train.batch_size=2", "train.num_workers=0", "train.max_steps=2", "train.device=cpu",
-        "output.tensorboard=false", "output.log_every=1000", "output.image_every=0", "val.max_batches=1",
+        f"data.path={root}",
+        f"data.split={root / 'splits'}",
+        "data.png=true",
+        "data.height=64",
+        "data.width=192",
+        "train.batch_size=2",
+        "train.num_workers=0",
+        "train.max_steps=2",
+        "train.device=cpu",
+        "output.tensorboard=false",
+        "output.log_every=1000",
+        "output.image_every=0",
+        "val.max_batches=1",
         f"output.dir={out}",
         f"imports=[{MODULE}]",
         f"losses.2={{name: {NAME}, weight: {WEIGHT}, scales: {SCALES}}}",

@@ -87,7 +87,10 @@ def test_weighted_ssim_with_uniform_weights_and_finite_constants_is_plain_ssim()
     """With a constant weight the weighted moments are plain window means, so with the usual (c1, c2) the
     result is the project's unweighted ``ssim_valid`` (an independent implementation of the same formula)."""
     generator = torch.Generator().manual_seed(0)
-    x, y = torch.rand(2, 3, 6, 7, generator=generator, dtype=DTYPE), torch.rand(2, 3, 6, 7, generator=generator, dtype=DTYPE)
+    x, y = (
+        torch.rand(2, 3, 6, 7, generator=generator, dtype=DTYPE),
+        torch.rand(2, 3, 6, 7, generator=generator, dtype=DTYPE),
+    )
     dissimilarity, _ = weighted_ssim(x, y, torch.full((2, 1, 6, 7), 0.7, dtype=DTYPE), c1=SSIM_C1, c2=SSIM_C2)
     assert torch.allclose(dissimilarity, ssim_valid(x, y), atol=1e-12)
 
@@ -201,8 +204,9 @@ def test_gordon_smoothness_sums_every_frame_by_hand():
 # ------------------------------------------------------------------------------------- cycle consistency
 def rotation_z(angle: float) -> torch.Tensor:
     c, s = math.cos(angle), math.sin(angle)
-    return make_transform(torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=DTYPE),
-                          torch.zeros(3, dtype=DTYPE))[None]
+    return make_transform(
+        torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=DTYPE), torch.zeros(3, dtype=DTYPE)
+    )[None]
 
 
 @pytest.mark.parametrize("a, b", [(0.2, -0.1), (0.2, 0.2), (0.3, -0.3)])
@@ -220,8 +224,10 @@ def test_cycle_of_exact_inverse_is_zero():
     """("T", f, 0) = invert(("T", 0, f)), what the model returns with reverse_pose: invert: the cycle is the
     identity, so both terms vanish up to float64 rounding, for any motion."""
     generator = torch.Generator().manual_seed(3)
-    forward = make_transform(axis_angle_to_matrix(0.3 * torch.randn(4, 3, generator=generator, dtype=DTYPE)),
-                             torch.randn(4, 3, generator=generator, dtype=DTYPE))
+    forward = make_transform(
+        axis_angle_to_matrix(0.3 * torch.randn(4, 3, generator=generator, dtype=DTYPE)),
+        torch.randn(4, 3, generator=generator, dtype=DTYPE),
+    )
     rotation, translation = pose_cycle_errors(forward, invert_transform(forward))
     assert rotation.abs().max() < 1e-12 and translation.abs().max() < 1e-12
     outputs = {("T", 0, 1): forward, ("T", 1, 0): invert_transform(forward)}

@@ -145,7 +145,9 @@ def test_transform_vectors_by_hand() -> None:
     a, b = 0.3, -0.2
     R_z = torch.tensor([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]])
     T = make_transform(R_z[None].double(), torch.tensor([[1.0, 2.0, 3.0]], dtype=torch.float64))
-    torch.testing.assert_close(vid2depth_transform_vector(T), torch.tensor([[1.0, 2.0, 3.0, 0.0, 0.0, a]], dtype=torch.float64))
+    torch.testing.assert_close(
+        vid2depth_transform_vector(T), torch.tensor([[1.0, 2.0, 3.0, 0.0, 0.0, a]], dtype=torch.float64)
+    )
     R_y = torch.tensor([[math.cos(b), 0.0, math.sin(b)], [0.0, 1.0, 0.0], [-math.sin(b), 0.0, math.cos(b)]])
     T = make_transform(R_y[None].double(), torch.zeros(1, 3, dtype=torch.float64))
     torch.testing.assert_close(vid2depth_transform_vector(T)[0, 3:], torch.tensor([0.0, b, 0.0], dtype=torch.float64))

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from plgin_train.losses import LOSSES
 from plgin_train.geometry.camera import warp_image
+from plgin_train.losses import LOSSES
 from plgin_train.losses.common import SSIM_C1, SSIM_C2, box_mean3
 from plgin_train.losses.photometric import ReprojectionLoss, min_reprojection, photometric_error, ssim
 from plgin_train.schema import FULL_RES_DEPTH
@@ -314,8 +314,15 @@ def per_pair_reprojection_loss(data: dict, outputs: dict, scales: tuple[int, ...
     for scale in scales:
         errors = []
         for f in (-1, 1):
-            warped, _ = warp_image(data[("color", f, 0)], outputs[("depth_full", 0, scale)], outputs[("T", 0, f)],
-                                   data[("K", 0)], data[("inv_K", 0)], True, "border")
+            warped, _ = warp_image(
+                data[("color", f, 0)],
+                outputs[("depth_full", 0, scale)],
+                outputs[("T", 0, f)],
+                data[("K", 0)],
+                data[("inv_K", 0)],
+                True,
+                "border",
+            )
             errors.append(photometric_error(warped, target))
         per_scale.append(min_reprojection(torch.cat(errors, 1), identity, noise_std=1e-5)[0].mean())
     return torch.stack(per_scale).mean()
@@ -329,8 +336,10 @@ def test_batched_reprojection_loss_equals_the_per_pair_loss():
     generator = torch.Generator().manual_seed(4)
 
     def outputs() -> dict:
-        result = {("depth_full", 0, s): (4 + 4 * torch.rand(2, 1, HEIGHT, WIDTH, generator=generator)).double()
-                  for s in range(4)}
+        result = {
+            ("depth_full", 0, s): (4 + 4 * torch.rand(2, 1, HEIGHT, WIDTH, generator=generator)).double()
+            for s in range(4)
+        }
         for f in (-1, 1):
             pose = torch.eye(4, dtype=torch.float64).repeat(2, 1, 1)
             pose[:, :3, 3] = 0.3 * f * torch.rand(2, 3, generator=generator)

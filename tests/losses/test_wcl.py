@@ -11,8 +11,8 @@ import plgin_train.losses.wcl as wcl_module
 from plgin_train.geometry.camera import backproject
 from plgin_train.losses import LOSSES
 from plgin_train.losses.common import draw_grid_offsets, sample_grid
-from plgin_train.ot import sinkhorn_cost
 from plgin_train.losses.wcl import WassersteinConsistencyLoss
+from plgin_train.ot import sinkhorn_cost
 from plgin_train.schema import DEPTH_ALL_FRAMES, POSE_BOTH_DIRECTIONS
 from tests.losses.conftest import ROT_Z_90, identity, intrinsics, make_inputs, random_depth, translations_both_ways
 
@@ -60,8 +60,16 @@ def test_loss_feeds_832_points_to_sinkhorn(monkeypatch: pytest.MonkeyPatch) -> N
         backend="online", anneal=True, anneal_iters=50, tol=1e-3, tau=0.1, tile=512, truncate=False
     )
     loss(batch, outputs)
-    options = {"backend": "online", "anneal": True, "anneal_iters": 50, "tol": 1e-3, "tau": 0.1, "tile": 512,
-               "fuse": None, "truncate": False}
+    options = {
+        "backend": "online",
+        "anneal": True,
+        "anneal_iters": 50,
+        "tol": 1e-3,
+        "tau": 0.1,
+        "tile": 512,
+        "fuse": None,
+        "truncate": False,
+    }
     assert shapes == [((8, 832, 3), (8, 832, 3), 1e-3, 100, options)]
     assert loss.grad == "envelope" and WassersteinConsistencyLoss(grad="envelope").backend == "envelope"
     with pytest.raises(ValueError, match="wcl: truncate applies to backend 'online' only"):
@@ -227,8 +235,12 @@ def one_point_inputs(depth_values: list[float]):
     depth = torch.tensor(depth_values, dtype=torch.float64).view(-1, 1, 1, 1).expand(-1, 1, 4, 4).clone()
     batch_size = depth.shape[0]
     poses = {}
-    for key, translation in {(-1, 0): [0.3, 0.0, 0.0], (0, -1): [0.0, 0.4, 0.0], (1, 0): [0.0, 0.0, 1.2],
-                             (0, 1): [0.5, 0.0, 0.0]}.items():
+    for key, translation in {
+        (-1, 0): [0.3, 0.0, 0.0],
+        (0, -1): [0.0, 0.4, 0.0],
+        (1, 0): [0.0, 0.0, 1.2],
+        (0, 1): [0.5, 0.0, 0.0],
+    }.items():
         poses[key] = identity(batch_size, torch.float64)
         poses[key][:, :3, 3] = torch.tensor(translation, dtype=torch.float64)
     return make_inputs({0: depth, -1: depth.clone(), 1: depth.clone()}, poses)
@@ -270,7 +282,7 @@ def test_normalize_none_is_the_unnormalised_batched_call() -> None:
         torch.manual_seed(3)
         m_c, m_r = draw_grid_offsets(4, 3, 16, 24)
 
-        def cloud(f: int) -> torch.Tensor:
+        def cloud(f: int, m_c: torch.Tensor = m_c, m_r: torch.Tensor = m_r) -> torch.Tensor:
             return sample_grid(backproject(depths[f], inv_K), 4, 3, m_c, m_r)
 
         def moved(T: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
@@ -379,8 +391,9 @@ def test_points_outside_the_other_view_are_masked() -> None:
     masked = WassersteinConsistencyLoss(weight=1.0, n_c=1, n_r=1, frame_ids=(0, 1), mask_outside=True)
     assert unmasked.item() > 0.1
     assert masked(batch, outputs)["wcl"].item() < 1e-6
-    seen = wcl_module.inside_view(backproject(depth, batch[("inv_K", 0)]).flatten(2) + torch.tensor([[-1.0], [0], [0]]),
-                                  batch[("K", 0)], 8, 8)
+    seen = wcl_module.inside_view(
+        backproject(depth, batch[("inv_K", 0)]).flatten(2) + torch.tensor([[-1.0], [0], [0]]), batch[("K", 0)], 8, 8
+    )
     assert seen.reshape(8, 8).sum(0).tolist() == [0, 0, 8, 8, 8, 8, 8, 8]
 
 

@@ -191,8 +191,11 @@ def test_explainability_regularizer_values():
     per (source, scale), so 2 sources x 2 scales x 0.2 x log 2; z = 60 gives log(1 + e^-60) = e^-60 to float64
     precision."""
     reg = ExplainabilityRegularizer(scales=(0, 1))
-    logits = {("exp_logit", f, s): torch.zeros(1, 1, 4 // 2**s, 6 // 2**s, dtype=torch.float64)
-              for f in (-1, 1) for s in (0, 1)}
+    logits = {
+        ("exp_logit", f, s): torch.zeros(1, 1, 4 // 2**s, 6 // 2**s, dtype=torch.float64)
+        for f in (-1, 1)
+        for s in (0, 1)
+    }
     assert torch.allclose(reg({}, logits)["explainability"], torch.tensor(4 * 0.2 * math.log(2), dtype=torch.float64))
     large = {key: torch.full_like(value, 60.0) for key, value in logits.items()}
     assert reg({}, large)["explainability"].item() == pytest.approx(4 * 0.2 * math.exp(-60), rel=1e-12)

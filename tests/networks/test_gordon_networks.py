@@ -60,7 +60,9 @@ def test_layer_norm_noise_in_training_only_and_truncated():
 
 def test_noise_ramp():
     """0.5 min(step / 10000, 1)^2: 0 at the first step, 0.125 at 5000, 0.5 from 10000 on."""
-    assert noise_stddev(0) == 0.0 and noise_stddev(5000) == 0.125 and noise_stddev(10_000) == noise_stddev(50_000) == 0.5
+    assert (
+        noise_stddev(0) == 0.0 and noise_stddev(5000) == 0.125 and noise_stddev(10_000) == noise_stddev(50_000) == 0.5
+    )
 
 
 def test_encoder_with_layer_norm_has_no_batch_norm():
@@ -159,8 +161,10 @@ def test_pose_net_returns_the_mean_learned_intrinsics_of_its_passes():
     with torch.no_grad():
         net.intrinsics_head.offset.weight.normal_(0, 0.01)
     outputs = net(frames, [0, -1, 1])
-    passes = [net.intrinsics_head(net._encode(a, b)[2].mean(dim=(2, 3)), 32, 64)
-              for a, b in ((frames[-1], frames[0]), (frames[0], frames[1]))]
+    passes = [
+        net.intrinsics_head(net._encode(a, b)[2].mean(dim=(2, 3)), 32, 64)
+        for a, b in ((frames[-1], frames[0]), (frames[0], frames[1]))
+    ]
     assert torch.allclose(outputs[("K", 0)][:, :3, :3], (passes[0] + passes[1]) / 2, atol=1e-5)
     assert not torch.allclose(passes[0], passes[1])
 

@@ -34,8 +34,19 @@ def test_monodepth2_config_starts_both_encoders_from_the_cache(imagenet_cache: P
         assert torch.equal(pose_encoder[key], state[key]), key
 
 
-@pytest.mark.parametrize("name", ["monodepth2_wcl", "monodepth2_416x128", "monodepth2_odom_wcl",
-                                  "ablation/wcl_lambda0.5", "quickstart", "zhou", "vid2depth", "gordon"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "monodepth2_wcl",
+        "monodepth2_416x128",
+        "monodepth2_odom_wcl",
+        "ablation/wcl_lambda0.5",
+        "quickstart",
+        "zhou",
+        "vid2depth",
+        "gordon",
+    ],
+)
 def test_rows_start_from_what_their_reference_starts_from(name: str) -> None:
     """monodepth2 and the rows on it: ImageNet (monodepth2's default); the quickstart: from scratch (offline);
     Zhou et al., vid2depth, Gordon et al.: from scratch, as their training code."""
@@ -53,7 +64,10 @@ def test_offline_without_a_cached_file_fails_in_one_line(tmp_path: Path, monkeyp
         ResnetEncoder(18, pretrained="imagenet")
     message = str(raised.value)
     assert "\n" not in message and OFFLINE_ENV in message
-    assert f"put resnet18-f37072fd.pth (from https://download.pytorch.org/models/resnet18-f37072fd.pth) into {cache}" in message
+    assert (
+        f"put resnet18-f37072fd.pth (from https://download.pytorch.org/models/resnet18-f37072fd.pth) into {cache}"
+        in message
+    )
     assert time.perf_counter() - start < 5.0
 
 
@@ -107,11 +121,15 @@ def test_unreachable_server_fails_in_one_line(tmp_path: Path, monkeypatch: pytes
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
-    monkeypatch.setattr(resnet_encoder, "imagenet_checkpoint_url", lambda n: f"http://127.0.0.1:{port}/resnet18-f37072fd.pth")
+    monkeypatch.setattr(
+        resnet_encoder, "imagenet_checkpoint_url", lambda n: f"http://127.0.0.1:{port}/resnet18-f37072fd.pth"
+    )
     monkeypatch.setenv("TORCH_HOME", str(tmp_path))
     monkeypatch.delenv(OFFLINE_ENV)
     start = time.perf_counter()
-    with pytest.raises(FileNotFoundError, match="could not be downloaded .*refused.*put resnet18-f37072fd.pth") as raised:
+    with pytest.raises(
+        FileNotFoundError, match="could not be downloaded .*refused.*put resnet18-f37072fd.pth"
+    ) as raised:
         imagenet_weights_file(18, progress=False)
     assert "\n" not in str(raised.value) and str(tmp_path / "hub" / "checkpoints") in str(raised.value)
     assert time.perf_counter() - start < 10.0

@@ -24,20 +24,34 @@ def count(module: nn.Module) -> int:
 
 # Every convolution of DispNet as (c_in, c_out, kernel), encoder then decoder; disparity heads last.
 DISPNET_CONVS = [
-    (3, 32, 7), (32, 32, 7),  # conv1a, conv1b
-    (32, 64, 5), (64, 64, 5),  # conv2
-    (64, 128, 3), (128, 128, 3),  # conv3
-    (128, 256, 3), (256, 256, 3),  # conv4
-    (256, 512, 3), (512, 512, 3),  # conv5
-    (512, 512, 3), (512, 512, 3),  # conv6
-    (512, 512, 3), (512, 512, 3),  # conv7
-    (512, 512, 3), (512 + 512, 512, 3),  # upconv7, iconv7 over concat(upconv7, conv6b)
-    (512, 512, 3), (512 + 512, 512, 3),  # upconv6, iconv6 (+ conv5b)
-    (512, 256, 3), (256 + 256, 256, 3),  # upconv5, iconv5 (+ conv4b)
-    (256, 128, 3), (128 + 128, 128, 3),  # upconv4, iconv4 (+ conv3b)
-    (128, 64, 3), (64 + 64 + 1, 64, 3),  # upconv3, iconv3 (+ conv2b + upsampled disp at 1/8)
-    (64, 32, 3), (32 + 32 + 1, 32, 3),  # upconv2, iconv2 (+ conv1b + disp at 1/4)
-    (32, 16, 3), (16 + 1, 16, 3),  # upconv1, iconv1 (+ disp at 1/2)
+    (3, 32, 7),
+    (32, 32, 7),  # conv1a, conv1b
+    (32, 64, 5),
+    (64, 64, 5),  # conv2
+    (64, 128, 3),
+    (128, 128, 3),  # conv3
+    (128, 256, 3),
+    (256, 256, 3),  # conv4
+    (256, 512, 3),
+    (512, 512, 3),  # conv5
+    (512, 512, 3),
+    (512, 512, 3),  # conv6
+    (512, 512, 3),
+    (512, 512, 3),  # conv7
+    (512, 512, 3),
+    (512 + 512, 512, 3),  # upconv7, iconv7 over concat(upconv7, conv6b)
+    (512, 512, 3),
+    (512 + 512, 512, 3),  # upconv6, iconv6 (+ conv5b)
+    (512, 256, 3),
+    (256 + 256, 256, 3),  # upconv5, iconv5 (+ conv4b)
+    (256, 128, 3),
+    (128 + 128, 128, 3),  # upconv4, iconv4 (+ conv3b)
+    (128, 64, 3),
+    (64 + 64 + 1, 64, 3),  # upconv3, iconv3 (+ conv2b + upsampled disp at 1/8)
+    (64, 32, 3),
+    (32 + 32 + 1, 32, 3),  # upconv2, iconv2 (+ conv1b + disp at 1/4)
+    (32, 16, 3),
+    (16 + 1, 16, 3),  # upconv1, iconv1 (+ disp at 1/2)
 ]
 DISPNET_HEADS = [(128, 1, 3), (64, 1, 3), (32, 1, 3), (16, 1, 3)]
 
@@ -134,14 +148,27 @@ def posexpnet_convs(num_frames: int, explainability: bool) -> list[tuple[int, in
     """Every convolution of PoseExpNet as (c_in, c_out, kernel)."""
     sources = num_frames - 1
     convs = [
-        (3 * num_frames, 16, 7), (16, 32, 5), (32, 64, 3), (64, 128, 3), (128, 256, 3),  # trunk conv1..5
-        (256, 256, 3), (256, 256, 3), (256, 6 * sources, 1),  # conv6, conv7, pose 1x1
+        (3 * num_frames, 16, 7),
+        (16, 32, 5),
+        (32, 64, 3),
+        (64, 128, 3),
+        (128, 256, 3),  # trunk conv1..5
+        (256, 256, 3),
+        (256, 256, 3),
+        (256, 6 * sources, 1),  # conv6, conv7, pose 1x1
     ]
     if explainability:
         convs += [
-            (256, 256, 3), (256, 128, 3), (128, 64, 3), (64, 32, 5), (32, 16, 7),  # upconv5..upconv1
+            (256, 256, 3),
+            (256, 128, 3),
+            (128, 64, 3),
+            (64, 32, 5),
+            (32, 16, 7),  # upconv5..upconv1
             # mask heads mask4..mask1: two class logits per source, kernels 3, 3, 5, 7 (the TF original's)
-            (128, 2 * sources, 3), (64, 2 * sources, 3), (32, 2 * sources, 5), (16, 2 * sources, 7),
+            (128, 2 * sources, 3),
+            (64, 2 * sources, 3),
+            (32, 2 * sources, 5),
+            (16, 2 * sources, 7),
         ]
     return convs
 

@@ -15,8 +15,15 @@ import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
 from plgin_train.data import synthetic
-from plgin_train.ot import keops_available, sinkhorn_cost, sinkhorn_plan, sinkhorn_potentials, squared_distances
-from plgin_train.ot import online, sinkhorn
+from plgin_train.ot import (
+    keops_available,
+    online,
+    sinkhorn,
+    sinkhorn_cost,
+    sinkhorn_plan,
+    sinkhorn_potentials,
+    squared_distances,
+)
 
 #: One intra-op thread for the (B, m, n) reductions (``tests/losses/conftest.py``).
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -46,8 +53,10 @@ def road_like_clouds(batch: int, points: int, seed: int, extra: int = 0) -> tupl
     generator = torch.Generator().manual_seed(seed)
     total = points + extra
     rays = torch.cat(
-        [torch.rand(batch, total, 2, generator=generator, dtype=torch.float64) * 0.6 - 0.3,
-         torch.ones(batch, total, 1, dtype=torch.float64)],
+        [
+            torch.rand(batch, total, 2, generator=generator, dtype=torch.float64) * 0.6 - 0.3,
+            torch.ones(batch, total, 1, dtype=torch.float64),
+        ],
         dim=-1,
     )
     depth = 5.0 + 10.0 * torch.rand(batch, total, 1, generator=generator, dtype=torch.float64)
@@ -72,8 +81,11 @@ def street_pair(frame: int) -> tuple[torch.Tensor, torch.Tensor]:
     world_T_cam = poses[frame] @ np.linalg.inv(calib.rect_T_velo(2))
     _, depth = synthetic.render_view(scene, world_T_cam, calib.K, 128, 416, supersample=1)
     depth = torch.from_numpy(np.where(depth > 0, np.minimum(depth, 80.0), 80.0)).double()[::16, ::4]
-    v, u = torch.meshgrid(torch.arange(0.0, 128.0, 16, dtype=torch.float64),
-                          torch.arange(0.0, 416.0, 4, dtype=torch.float64), indexing="ij")
+    v, u = torch.meshgrid(
+        torch.arange(0.0, 128.0, 16, dtype=torch.float64),
+        torch.arange(0.0, 416.0, 4, dtype=torch.float64),
+        indexing="ij",
+    )
     K = torch.from_numpy(calib.K)
     rays = torch.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], torch.ones_like(u)], -1).reshape(-1, 3)
     depth = depth.reshape(-1, 1)
@@ -184,12 +196,13 @@ def test_online_block_size_does_not_change_the_result(fuse: bool) -> None:
     reorder the sums: values and gradients agree to float64 rounding (1e-12 relative), fused or eager."""
     x, y = road_like_clouds(2, 38, seed=4, extra=7)
     x, y = y, x  # m = 45 rows, n = 38 columns
-    results = [value_and_gradients(("online", {"fuse": fuse, "tile": tile}), x, y, eps=1e-3, n_iters=20)
-               for tile in (2, 7, 16, 1000)]
+    results = [
+        value_and_gradients(("online", {"fuse": fuse, "tile": tile}), x, y, eps=1e-3, n_iters=20)
+        for tile in (2, 7, 16, 1000)
+    ]
     for other in results[1:]:
         for a, b in zip(other, results[0]):
             torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-16)
-
 
 
 @pytest.mark.parametrize("backend", ["envelope", "online"])
@@ -228,12 +241,14 @@ def test_streamed_logsumexp_guess_is_only_a_shift(fuse: bool) -> None:
     signs = torch.sign(torch.randn(2, 40, generator=generator))
     far = expected + 500.0 * signs * (torch.rand(2, 40, generator=generator) > 0.5)
     for guess in (near, far):
-        torch.testing.assert_close(online.streamed_logsumexp(xt, yt, h, 1e3, tile, fuse, guess), expected,
-                                   rtol=1e-6, atol=1e-2)
+        torch.testing.assert_close(
+            online.streamed_logsumexp(xt, yt, h, 1e3, tile, fuse, guess), expected, rtol=1e-6, atol=1e-2
+        )
 
 
-@pytest.mark.parametrize("options", [{}, {"anneal": True, "anneal_iters": 10}, {"masked": True}],
-                         ids=["paper", "anneal", "masked"])
+@pytest.mark.parametrize(
+    "options", [{}, {"anneal": True, "anneal_iters": 10}, {"masked": True}], ids=["paper", "anneal", "masked"]
+)
 def test_online_groups_of_items_do_not_change_the_result(options: dict, monkeypatch: pytest.MonkeyPatch) -> None:
     """The online backend's sinkhorn_cost solves a large batch in groups of items (here ``GROUP_POINTS`` = 200
     points: groups of 2, 2, 1 of 5 items of 45 + 38 points): the items are independent and the annealing schedule
@@ -243,8 +258,10 @@ def test_online_groups_of_items_do_not_change_the_result(options: dict, monkeypa
     options = dict(options)
     if options.pop("masked", False):
         generator = torch.Generator().manual_seed(13)
-        options |= {"x_mask": torch.rand(5, 45, generator=generator) > 0.3,
-                    "y_mask": torch.rand(5, 38, generator=generator) > 0.3}
+        options |= {
+            "x_mask": torch.rand(5, 45, generator=generator) > 0.3,
+            "y_mask": torch.rand(5, 38, generator=generator) > 0.3,
+        }
     whole = value_and_gradients(("online", {}), x, y, eps=1e-3, n_iters=20, **options)
     monkeypatch.setattr(sinkhorn, "GROUP_POINTS", 200)
     solved = []
@@ -259,6 +276,7 @@ def test_online_groups_of_items_do_not_change_the_result(options: dict, monkeypa
     assert solved == [2, 2, 1]
     for a, b in zip(grouped, whole):
         torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-16)
+
 
 class LargestTensor(TorchDispatchMode):
     """Records the largest number of elements of any tensor an aten op creates while active."""
@@ -420,8 +438,9 @@ def test_unbalanced_leaves_extra_points_unmatched() -> None:
     generator = torch.Generator().manual_seed(8)
     points = lattice(1.0)
     near = points + 0.05 * torch.randn(points.shape, generator=generator, dtype=torch.float64)
-    extra = torch.tensor([[12.0, 0.0, 0.0], [0.0, 12.0, 0.0], [0.0, 0.0, 12.0], [12.0, 12.0, 0.0], [-10, 1, 1]],
-                         dtype=torch.float64)
+    extra = torch.tensor(
+        [[12.0, 0.0, 0.0], [0.0, 12.0, 0.0], [0.0, 0.0, 12.0], [12.0, 12.0, 0.0], [-10, 1, 1]], dtype=torch.float64
+    )
     x, y = points[None], torch.cat([near, extra])[None]
     balanced = sinkhorn_cost(x, y, eps=1e-3, n_iters=100)
     assert balanced.item() > 12.0

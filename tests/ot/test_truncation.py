@@ -84,8 +84,10 @@ def test_box_distances_bound_every_cost_between_two_clusters() -> None:
     x, y = x.float(), y.float()
     rows, cols = Clusters(x, 8), Clusters(y, 8)
     bound = box_distances(rows, cols)
-    cost = squared_distances(rows.coords.view(2, 8, 3, 8).transpose(2, 3).reshape(2, 64, 3),
-                             cols.coords.view(2, 9, 3, 8).transpose(2, 3).reshape(2, 72, 3))
+    cost = squared_distances(
+        rows.coords.view(2, 8, 3, 8).transpose(2, 3).reshape(2, 64, 3),
+        cols.coords.view(2, 9, 3, 8).transpose(2, 3).reshape(2, 72, 3),
+    )
     smallest = cost.view(2, 8, 8, 9, 8).amin(dim=(2, 4))
     assert bool((bound <= smallest).all())
     assert bool((bound > 0).any()) and bool((bound == 0).any())

@@ -11,7 +11,6 @@ import torch
 
 from plgin_train.ot import sinkhorn_cost, sinkhorn_plan, squared_distances
 
-
 #: One intra-op thread for the (B, m, n) reductions (``tests/losses/conftest.py``).
 pytestmark = pytest.mark.usefixtures("one_thread")
 

@@ -22,15 +22,38 @@ SCRIPT = REPO / "scripts" / "bench_train.py"
 
 def _run(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, env=env, cwd=cwd,
-                          timeout=600)
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *args], capture_output=True, text=True, env=env, cwd=cwd, timeout=600
+    )
 
 
 @pytest.mark.skipif(not (REPO / ".git").exists(), reason="--against needs a git checkout of the project")
 def test_against_head_times_both_trees_and_prints_their_ratio(tmp_path: Path) -> None:
-    done = _run("--configs", "quickstart", "--against", "HEAD", "--rounds", "1", "--steps", "1", "--warmup", "0",
-                "--batch_size", "2", "--threads", "1", "--data", str(tmp_path / "data"), "--synthetic", "64x192x6",
-                "--no_loader", "--overrides", "data.height=64", "data.width=192", "eval.after_training=false")
+    done = _run(
+        "--configs",
+        "quickstart",
+        "--against",
+        "HEAD",
+        "--rounds",
+        "1",
+        "--steps",
+        "1",
+        "--warmup",
+        "0",
+        "--batch_size",
+        "2",
+        "--threads",
+        "1",
+        "--data",
+        str(tmp_path / "data"),
+        "--synthetic",
+        "64x192x6",
+        "--no_loader",
+        "--overrides",
+        "data.height=64",
+        "data.width=192",
+        "eval.after_training=false",
+    )
     assert done.returncode == 0, done.stderr[-2000:]
     rows = [line for line in done.stdout.splitlines() if line.startswith("| quickstart |")]
     assert len(rows) == 1, done.stdout
@@ -46,8 +69,16 @@ def test_against_head_times_both_trees_and_prints_their_ratio(tmp_path: Path) ->
 
 
 def test_against_an_unknown_revision_is_a_one_line_error(tmp_path: Path) -> None:
-    done = _run("--configs", "quickstart", "--against", "no-such-revision-xyz", "--data", str(tmp_path / "data"),
-                "--synthetic", "64x192x6")
+    done = _run(
+        "--configs",
+        "quickstart",
+        "--against",
+        "no-such-revision-xyz",
+        "--data",
+        str(tmp_path / "data"),
+        "--synthetic",
+        "64x192x6",
+    )
     assert done.returncode != 0
     assert re.search(r"--against no-such-revision-xyz: cannot check it out", done.stderr)
     assert "Traceback" not in done.stderr
@@ -59,10 +90,30 @@ def test_loader_table_against_head_has_both_trees_and_their_ratio(synthetic_raw_
     data): for both image sources (JPEG, prepared cache) one row per tree with a worker's ms per item and the
     items/s of each worker count, and a reduction row that is the ratio of the two trees' costs."""
     shutil.copytree(synthetic_raw_root, tmp_path / "loader")
-    done = _run("--loader_only", "--against", "HEAD", "--rounds", "1", "--batch_size", "2", "--loader_items", "3",
-                "--loader_batches", "1", "--loader_workers", "0", "1", "--loader_size", "96x32",
-                "--loader_data", str(tmp_path / "loader"),
-                "--synthetic", "64x192x6", "--data", str(tmp_path / "data"))
+    done = _run(
+        "--loader_only",
+        "--against",
+        "HEAD",
+        "--rounds",
+        "1",
+        "--batch_size",
+        "2",
+        "--loader_items",
+        "3",
+        "--loader_batches",
+        "1",
+        "--loader_workers",
+        "0",
+        "1",
+        "--loader_size",
+        "96x32",
+        "--loader_data",
+        str(tmp_path / "loader"),
+        "--synthetic",
+        "64x192x6",
+        "--data",
+        str(tmp_path / "data"),
+    )
     assert done.returncode == 0, done.stderr[-2000:]
     table = [line for line in done.stdout.splitlines() if line.startswith("| JPEG") or line.startswith("| prepared")]
     assert len(table) == 6, done.stdout  # 2 sources x 2 trees in the loader table, 2 reduction rows

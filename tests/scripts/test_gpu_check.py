@@ -18,8 +18,14 @@ def _rows(text: str, start: str) -> list[list[str]]:
 def test_gpu_check_dry_mode_runs_every_section(tmp_path: Path) -> None:
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": str(REPO), "OUT": str(out), "OMP_NUM_THREADS": "1"}
-    done = subprocess.run(["bash", str(REPO / "scripts" / "gpu_check.sh"), "--dry"], capture_output=True, text=True,
-                          env=env, cwd=REPO, timeout=1200)
+    done = subprocess.run(
+        ["bash", str(REPO / "scripts" / "gpu_check.sh"), "--dry"],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=REPO,
+        timeout=1200,
+    )
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-2000:]
     assert "failed" not in done.stdout
 

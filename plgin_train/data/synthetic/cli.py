@@ -8,8 +8,8 @@ import argparse
 import sys
 
 from plgin_train.data.synthetic.scene import SyntheticDataError
-from plgin_train.errors import USER_ERRORS, add_debug_flag, one_line
 from plgin_train.data.synthetic.writers import generate_odom, generate_raw
+from plgin_train.errors import USER_ERRORS, add_debug_flag, one_line
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -21,13 +21,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--width", type=int, default=640, help="image width of the 2011_09_26 drives")
     parser.add_argument("--drives", type=int, default=3, help="drives (raw) or sequences (odom)")
     parser.add_argument("--frames", type=int, default=60, help="frames per drive")
-    parser.add_argument("--dates", type=int, default=2,
-                        help="recording dates (1-5), each with its own image size and calibration; drives cycle "
-                             "through them")
+    parser.add_argument(
+        "--dates",
+        type=int,
+        default=2,
+        help="recording dates (1-5), each with its own image size and calibration; drives cycle through them",
+    )
     parser.add_argument("--test-drives", type=int, default=1, help="the last N drives are the test split")
     parser.add_argument("--moving-cars", type=int, default=0, help="cars per drive driving along the street")
-    parser.add_argument("--exposure", type=float, default=0.0,
-                        help="per-frame exposure gain amplitude in [0, 0.5] (images only); 0 = off")
+    parser.add_argument(
+        "--exposure",
+        type=float,
+        default=0.0,
+        help="per-frame exposure gain amplitude in [0, 0.5] (images only); 0 = off",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--overwrite", action="store_true", help="replace an earlier output of this generator")
@@ -37,10 +44,21 @@ def main(argv: list[str] | None = None) -> int:
     generate = generate_raw if args.kind == "raw" else generate_odom
     count = {"n_drives" if args.kind == "raw" else "n_sequences": args.drives}
     try:
-        root = generate(args.out, height=args.height, width=args.width, n_frames=args.frames, seed=args.seed,
-                        workers=args.workers, progress=not args.no_progress, overwrite=args.overwrite,
-                        n_dates=args.dates, n_test_drives=args.test_drives, moving_cars=args.moving_cars,
-                        exposure=args.exposure, **count)
+        root = generate(
+            args.out,
+            height=args.height,
+            width=args.width,
+            n_frames=args.frames,
+            seed=args.seed,
+            workers=args.workers,
+            progress=not args.no_progress,
+            overwrite=args.overwrite,
+            n_dates=args.dates,
+            n_test_drives=args.test_drives,
+            moving_cars=args.moving_cars,
+            exposure=args.exposure,
+            **count,
+        )
     except SyntheticDataError as error:
         if args.debug:
             raise

@@ -144,7 +144,12 @@ def _pixel_rays(world_T_cam: np.ndarray, K: np.ndarray, u: np.ndarray, v: np.nda
 
 
 def render_view(
-    scene: Scene, world_T_cam: np.ndarray, K: np.ndarray, height: int, width: int, supersample: int = 2,
+    scene: Scene,
+    world_T_cam: np.ndarray,
+    K: np.ndarray,
+    height: int,
+    width: int,
+    supersample: int = 2,
     gain: float = 1.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Render a pinhole camera (x right, y down, z forward; pixel centres at integer coordinates).
@@ -166,7 +171,12 @@ def render_view(
 
 
 def render_view_hits(
-    scene: Scene, world_T_cam: np.ndarray, K: np.ndarray, height: int, width: int, supersample: int = 2,
+    scene: Scene,
+    world_T_cam: np.ndarray,
+    K: np.ndarray,
+    height: int,
+    width: int,
+    supersample: int = 2,
     gain: float = 1.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`render_view` plus the (height, width) int64 index of the box that each pixel centre's ray hits

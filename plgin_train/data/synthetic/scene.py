@@ -106,8 +106,10 @@ def date_size(date: str, height: int, width: int) -> tuple[int, int]:
     if date not in KITTI_DATES:
         raise SyntheticDataError(f"unknown date {date!r}; KITTI's are {', '.join(DATES)}")
     date_width, date_height = KITTI_DATES[date][:2]
-    return (int(np.floor(date_height * height / KITTI_HEIGHT + 0.5)),
-            int(np.floor(date_width * width / KITTI_WIDTH + 0.5)))
+    return (
+        int(np.floor(date_height * height / KITTI_HEIGHT + 0.5)),
+        int(np.floor(date_width * width / KITTI_WIDTH + 0.5)),
+    )
 
 
 def make_calibration(height: int, width: int, date: str = DATE) -> Calibration:
@@ -204,8 +206,9 @@ class Scene:
         if not self.moving.any():
             return self
         shift = self.motion * float(frame)
-        return replace(self, box_min=self.box_min - self.shift + shift, box_max=self.box_max - self.shift + shift,
-                       shift=shift)
+        return replace(
+            self, box_min=self.box_min - self.shift + shift, box_max=self.box_max - self.shift + shift, shift=shift
+        )
 
 
 def build_scene(seed: int, drive: int, x_min: float, x_max: float) -> Scene:
@@ -217,13 +220,26 @@ def build_scene(seed: int, drive: int, x_min: float, x_max: float) -> Scene:
     rng = np.random.default_rng([seed, drive, 2])
     boxes: list[tuple[tuple[float, ...], tuple[float, ...], int, tuple[float, ...], tuple[float, ...]]] = []
     palette = np.array(
-        [[0.62, 0.34, 0.26], [0.78, 0.72, 0.60], [0.55, 0.56, 0.58], [0.85, 0.80, 0.70], [0.45, 0.30, 0.22],
-         [0.70, 0.62, 0.48], [0.60, 0.66, 0.70], [0.80, 0.55, 0.40]]
+        [
+            [0.62, 0.34, 0.26],
+            [0.78, 0.72, 0.60],
+            [0.55, 0.56, 0.58],
+            [0.85, 0.80, 0.70],
+            [0.45, 0.30, 0.22],
+            [0.70, 0.62, 0.48],
+            [0.60, 0.66, 0.70],
+            [0.80, 0.55, 0.40],
+        ]
     )
 
     def facade_params() -> tuple[float, ...]:
-        return (rng.uniform(2.2, 3.5), rng.uniform(0.9, 1.5), rng.uniform(1.2, 1.8), rng.uniform(2.8, 3.6),
-                rng.uniform(0.0, 200.0))
+        return (
+            rng.uniform(2.2, 3.5),
+            rng.uniform(0.9, 1.5),
+            rng.uniform(1.2, 1.8),
+            rng.uniform(2.8, 3.6),
+            rng.uniform(0.0, 200.0),
+        )
 
     def facade_color() -> tuple[float, ...]:
         base = palette[rng.integers(len(palette))] * rng.uniform(0.85, 1.1, size=3)
@@ -242,8 +258,15 @@ def build_scene(seed: int, drive: int, x_min: float, x_max: float) -> Scene:
                 if rng.random() < 0.6:
                     y0, y1 = sorted((side * 6.0, side * 6.8))
                     green = (rng.uniform(0.12, 0.22), rng.uniform(0.28, 0.40), rng.uniform(0.08, 0.16))
-                    boxes.append(((x + 0.3, y0, 0.0), (x + gap - 0.3, y1, rng.uniform(0.8, 1.3)), _HEDGE, green,
-                                  (0.0, 0.0, 0.0, 0.0, rng.uniform(0.0, 200.0))))
+                    boxes.append(
+                        (
+                            (x + 0.3, y0, 0.0),
+                            (x + gap - 0.3, y1, rng.uniform(0.8, 1.3)),
+                            _HEDGE,
+                            green,
+                            (0.0, 0.0, 0.0, 0.0, rng.uniform(0.0, 200.0)),
+                        )
+                    )
                 x += gap
         x = x_min + rng.uniform(0.0, 5.0)
         while x < x_max:
@@ -251,8 +274,15 @@ def build_scene(seed: int, drive: int, x_min: float, x_max: float) -> Scene:
             if rng.random() < 0.6:
                 y0, y1 = sorted((side * 3.7, side * 5.5))
                 paint = tuple(np.clip(rng.uniform(0.05, 0.9, size=3) ** 1.2, 0.03, 0.95))
-                boxes.append(((x, y0, 0.0), (x + length, y1, rng.uniform(1.35, 1.7)), _CAR, paint,
-                              (0.0, 0.0, 0.0, 0.0, rng.uniform(0.0, 200.0))))
+                boxes.append(
+                    (
+                        (x, y0, 0.0),
+                        (x + length, y1, rng.uniform(1.35, 1.7)),
+                        _CAR,
+                        paint,
+                        (0.0, 0.0, 0.0, 0.0, rng.uniform(0.0, 200.0)),
+                    )
+                )
             x += length + rng.uniform(1.0, 7.0)
         x = x_min + rng.uniform(0.0, 10.0)
         while x < x_max:
@@ -460,8 +490,14 @@ def ground_albedo(x: np.ndarray, y: np.ndarray, footprint: np.ndarray, offset: n
 
 
 def _facade_albedo(
-    s: np.ndarray, z: np.ndarray, s_local: np.ndarray, z_local: np.ndarray, length: np.ndarray,
-    color: np.ndarray, params: np.ndarray, footprint: np.ndarray,
+    s: np.ndarray,
+    z: np.ndarray,
+    s_local: np.ndarray,
+    z_local: np.ndarray,
+    length: np.ndarray,
+    color: np.ndarray,
+    params: np.ndarray,
+    footprint: np.ndarray,
 ) -> np.ndarray:
     """Brick wall with a window grid per floor; all (N,) arrays except color (N, 3) and params (N, 5)."""
     spacing, win_width, win_height, floor_height, offset = params.T
@@ -510,8 +546,9 @@ def box_albedo(
     vertical = axis != 2
 
     mask = (kind == _BUILDING) & vertical
-    albedo[mask] = _facade_albedo(s[mask], z[mask], s_local[mask], z_local[mask], (s_hi - s_lo)[mask],
-                                  color[mask], params[mask], footprint[mask])
+    albedo[mask] = _facade_albedo(
+        s[mask], z[mask], s_local[mask], z_local[mask], (s_hi - s_lo)[mask], color[mask], params[mask], footprint[mask]
+    )
     mask = (kind == _BUILDING) & ~vertical
     roof = 0.28 * (1.0 + 0.6 * _fbm(s[mask], t[mask], (4.0, 1.0, 0.3, 0.1), footprint[mask], offset[mask]))
     albedo[mask] = roof[:, None]

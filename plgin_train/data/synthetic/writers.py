@@ -48,7 +48,10 @@ def write_raw_calibration(date_dir: Path, calib: Calibration) -> None:
     height_raw = int(round(calib.height * 512 / date_height))
     entries: dict[str, np.ndarray | str] = {"calib_time": _CALIB_TIME, "corner_dist": np.array([9.95e-02])}
     unrect_offsets = {
-        0: (0.0, 0.0, 0.0), 1: (0.002, 0.001, -0.0015), 2: (-0.0012, 0.0021, 0.0008), 3: (0.0018, -0.0009, 0.0013)
+        0: (0.0, 0.0, 0.0),
+        1: (0.002, 0.001, -0.0015),
+        2: (-0.0012, 0.0021, 0.0008),
+        3: (0.0018, -0.0009, 0.0013),
     }
     distortion = np.array([-3.7e-01, 2.0e-01, 2.2e-03, 1.4e-03, -7.2e-02])
     for cam in range(4):
@@ -168,14 +171,29 @@ MAX_EXPOSURE = 0.5
 
 
 def _check_arguments(
-    height: int, width: int, count_name: str, count: int, n_frames: int, workers: int, n_dates: int,
-    n_test: int, moving_cars: int, exposure: float,
+    height: int,
+    width: int,
+    count_name: str,
+    count: int,
+    n_frames: int,
+    workers: int,
+    n_dates: int,
+    n_test: int,
+    moving_cars: int,
+    exposure: float,
 ) -> None:
     """Sizes >= 16, at least 2 drives (at least one for the test split and one for train/val), 5 frames (the
     splits need +-2 neighbours), 1-5 dates (no more than the drives), moving cars >= 0, exposure in [0, 0.5]."""
-    checks = (("height", height, 16), ("width", width, 16), (count_name, count, 2),
-              ("n_frames", n_frames, 2 * SPLIT_MARGIN + 1), ("workers", workers, 1), ("n_dates", n_dates, 1),
-              ("n_test_drives", n_test, 1), ("moving_cars", moving_cars, 0))
+    checks = (
+        ("height", height, 16),
+        ("width", width, 16),
+        (count_name, count, 2),
+        ("n_frames", n_frames, 2 * SPLIT_MARGIN + 1),
+        ("workers", workers, 1),
+        ("n_dates", n_dates, 1),
+        ("n_test_drives", n_test, 1),
+        ("moving_cars", moving_cars, 0),
+    )
     for name, value, low in checks:
         if not isinstance(value, (int, np.integer)) or isinstance(value, bool):
             raise SyntheticDataError(f"{name} must be an integer, got {value!r}")
@@ -191,8 +209,10 @@ def _check_arguments(
         raise SyntheticDataError(
             f"n_test_drives must be less than {count_name} ({count}) so that train/val keep a drive, got {n_test}"
         )
-    if isinstance(exposure, bool) or not isinstance(exposure, (int, float, np.floating, np.integer)) or not (
-        0.0 <= exposure <= MAX_EXPOSURE
+    if (
+        isinstance(exposure, bool)
+        or not isinstance(exposure, (int, float, np.floating, np.integer))
+        or not (0.0 <= exposure <= MAX_EXPOSURE)
     ):
         raise SyntheticDataError(f"exposure must be a number in [0, {MAX_EXPOSURE}], got {exposure!r}")
 
@@ -229,7 +249,11 @@ def _write_poses(path: Path, poses: np.ndarray) -> None:
 
 
 def _split_frames(
-    rng: np.random.Generator, folders: list[str], groups: list[str], n_frames: int, digits: int,
+    rng: np.random.Generator,
+    folders: list[str],
+    groups: list[str],
+    n_frames: int,
+    digits: int,
     val_fraction: float = 0.2,
 ) -> tuple[list[str], list[str]]:
     """Train/val lines: every frame with both neighbours at +-2, one random side each, ~20 % to val.
@@ -253,8 +277,12 @@ def _split_frames(
 def _write_meta(out: Path, meta: dict[str, object], complete: bool) -> None:
     """``synthetic_gt/meta.json``, written first (it marks the folder as this generator's, for ``overwrite``)
     with ``complete: false`` and rewritten with ``complete: true`` once every frame is on disk."""
-    meta = {**meta, "complete": complete, "sky_depth": SKY_DEPTH,
-            "depth": "z of the rectified colour camera at pixel centres (metres, float32); 0 = sky"}
+    meta = {
+        **meta,
+        "complete": complete,
+        "sky_depth": SKY_DEPTH,
+        "depth": "z of the rectified colour camera at pixel centres (metres, float32); 0 = sky",
+    }
     (out / "synthetic_gt").mkdir(parents=True, exist_ok=True)
     (out / "synthetic_gt" / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
 
@@ -298,13 +326,26 @@ def _generate(
     else:
         names = [f"{sequence:02d}" for sequence in range(count)]
         listing = {"sequences": names, "test_sequences": names[-n_test:]}
-    drives_meta = [{"folder": name, "date": date, "height": calibs[date].height, "width": calibs[date].width}
-                   for name, date in zip(names, drive_dates)]
-    meta = {"kind": kind, "height": height, "width": width, count_name: count, "n_frames": n_frames, "seed": seed,
-            "n_dates": n_dates, "dates": list(dates),
-            "sizes": {date: [calibs[date].height, calibs[date].width] for date in dates},
-            "n_test_drives": n_test, "moving_cars": moving_cars, "exposure": exposure,
-            **listing, "drives": drives_meta}
+    drives_meta = [
+        {"folder": name, "date": date, "height": calibs[date].height, "width": calibs[date].width}
+        for name, date in zip(names, drive_dates)
+    ]
+    meta = {
+        "kind": kind,
+        "height": height,
+        "width": width,
+        count_name: count,
+        "n_frames": n_frames,
+        "seed": seed,
+        "n_dates": n_dates,
+        "dates": list(dates),
+        "sizes": {date: [calibs[date].height, calibs[date].width] for date in dates},
+        "n_test_drives": n_test,
+        "moving_cars": moving_cars,
+        "exposure": exposure,
+        **listing,
+        "drives": drives_meta,
+    }
     _write_meta(out, meta, complete=False)
     if raw:
         for date in dates:
@@ -349,25 +390,41 @@ def _generate(
             stem = f"{frame:0{digits}d}"
             tasks.append(
                 _FrameTask(
-                    seed, drive, n_frames, frame, calib.height, calib.width, date, moving_cars, float(gains[frame]),
+                    seed,
+                    drive,
+                    n_frames,
+                    frame,
+                    calib.height,
+                    calib.width,
+                    date,
+                    moving_cars,
+                    float(gains[frame]),
                     images=tuple(str(image_dirs[cam] / f"{stem}.png") for cam in (2, 3)),
                     depths=tuple(str(gt_dir / f"depth_{suffixes[cam]}" / f"{stem}.npy") for cam in (2, 3)),
                     velodyne=None if velodyne_dir is None else str(velodyne_dir / f"{stem}.bin"),
                     masks=tuple(str(gt_dir / f"moving_{suffixes[cam]}" / f"{stem}.png") for cam in (2, 3))
-                    if moving_cars else None,
+                    if moving_cars
+                    else None,
                 )
             )
     if raw:
         # Split lines name raw frames by folder and 10-digit frame; the test split is the test drives' middles.
         rng, split_folders, split_digits = np.random.default_rng([seed, 3]), names[:-n_test], 10
-        test_files = {"test_files.txt": [f"{name} {frame:010d} l" for name in names[-n_test:]
-                                         for frame in range(SPLIT_MARGIN, n_frames - SPLIT_MARGIN)]}
+        test_files = {
+            "test_files.txt": [
+                f"{name} {frame:010d} l"
+                for name in names[-n_test:]
+                for frame in range(SPLIT_MARGIN, n_frames - SPLIT_MARGIN)
+            ]
+        }
     else:
         # Odometry lines name the sequence and frame as plain numbers; each test sequence has its own file
         # with every frame.
         rng, split_folders, split_digits = np.random.default_rng([seed, 4]), [str(int(n)) for n in names[:-n_test]], 1
-        test_files = {f"test_files_{name}.txt": [f"{int(name)} {frame} l" for frame in range(n_frames)]
-                      for name in names[-n_test:]}
+        test_files = {
+            f"test_files_{name}.txt": [f"{int(name)} {frame} l" for frame in range(n_frames)]
+            for name in names[-n_test:]
+        }
     train, val = _split_frames(rng, split_folders, drive_dates[:-n_test], n_frames, split_digits)
     splits = out / "splits"
     splits.mkdir()
@@ -376,8 +433,6 @@ def _generate(
     _run_tasks(tasks, workers, progress, f"synthetic {kind}")
     _write_meta(out, meta, complete=True)
     return out
-
-
 
 
 def generate_raw(
@@ -417,8 +472,22 @@ def generate_raw(
         exposure: per-frame exposure gain amplitude in [0, 0.5] (0 = off): the images of frame i are scaled
             by ``1 + exposure * w_i`` (:func:`load_exposure`); depth and Velodyne are unaffected.
     """
-    return _generate("raw", out, height, width, n_drives, n_frames, seed, workers, progress, overwrite, n_dates,
-                     n_test_drives, moving_cars, exposure)
+    return _generate(
+        "raw",
+        out,
+        height,
+        width,
+        n_drives,
+        n_frames,
+        seed,
+        workers,
+        progress,
+        overwrite,
+        n_dates,
+        n_test_drives,
+        moving_cars,
+        exposure,
+    )
 
 
 def generate_odom(
@@ -457,8 +526,22 @@ def generate_odom(
         exposure: per-frame exposure gain amplitude in [0, 0.5] (0 = off): the images of frame i are scaled
             by ``1 + exposure * w_i`` (:func:`load_exposure`); depth and Velodyne are unaffected.
     """
-    return _generate("odom", out, height, width, n_sequences, n_frames, seed, workers, progress, overwrite, n_dates,
-                     n_test_drives, moving_cars, exposure)
+    return _generate(
+        "odom",
+        out,
+        height,
+        width,
+        n_sequences,
+        n_frames,
+        seed,
+        workers,
+        progress,
+        overwrite,
+        n_dates,
+        n_test_drives,
+        moving_cars,
+        exposure,
+    )
 
 
 # ------------------------------------------------------------------------------------------ ground truth
