@@ -103,7 +103,7 @@ def run_folder(out: Path, label: str, seed: int) -> Path:
 
 # ------------------------------------------------------------------------------------------------ a run
 #: Version of the stored ``evaluation.json``; a stored evaluation of another version is computed again.
-EVALUATION_FORMAT = 2
+EVALUATION_FORMAT = 3
 
 
 def evaluate_checkpoint(checkpoint: Path, device: torch.device, batch_size: int = 8, progress: bool = True) -> dict:
@@ -257,8 +257,9 @@ def summarize(runs: dict[str, dict[int, dict]]) -> dict[str, Any]:
 
 
 def _region_summary(per_seed: Sequence[dict]) -> dict[str, Any]:
-    """Mean / std over seeds of a region's metrics (each seed's mean over the images with pixels in it)."""
-    stats = {name: seed_mean_std([entry[name] for entry in per_seed]) for name in METRIC_NAMES}
+    """Mean / std over seeds of a region's metrics and ``log_bias`` (each seed's mean over the images with pixels
+    in it)."""
+    stats = {name: seed_mean_std([entry[name] for entry in per_seed]) for name in (*METRIC_NAMES, "log_bias")}
     return {
         "mean": {n: v["mean"] for n, v in stats.items()},
         "std": {n: v["std"] for n, v in stats.items()},
@@ -357,15 +358,18 @@ def _format_regions(summary: dict[str, Any]) -> list[str]:
     lines = [
         "",
         "Per region (the test images' moving-object masks; each image keeps its whole-image median scale; "
-        "a region's metric is the mean over the images with scored pixels in it):",
+        "a region's metric is the mean over the images with scored pixels in it; log bias: the mean of "
+        "ln(scaled prediction / gt), above 0 where the region is predicted too far):",
         "",
-        *md_header(["config", "region", "images", "pixels", *headers]),
+        *md_header(["config", "region", "images", "pixels", *headers, "log bias"]),
     ]
     for label, entry in configs.items():
         spread = len(entry["seeds"]) > 1
         for region, stats in entry["regions"].items():
             cells = [
-                f"{stats['mean'][m]:.3f}" + (f" ± {stats['std'][m]:.3f}" if spread else "") for m in REGION_METRICS
+                f"{stats['mean'][m]:{'+' if m == 'log_bias' else ''}.3f}"
+                + (f" ± {stats['std'][m]:.3f}" if spread else "")
+                for m in (*REGION_METRICS, "log_bias")
             ]
             lines.append(md_row([f"`{label}`", region, str(stats["n_images"]), str(stats["n_pixels"]), *cells]))
     pairs = [pair for pair in summary["pairs"] if "regions" in pair]

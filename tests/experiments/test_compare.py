@@ -119,8 +119,10 @@ def _with_regions(run: dict, moving: list[float]) -> dict:
     kept = [v for v in moving if not math.isnan(v)]
     run = dict(run, metrics=dict(run["metrics"]))
     run["metrics"]["regions"] = {
-        "moving": {name: float(np.mean(kept)) for name in METRIC_NAMES} | {"n_images": len(kept), "n_pixels": 7},
-        "static": {name: run["metrics"][name] for name in METRIC_NAMES} | {"n_images": 3, "n_pixels": 90},
+        "moving": {name: float(np.mean(kept)) for name in METRIC_NAMES}
+        | {"n_images": len(kept), "n_pixels": 7, "log_bias": 0.25},
+        "static": {name: run["metrics"][name] for name in METRIC_NAMES}
+        | {"n_images": 3, "n_pixels": 90, "log_bias": 0.0},
     }
     run["regions_per_image"] = {
         "moving": {name: list(moving) for name in METRIC_NAMES},
@@ -159,6 +161,7 @@ def test_region_summary_of_hand_made_runs():
     assert pair["regions"]["static"]["abs_rel"] == pytest.approx(pair["difference"]["abs_rel"])
     text = format_markdown(summary)
     assert "| `A` | moving | 2 | 7 | 0.600 ± 0.141 |" in text
+    assert "| `A` | static | 3 | 90 | 0.300 ± 0.141 | 0.300 ± 0.141 | 0.300 ± 0.141 | +0.000 ± 0.000 |" in text
     assert "| `A` | `B` | moving | -0.350 [-0.400, -0.300] * |" in text
     # runs without masks get no region tables
     assert "Per region" not in format_markdown(summarize({"A": {0: _fake_run([0.1, 0.2, 0.3], 2.0)}}))

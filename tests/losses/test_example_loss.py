@@ -14,41 +14,22 @@ import plgin_train.losses
 from plgin_train.config import load_config
 from plgin_train.registry import LOSSES, ConfigError
 from plgin_train.trainer import Trainer
+from tests.test_trainer import tiny_overrides
 
 MODULE = "examples.losses.depth_prior"
 NAME = "log_depth_gradient"
 WEIGHT, SCALES = 0.05, [0, 2]
 
 
-@pytest.fixture
-def restore_registry():
-    """Leave the registry and ``sys.modules`` as they were: other tests check the set of registered losses."""
-    yield
-    if NAME in LOSSES:
-        LOSSES.unregister(NAME)
-    for module in [m for m in sys.modules if m == "examples" or m.startswith("examples.")]:
-        del sys.modules[module]
-
-
 def two_step_overrides(root: Path, out: Path) -> list[str]:
-    return [
-        f"data.path={root}",
-        f"data.split={root / 'splits'}",
-        "data.png=true",
-        "data.height=64",
-        "data.width=192",
-        "train.batch_size=2",
-        "train.num_workers=0",
+    return tiny_overrides(
+        root,
+        out,
         "train.max_steps=2",
         "train.device=cpu",
-        "output.tensorboard=false",
-        "output.log_every=1000",
-        "output.image_every=0",
-        "val.max_batches=1",
-        f"output.dir={out}",
         f"imports=[{MODULE}]",
         f"losses.2={{name: {NAME}, weight: {WEIGHT}, scales: {SCALES}}}",
-    ]
+    )
 
 
 def by_hand(outputs: dict) -> torch.Tensor:
@@ -60,7 +41,7 @@ def by_hand(outputs: dict) -> torch.Tensor:
     return WEIGHT * sum(per_scale) / len(per_scale)
 
 
-def test_example_loss_trains_two_steps(synthetic_raw_root: Path, tmp_path: Path, restore_registry) -> None:
+def test_example_loss_trains_two_steps(synthetic_raw_root: Path, tmp_path: Path) -> None:
     assert NAME not in LOSSES
     trainer = Trainer(load_config(None, two_step_overrides(synthetic_raw_root, tmp_path)), progress=False)
     assert trainer.loss_names == ["monodepth2_photometric", "edge_aware_smoothness", NAME]
@@ -83,7 +64,7 @@ def test_example_loss_trains_two_steps(synthetic_raw_root: Path, tmp_path: Path,
         torch.testing.assert_close(value.double(), by_hand(outputs), rtol=1e-5, atol=0.0)
 
 
-def test_an_import_that_fails_names_the_key(restore_registry) -> None:
+def test_an_import_that_fails_names_the_key() -> None:
     with pytest.raises(ConfigError, match=r"^'imports.0': cannot import module 'examples.losses.no_such_loss'"):
         load_config(None, ["imports=[examples.losses.no_such_loss]"])
 
