@@ -1,4 +1,4 @@
-# monodepth2 + WCL at 416x128 with a converged Sinkhorn engine (issue 7; not a row of the paper). The paper's
+# monodepth2 + WCL at 416x128 with a converged Sinkhorn engine (not a row of the paper). The paper's
 # lambda_w 0.5, grid (16, 4), eps 1e-3 and 100 iterations, but eps-scaling with symmetric updates (~1 % from the
 # exact OT cost at 100 iterations, where the paper's fixed eps is 13-19 % below it) and the envelope gradient of
 # the final plan, computed by the streamed "online" backend (no (B, n, n) tensor, fused with torch.compile).

@@ -1,4 +1,4 @@
-# quickstart_wcl.yaml with the converged Sinkhorn engine (issue 7): eps-scaling with symmetric updates and the
+# quickstart_wcl.yaml with the converged Sinkhorn engine: eps-scaling with symmetric updates and the
 # envelope gradient of the final plan, streamed by the "online" backend. Same lambda_w, grid, eps, iterations,
 # seed and steps, for the paper-engine vs converged-engine comparison.
 # Sources: reduction mean (the paper defines L_wass for one pair; monodepth2's photometric term does not grow

@@ -1,4 +1,4 @@
-# quickstart_wcl.yaml with the scale-aware WCL (issue 15; beyond the paper, not a paper row): both clouds of each
+# quickstart_wcl.yaml with the scale-aware WCL (beyond the paper, not a paper row): both clouds of each
 # pair divided by the pair's joint mean depth inside the autograd graph, so the loss no longer rewards a smaller
 # scene, and eps relative to the squared mean depth: 1e-4, sqrt(eps) = 1 % of the mean depth. Same lambda_w 0.5
 # (not tuned for the dimensionless loss), grid, iterations, engine, seed and steps as quickstart_wcl.yaml.

@@ -1,5 +1,5 @@
 """Every user-facing entry point answers an anticipated bad input with one line naming the file, line or key,
-a non-zero exit status and no traceback; ``--debug`` shows the traceback (issue 14).
+a non-zero exit status and no traceback; ``--debug`` shows the traceback.
 
 Each case is a real subprocess (the way a user runs it). They are started together on first use and awaited
 per test, so the interpreter start-ups overlap.

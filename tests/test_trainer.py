@@ -117,7 +117,7 @@ def test_resume_equals_straight_run(synthetic_raw_root, tmp_path):
     resumed.train()
     assert resumed.step == 10
     torch.testing.assert_close(parameters(resumed), parameters(straight), rtol=1e-5, atol=1e-6)
-    # every checkpoint opens without unpickling objects (issue 14, item 6)
+    # every checkpoint opens without unpickling objects
     # (steps 5 and 10 by the two runs, 8 at the end of the first epoch of 8 batches)
     steps = [
         torch.load(p, map_location="cpu", weights_only=True)["step"]

@@ -1,4 +1,4 @@
-"""Bad dataset input is rejected at construction, naming the file, line or key (issue 14, items 1, 3, 4, 7, 9)."""
+"""Bad dataset input is rejected at construction, naming the file, line or key."""
 
 from __future__ import annotations
 

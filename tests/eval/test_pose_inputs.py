@@ -1,4 +1,4 @@
-"""Predicted poses: the file is checked before scoring, and non-rigid matrices are rejected (issue 14, item 5)."""
+"""Predicted poses: the file is checked before scoring, and non-rigid matrices are rejected."""
 
 from __future__ import annotations
 
