@@ -245,6 +245,18 @@ def depth_bin_regions(gt_depths: Sequence[np.ndarray], edges: Sequence[float]) -
     }
 
 
+def cross_regions(
+    first: Mapping[str, Sequence[np.ndarray]], second: Mapping[str, Sequence[np.ndarray]]
+) -> dict[str, list[np.ndarray]]:
+    """Every intersection of a region of ``first`` with one of ``second``, named ``"<first>, <second>"`` (e.g.
+    ``"static, 40-80 m"`` from :func:`load_region_masks` and :func:`depth_bin_regions`), for each image."""
+    return {
+        f"{a}, {b}": [np.asarray(m) & np.asarray(n) for m, n in zip(masks_a, masks_b)]
+        for a, masks_a in first.items()
+        for b, masks_b in second.items()
+    }
+
+
 #: The region of :func:`load_region_masks` and its complement in the scored pixels.
 MOVING_REGION, STATIC_REGION = "moving", "static"
 
@@ -540,7 +552,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--depth_bins",
         type=lambda t: [float(v) for v in t.split(",")],
         metavar="EDGES",
-        help="also score the pixels of each ground-truth depth bin, e.g. 0,10,20,40,80 (metres)",
+        help="also score the pixels of each ground-truth depth bin, e.g. 0,10,20,40,80 (metres); with "
+        "--regions also each region's pixels per bin",
     )
     add_debug_flag(parser)
     return parser
@@ -586,7 +599,9 @@ def run_depth_evaluation(args: argparse.Namespace) -> dict:
     if len(gt_depths) != n_lines:
         raise ValueError(f"{gt_path} holds {len(gt_depths)} maps but split '{args.split}' has {n_lines} test lines")
     if args.depth_bins is not None:
-        regions = {**(regions or {}), **depth_bin_regions(gt_depths, args.depth_bins)}
+        bins = depth_bin_regions(gt_depths, args.depth_bins)
+        # With masks too, each mask region is also split by depth ("static, 40-80 m").
+        regions = {**(regions or {}), **bins, **cross_regions(regions or {}, bins)}
 
     if args.checkpoint is not None:
         if args.data_path is None:
@@ -640,9 +655,14 @@ def main(argv: Sequence[str] | None = None) -> dict:
         print(f"median scaling ratios: median {metrics['median_scale']:.3f}, std {metrics['scale_std']:.3f}")
     print(f"{metrics['n_images']} images")
     for name, region in metrics.get("regions", {}).items():
-        print(f"region {name}: {region['n_images']} images, {region['n_pixels']} scored pixels")
         if region["n_images"]:
+            print(
+                f"region {name}: {region['n_images']} images, {region['n_pixels']} scored pixels, "
+                f"log bias {region['log_bias']:+.3f}"
+            )
             print(format_depth_row(region).split("\n")[1])
+        else:
+            print(f"region {name}: no scored pixel")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2) + "\n")

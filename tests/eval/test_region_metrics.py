@@ -11,6 +11,7 @@ import pytest
 
 from plgin_train.data.synthetic import generate_raw
 from plgin_train.eval.depth import (
+    cross_regions,
     depth_bin_regions,
     evaluate_depth_maps,
     garg_crop_mask,
@@ -101,6 +102,24 @@ def test_depth_bins_by_hand() -> None:
         depth_bin_regions([gt], (10, 5))
 
 
+def test_crossed_regions_by_hand() -> None:
+    """The maps of the bin test with the top row as a mask region: its far half (the three 60 m pixels) has Abs
+    Rel 1 and log bias ln(2), its near half is exact, and the far bin without the top row is exact."""
+    gt = np.where(np.arange(W) < 3, 5.0, 30.0) * np.ones((H, 1))
+    pred = gt.copy()
+    pred[0, 3:] = 60.0
+    top = np.zeros((H, W), dtype=bool)
+    top[0] = True
+    crossed = cross_regions({"top": [top], "rest": [~top]}, depth_bin_regions([gt], (0, 10, 40)))
+    assert list(crossed) == ["top, 0-10 m", "top, 10-40 m", "rest, 0-10 m", "rest, 10-40 m"]
+    assert [int(crossed[name][0].sum()) for name in crossed] == [3, 3, 9, 9]
+    result = evaluate_depth_maps([gt], 1.0 / pred[None], garg_crop=False, regions=crossed)["regions"]
+    assert result["top, 10-40 m"]["abs_rel"] == pytest.approx(1.0)
+    assert result["top, 10-40 m"]["log_bias"] == pytest.approx(np.log(2.0))
+    assert result["top, 0-10 m"]["abs_rel"] == pytest.approx(0.0, abs=1e-12)
+    assert result["rest, 10-40 m"]["abs_rel"] == pytest.approx(0.0, abs=1e-12)
+
+
 def test_region_masks_are_checked() -> None:
     gts, disps, region = _maps()
     with pytest.raises(ValueError, match="region 'moving': 1 masks for 2"):
@@ -187,7 +206,29 @@ def test_evaluate_depth_regions_from_the_command_line(tmp_path, capsys) -> None:
     )["metrics"]["regions"]
     assert (binned["0-5 m"]["n_images"], binned["5-20 m"]["n_pixels"]) == (0, 20)
     assert binned["5-20 m"]["abs_rel"] == pytest.approx(result["metrics"]["abs_rel"])
-    assert "region moving:" in capsys.readouterr().out
+    # both: the mask regions split by the bins; every GT is in 5-20 m, so "moving, 5-20 m" is the moving region
+    both = main(
+        [
+            "--split",
+            str(split),
+            "--pred_disps",
+            str(tmp_path / "disps.npy"),
+            "--regions",
+            "--mask_root",
+            str(tmp_path / "masks"),
+            "--depth_source",
+            "camera_z",
+            "--depth_bins",
+            "0,5,20",
+            "--gt",
+            str(split / "gt_depths.npz"),
+        ]
+    )["metrics"]["regions"]
+    assert both["moving, 5-20 m"]["n_pixels"] == 2 and both["moving, 5-20 m"]["abs_rel"] == pytest.approx(1.0)
+    assert both["static, 0-5 m"]["n_images"] == 0
+    printed = capsys.readouterr().out
+    assert "region moving: 2 images, 2 scored pixels, log bias +0.693" in printed
+    assert "region static, 0-5 m: no scored pixel" in printed
     with pytest.raises(SystemExit, match="region mask not found: .*moving_02/0000000003.png"):
         main(
             [
