@@ -2,11 +2,12 @@
 
     python scripts/loss_response.py --checkpoint runs/<run>[/checkpoints/step_<N>.pt] [more ...]
                                     [--losses_from CONFIG] [--stretch -0.05,0.05] [--scale 0.5,2]
-                                    [--batches 4] [--data_path DIR] [--split DIR] [--device cpu]
+                                    [--batches 4] [--train_mode] [--data_path DIR] [--split DIR] [--device cpu]
 
 For each checkpoint, on the first ``--batches`` batches of its config's validation split (no augmentation), the
-networks run once; then every loss term is evaluated on those outputs as they are and with every predicted
-depth map (all frames and scales, ``depth`` and ``depth_full``) changed:
+networks run once (batch norm with its running statistics; ``--train_mode``: each batch's, as in training);
+then every loss term is evaluated on those outputs as they are and with every predicted depth map (all frames
+and scales, ``depth`` and ``depth_full``) changed:
 
 * stretched, ``d * (d / median(d)) ** gamma`` per map: ``gamma > 0`` moves the far part of the image further
   away relative to the near part (the median depth stays), ``gamma < 0`` compresses it;
@@ -63,9 +64,13 @@ def loss_response(
     stretches: Sequence[float],
     scales: Sequence[float],
     seed: int = 0,
+    train_mode: bool = False,
 ) -> dict[str, dict[str, float]]:
     """Every loss term summed over ``batches``, on the model's outputs as they are (``"as predicted"``) and
     changed by each stretch (``"stretch +0.05"``) and scale (``"scale 2"``) of :func:`changed_outputs`.
+
+    ``train_mode``: batch norm normalises with each batch's statistics, as in a training step (the running
+    statistics are restored afterwards); otherwise with the running statistics, as at test time.
 
     Returns:
         ``{column: {"<label>/<term>": value}}``, the column ``"as predicted"`` first.
@@ -77,7 +82,8 @@ def loss_response(
     changes.update({f"stretch {g:+g}": (g, 1.0) for g in stretches})
     changes.update({f"scale {k:g}": (0.0, k) for k in scales})
     totals: dict[str, dict[str, float]] = {column: {} for column in changes}
-    model.eval()
+    saved = {k: v.clone() for k, v in model.state_dict().items()} if train_mode else None
+    model.train(train_mode)
     with torch.no_grad():
         for batch in batches:
             outputs = model(batch, needs)
@@ -88,6 +94,9 @@ def loss_response(
                 )
                 for name, value in terms.items():
                     totals[column][name] = totals[column].get(name, 0.0) + float(value)
+    if saved is not None:
+        model.load_state_dict(saved)  # the batch-norm running statistics the forward passes updated
+        model.eval()
     return totals
 
 
@@ -147,8 +156,9 @@ def checkpoint_response(args: argparse.Namespace, checkpoint: str) -> str:
     names = [e["name"] for e in entries]
     labels = [n if names.count(n) == 1 else f"{n}_{names[:i].count(n)}" for i, n in enumerate(names)]
     batches = load_batches(cfg, args.batches, args.batch_size or cfg.train.batch_size, device)
-    totals = loss_response(model, losses, labels, batches, args.stretch, args.scale)
+    totals = loss_response(model, losses, labels, batches, args.stretch, args.scale, train_mode=args.train_mode)
     source = f", losses of {args.losses_from}" if args.losses_from else ""
+    source += ", batch statistics" if args.train_mode else ""
     images = sum(len(b[("color", 0, 0)]) for b in batches)
     return f"### {checkpoint}{source} ({images} validation samples)\n\n{format_table(totals)}\n"
 
@@ -169,6 +179,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch_size", type=int, default=None, help="default: the config's train.batch_size")
     parser.add_argument("--data_path", default=None, help="data root (default: each checkpoint's config)")
     parser.add_argument("--split", default=None, help="split folder (default: the config's)")
+    parser.add_argument(
+        "--train_mode", action="store_true", help="batch norm with each batch's statistics, as in training"
+    )
     parser.add_argument("--device", default="cpu")
     add_debug_flag(parser)
     args = parser.parse_args(argv)

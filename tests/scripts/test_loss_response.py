@@ -95,6 +95,17 @@ def test_responses_to_a_global_scale(synthetic_raw_root, tmp_path) -> None:
         torch.manual_seed(0)
         _, direct, _ = compute_loss_terms(losses, labels, batches[0], model.eval()(batches[0], needs))
     assert {k: float(v) for k, v in direct.items()} == pytest.approx(plain, rel=1e-6)
+    # with the batches' statistics: the train-mode losses, and the running statistics are left as they were
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    trained = script.loss_response(model, losses, labels, batches, [], [], train_mode=True)["as predicted"]
+    with torch.no_grad():
+        torch.manual_seed(0)
+        _, direct, _ = compute_loss_terms(losses, labels, batches[0], model.train()(batches[0], needs))
+    assert {k: float(v) for k, v in direct.items()} == pytest.approx(trained, rel=1e-6)
+    assert trained != pytest.approx(plain, rel=1e-6)
+    model.load_state_dict(before)
+    script.loss_response(model, losses, labels, batches, [], [], train_mode=True)
+    assert all(torch.equal(before[k], v) for k, v in model.state_dict().items()) and not model.training
 
 
 def test_table_from_a_checkpoint(synthetic_raw_root, tmp_path, capsys) -> None:
