@@ -167,23 +167,20 @@ def test_evaluate_depth_regions_from_the_command_line(tmp_path, capsys) -> None:
     np.save(tmp_path / "disps.npy", disps.astype(np.float32))
     _write_masks(tmp_path / "masks", [region, region])
     out = tmp_path / "metrics.json"
-    result = main(
-        [
+
+    def evaluate(*flags: str) -> dict:
+        common = [
             "--split",
             str(split),
             "--pred_disps",
             str(tmp_path / "disps.npy"),
-            "--regions",
-            "--mask_root",
-            str(tmp_path / "masks"),
-            "--depth_source",
-            "camera_z",
             "--gt",
             str(split / "gt_depths.npz"),
-            "--json",
-            str(out),
         ]
-    )
+        return main([*common, *flags])
+
+    masks = ("--regions", "--mask_root", str(tmp_path / "masks"), "--depth_source", "camera_z")
+    result = evaluate(*masks, "--json", str(out))
     # camera_z keeps the Garg crop: of a 4 x 6 map rows 1-2 and columns 0-4, 10 pixels, one of them, (1, 2), in
     # the region; each image's scale still makes the region pixel 20 m against 10 m.
     moving, static = result["metrics"]["regions"]["moving"], result["metrics"]["regions"]["static"]
@@ -192,57 +189,18 @@ def test_evaluate_depth_regions_from_the_command_line(tmp_path, capsys) -> None:
     assert static["abs_rel"] == pytest.approx(0.0, abs=1e-6)
     assert json.loads(out.read_text())["metrics"]["regions"]["moving"]["n_pixels"] == 2
     # --depth_bins adds GT-depth bins: every GT is 10 m, so 5-20 m holds all 20 scored pixels and 0-5 m none
-    binned = main(
-        [
-            "--split",
-            str(split),
-            "--pred_disps",
-            str(tmp_path / "disps.npy"),
-            "--depth_bins",
-            "0,5,20",
-            "--gt",
-            str(split / "gt_depths.npz"),
-        ]
-    )["metrics"]["regions"]
+    binned = evaluate("--depth_bins", "0,5,20")["metrics"]["regions"]
     assert (binned["0-5 m"]["n_images"], binned["5-20 m"]["n_pixels"]) == (0, 20)
     assert binned["5-20 m"]["abs_rel"] == pytest.approx(result["metrics"]["abs_rel"])
     # both: the mask regions split by the bins; every GT is in 5-20 m, so "moving, 5-20 m" is the moving region
-    both = main(
-        [
-            "--split",
-            str(split),
-            "--pred_disps",
-            str(tmp_path / "disps.npy"),
-            "--regions",
-            "--mask_root",
-            str(tmp_path / "masks"),
-            "--depth_source",
-            "camera_z",
-            "--depth_bins",
-            "0,5,20",
-            "--gt",
-            str(split / "gt_depths.npz"),
-        ]
-    )["metrics"]["regions"]
+    both = evaluate(*masks, "--depth_bins", "0,5,20")["metrics"]["regions"]
     assert both["moving, 5-20 m"]["n_pixels"] == 2 and both["moving, 5-20 m"]["abs_rel"] == pytest.approx(1.0)
     assert both["static, 0-5 m"]["n_images"] == 0
     printed = capsys.readouterr().out
     assert "region moving: 2 images, 2 scored pixels, log bias +0.693" in printed
     assert "region static, 0-5 m: no scored pixel" in printed
     with pytest.raises(SystemExit, match="region mask not found: .*moving_02/0000000003.png"):
-        main(
-            [
-                "--split",
-                str(split),
-                "--pred_disps",
-                str(tmp_path / "disps.npy"),
-                "--regions",
-                "--mask_root",
-                str(tmp_path / "elsewhere"),
-                "--gt",
-                str(split / "gt_depths.npz"),
-            ]
-        )
+        evaluate("--regions", "--mask_root", str(tmp_path / "elsewhere"))
     with pytest.raises(SystemExit, match="--regions needs --mask_root or --data_path"):
         main(["--split", str(split), "--pred_disps", str(tmp_path / "disps.npy"), "--regions"])
 

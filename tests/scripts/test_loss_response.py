@@ -12,6 +12,7 @@ from plgin_train.config import load_config
 from plgin_train.losses.build import build_loss
 from plgin_train.model import build_model
 from plgin_train.trainer import Trainer, compute_loss_terms
+from tests.test_trainer import tiny_overrides
 
 SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "loss_response.py"
 
@@ -21,20 +22,6 @@ def _script():
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
-
-
-def _overrides(root: Path, out: Path) -> list[str]:
-    return [
-        f"data.path={root}",
-        f"data.split={root / 'splits'}",
-        "data.png=true",
-        "data.height=64",
-        "data.width=192",
-        "train.batch_size=2",
-        "train.num_workers=0",
-        "output.tensorboard=false",
-        f"output.dir={out}",
-    ]
 
 
 def test_changed_outputs_by_hand() -> None:
@@ -64,7 +51,7 @@ def test_responses_to_a_global_scale(synthetic_raw_root, tmp_path) -> None:
     Gibbs kernel is the same, the cost four times larger). The unchanged column is the losses on the model's
     outputs with the same random draws."""
     script = _script()
-    cfg = load_config(None, _overrides(synthetic_raw_root, tmp_path))
+    cfg = load_config(None, tiny_overrides(synthetic_raw_root, tmp_path))
     torch.manual_seed(0)
     model = build_model(cfg)
     common = {"name": "wcl", "n_c": 8, "n_r": 8, "n_iters": 20}
@@ -110,7 +97,7 @@ def test_responses_to_a_global_scale(synthetic_raw_root, tmp_path) -> None:
 
 def test_table_from_a_checkpoint(synthetic_raw_root, tmp_path, capsys) -> None:
     """The command on a trainer checkpoint, with another config's losses: one table with a row per term."""
-    Trainer(load_config(None, _overrides(synthetic_raw_root, tmp_path / "run")), progress=False).save_checkpoint()
+    Trainer(load_config(None, tiny_overrides(synthetic_raw_root, tmp_path / "run")), progress=False).save_checkpoint()
     script = _script()
     script.main(
         ["--checkpoint", str(tmp_path / "run"), "--losses_from", "quickstart_wcl_mean_depth", "--batches", "1"]
