@@ -178,6 +178,12 @@ class ResumableSampler(Sampler[tuple[int, int, int]]):
         return (self.batches_per_epoch() - self.start_batch) * self.batch_size
 
 
+def loss_labels(entries: list[dict]) -> list[str]:
+    """The label of each loss entry in logs and terms: its name, with ``_<k>`` for the k-th of a repeated name."""
+    names = [entry["name"] for entry in entries]
+    return [name if names.count(name) == 1 else f"{name}_{names[:i].count(name)}" for i, name in enumerate(names)]
+
+
 def float32_outputs(outputs: dict) -> dict:
     """``outputs`` with every half-precision (bfloat16 / float16) tensor cast to float32 (a differentiable cast)."""
     return {
@@ -398,7 +404,7 @@ class Trainer:
             build_loss(entry, f"losses.{i}", frame_ids=cfg.data.frame_ids).to(self.device)
             for i, entry in enumerate(cfg.losses)
         ]
-        self.loss_names = [self._loss_label(i) for i in range(len(self.losses))]
+        self.loss_names = loss_labels(cfg.losses)
         self.needs = set().union(*(loss.needs for loss in self.losses))
         # Under DDP the wrapper is made at the first step (``_wrap_ddp``), which checks for unused parameters.
         self.net: nn.Module = self.model
@@ -459,11 +465,6 @@ class Trainer:
         train = self.cfg.train
         step_size = train.scheduler_step if train.scheduler_step > 0 else 10**9
         return torch.optim.lr_scheduler.StepLR(optimizer, step_size, train.scheduler_gamma)
-
-    def _loss_label(self, index: int) -> str:
-        name = self.cfg.losses[index]["name"]
-        same = [i for i, e in enumerate(self.cfg.losses) if e["name"] == name]
-        return name if len(same) == 1 else f"{name}_{same.index(index)}"
 
     def _build_val_set(self) -> Dataset | None:
         try:

@@ -144,6 +144,7 @@ def checkpoint_response(args: argparse.Namespace, checkpoint: str) -> str:
     from plgin_train.device import resolve_device
     from plgin_train.eval.predict import load_checkpoint_model
     from plgin_train.losses.build import build_loss
+    from plgin_train.trainer import loss_labels
 
     device = resolve_device(args.device, option="--device")
     model, cfg = load_checkpoint_model(checkpoint, device)
@@ -153,8 +154,7 @@ def checkpoint_response(args: argparse.Namespace, checkpoint: str) -> str:
         cfg.data.split = args.split
     entries = load_config(args.losses_from).losses if args.losses_from else cfg.losses
     losses = [build_loss(e, f"losses.{i}", frame_ids=cfg.data.frame_ids).to(device) for i, e in enumerate(entries)]
-    names = [e["name"] for e in entries]
-    labels = [n if names.count(n) == 1 else f"{n}_{names[:i].count(n)}" for i, n in enumerate(names)]
+    labels = loss_labels(entries)
     batches = load_batches(cfg, args.batches, args.batch_size or cfg.train.batch_size, device)
     totals = loss_response(model, losses, labels, batches, args.stretch, args.scale, train_mode=args.train_mode)
     source = f", losses of {args.losses_from}" if args.losses_from else ""
